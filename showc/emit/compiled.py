@@ -1,0 +1,189 @@
+"""The compiled-show folder: what `showc compile` writes and what every later command reads.
+
+OUT/
+  report.json          verification figures, planner statistics, timing (schema_version 1)
+  show.json            the resolved show: origin, heading, homes, limits, zones, segments
+  show.yaml            the script exactly as compiled
+  drones/drone_NNN.csv t,x,y,z,vx,vy,vz,ax,ay,az,r,g,b in the show frame, SI units, colours 0-1
+
+`write_output_dir` builds everything in a temporary sibling folder and renames it into place
+only when every emitter succeeded, so OUT is either whole or untouched.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from showc.errors import OutputError
+from showc.show.model import Show
+from showc.trajectory import Segment, ShowTrajectory
+
+SCHEMA_VERSION = 1
+CSV_HEADER = "t,x,y,z,vx,vy,vz,ax,ay,az,r,g,b"
+
+
+def drone_name(index: int) -> str:
+    return f"drone_{index + 1:03d}"
+
+
+@dataclass(frozen=True)
+class CompiledShow:
+    """A compiled show read back from its folder (no planner needed)."""
+
+    folder: Path
+    meta: dict[str, Any]  # show.json
+    report: dict[str, Any]  # report.json
+    trajectory: ShowTrajectory
+
+    @property
+    def name(self) -> str:
+        return str(self.meta["name"])
+
+    @property
+    def origin(self) -> tuple[float, float, float]:
+        """(latitude_deg, longitude_deg, altitude_amsl_m)"""
+        o = self.meta["origin"]
+        return float(o["latitude_deg"]), float(o["longitude_deg"]), float(o["altitude_amsl_m"])
+
+    @property
+    def heading_deg(self) -> float:
+        return float(self.meta["heading_deg"])
+
+    @property
+    def homes_m(self) -> np.ndarray:
+        return np.asarray(self.meta["homes_m"], dtype=float)
+
+    @property
+    def limits(self) -> dict[str, float]:
+        return dict(self.meta["limits"])
+
+
+def show_metadata(show: Show, trajectory: ShowTrajectory, showc_version: str) -> dict[str, Any]:
+    return {
+        "schema_version": SCHEMA_VERSION,
+        "showc_version": showc_version,
+        "name": show.name,
+        "origin": {"latitude_deg": show.latitude_deg, "longitude_deg": show.longitude_deg,
+                   "altitude_amsl_m": show.altitude_amsl_m},
+        "heading_deg": show.heading_deg,
+        "start_time": show.start_time.isoformat() if show.start_time else None,
+        "drones": show.n_drones,
+        "homes_m": show.homes_m.round(6).tolist(),
+        "limits": show.limits.model_dump(),
+        "safety_distance_m": show.safety_distance_m,
+        "no_fly_zones": [
+            {"name": z.name, "center_m": z.center_xy_m.tolist(), "radius_m": z.radius_m,
+             "z_min_m": None if np.isinf(z.z_min_m) else z.z_min_m,
+             "z_max_m": None if np.isinf(z.z_max_m) else z.z_max_m}
+            for z in show.zones
+        ],
+        "geofence": None if show.fence is None else {
+            "polygon_m": show.fence.vertices_xy_m.tolist(),
+            "ceiling_m": None if np.isinf(show.fence.ceiling_m) else show.fence.ceiling_m,
+        },
+        "formations": {name: {"slots_m": f.slots_m.round(6).tolist(), "color_rgb": f.color_rgb.tolist()}
+                       for name, f in show.formations.items()},
+        "segments": [
+            {"kind": s.kind, "start": s.start, "stop": s.stop, "source": s.source, "target": s.target,
+             "t_start_s": float(trajectory.times_s[s.start]), "t_stop_s": float(trajectory.times_s[s.stop])}
+            for s in trajectory.segments
+        ],
+        "duration_s": trajectory.duration_s,
+    }
+
+
+def trajectory_table(trajectory: ShowTrajectory, drone: int) -> np.ndarray:
+    """Rows t,x,y,z,vx,vy,vz,ax,ay,az,r,g,b of one drone: (K+1, 13)."""
+    t = trajectory.times_s[:, None]
+    return np.hstack([t, trajectory.positions_m[drone], trajectory.velocities_mps[drone],
+                      trajectory.accel_rows()[drone], trajectory.colors_rgb[drone]])
+
+
+def write_trajectory_csvs(trajectory: ShowTrajectory, folder: Path) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    for i in range(trajectory.n_drones):
+        # 9 decimals: nanometre positions, so a reader can recompute the ZOH path exactly.
+        np.savetxt(folder / f"{drone_name(i)}.csv", trajectory_table(trajectory, i), delimiter=",",
+                   header=CSV_HEADER, comments="", fmt="%.9f")
+
+
+def write_json(path: Path, data: Any) -> None:
+    path.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+
+
+Emitter = Callable[[Show, ShowTrajectory, dict[str, Any], Path], dict[str, Any] | None]
+
+
+@contextmanager
+def staged_output(out_dir: Path) -> Iterator[Path]:
+    """Yield an empty staging folder beside out_dir; on success it replaces out_dir whole."""
+    out_dir = Path(out_dir)
+    parent = out_dir.resolve().parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.staging-", dir=parent))
+    except OSError as exc:
+        raise OutputError(f"cannot create the output folder next to {out_dir}: {exc.strerror}") from exc
+    try:
+        yield staging
+        if out_dir.exists() and not out_dir.is_dir():
+            raise OutputError(f"{out_dir} exists and is not a folder; choose another -o")
+        backup = None
+        if out_dir.exists():
+            backup = parent / f".{out_dir.name}.old-{os.getpid()}"
+            os.replace(out_dir, backup)
+        os.replace(staging, out_dir)
+        if backup is not None:
+            shutil.rmtree(backup, ignore_errors=True)
+    except OSError as exc:
+        raise OutputError(f"cannot write {out_dir}: {exc.strerror}") from exc
+    finally:
+        if staging.exists():
+            shutil.rmtree(staging, ignore_errors=True)
+
+
+def read_compiled(folder: Path | str) -> CompiledShow:
+    """Read a compiled-show folder; every problem is an OutputError naming the file."""
+    folder = Path(folder)
+    meta_path, report_path = folder / "show.json", folder / "report.json"
+    try:
+        meta = json.loads(meta_path.read_text(encoding="utf-8"))
+        report = json.loads(report_path.read_text(encoding="utf-8"))
+    except FileNotFoundError as exc:
+        raise OutputError(f"{exc.filename}: not found; is {folder} a folder written by 'showc compile'?") from exc
+    except (OSError, ValueError) as exc:
+        raise OutputError(f"{folder}: cannot read the compiled show: {exc}") from exc
+    for path, data in ((meta_path, meta), (report_path, report)):
+        if not isinstance(data, dict) or data.get("schema_version") != SCHEMA_VERSION:
+            raise OutputError(f"{path}: schema_version must be {SCHEMA_VERSION}")
+    n = int(meta["drones"])
+    tables = []
+    for i in range(n):
+        path = folder / "drones" / f"{drone_name(i)}.csv"
+        try:
+            table = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+        except (OSError, ValueError) as exc:
+            raise OutputError(f"{path}: cannot read trajectory: {exc}") from exc
+        if table.shape[1] != 13:
+            raise OutputError(f"{path}: expected 13 columns ({CSV_HEADER}), found {table.shape[1]}")
+        tables.append(table)
+    if len({t.shape for t in tables}) != 1:
+        raise OutputError(f"{folder}/drones: trajectory files have different lengths")
+    stack = np.stack(tables)
+    segments = tuple(Segment(s["kind"], s["start"], s["stop"], s["source"], s["target"])
+                     for s in meta["segments"])
+    trajectory = ShowTrajectory(
+        times_s=stack[0, :, 0], positions_m=stack[:, :, 1:4], velocities_mps=stack[:, :, 4:7],
+        accelerations_mps2=stack[:, :-1, 7:10], colors_rgb=stack[:, :, 10:13], segments=segments,
+    )
+    return CompiledShow(folder, meta, report, trajectory)

@@ -1,0 +1,104 @@
+"""The one exception tree of showc.
+
+Every error carries its evidence as attributes and a user-facing message; the CLI
+(`showc.cli`) is the only place that prints them and chooses the exit code.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+
+class ShowcError(Exception):
+    """Base of every error showc raises on purpose."""
+
+    exit_code = 1
+
+    def __init__(self, message: str, *, hint: str | None = None) -> None:
+        super().__init__(message)
+        self.message = message
+        self.hint = hint
+
+    def format_message(self) -> str:
+        """The text shown to a person: the message, then the hint if any."""
+        if self.hint:
+            return f"{self.message}\n  hint: {self.hint}"
+        return self.message
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One thing wrong with an input file: where it is and what was expected."""
+
+    field: str  # dotted path, e.g. "formations[2].shape.grid.spacing_m"
+    message: str
+    line: int | None = None  # 1-based line in the file, when known
+
+    def render(self, file: Path | str) -> str:
+        where = f"{file}:{self.line}" if self.line is not None else f"{file}"
+        return f"{where}: {self.field}: {self.message}" if self.field else f"{where}: {self.message}"
+
+
+class InputError(ShowcError):
+    """A file given to showc is wrong: names the file and, for each problem, line and field."""
+
+    exit_code = 2
+
+    def __init__(self, file: Path | str, problems: list[Problem], *, hint: str | None = None) -> None:
+        self.file = Path(file)
+        self.problems = list(problems)
+        lines = [p.render(self.file) for p in self.problems]
+        head = f"{self.file}: {len(lines)} problem(s)" if len(lines) > 1 else lines[0]
+        body = "\n".join(f"  {line}" for line in lines) if len(lines) > 1 else ""
+        super().__init__(head + ("\n" + body if body else ""), hint=hint)
+
+
+class ShowScriptError(InputError):
+    """The show script is not a valid show (syntax, schema or meaning)."""
+
+
+class InfeasibleError(ShowcError):
+    """The show cannot be flown within the fleet's limits as written."""
+
+    exit_code = 3
+
+
+class SolverError(ShowcError):
+    """The interior-point solver did not return a solution we can use."""
+
+    exit_code = 4
+
+    def __init__(self, message: str, *, status: str, iterations: int | None = None,
+                 hint: str | None = None) -> None:
+        super().__init__(message, hint=hint)
+        self.status = status
+        self.iterations = iterations
+
+
+class VerificationError(ShowcError):
+    """The planned show failed an independent safety check; nothing was written."""
+
+    exit_code = 5
+
+    def __init__(self, message: str, *, violations: list[str], hint: str | None = None) -> None:
+        super().__init__(message, hint=hint)
+        self.violations = violations
+
+
+class OutputError(ShowcError):
+    """Writing or reading compiled output failed."""
+
+    exit_code = 6
+
+
+class LinkError(ShowcError):
+    """A MAVLink link, upload or flight failed."""
+
+    exit_code = 7
+
+
+class LogError(ShowcError):
+    """A flight log (MCAP) is corrupt, truncated or not one of ours."""
+
+    exit_code = 8
