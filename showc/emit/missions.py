@@ -1,0 +1,698 @@
+"""Per-drone MAVLink missions (.waypoints, .plan) and setpoint files, from a planned show.
+
+Mission of drone i (ArduPilot conventions; seq 0 is home, as ArduPilot and QGC WPL expect):
+
+  0  home                 MAV_FRAME_GLOBAL, altitude AMSL
+  1  DO_CHANGE_SPEED      climb speed so the takeoff takes as long as planned
+  2  NAV_TAKEOFF          at home, to the altitude of the first planned airborne point
+  .  DO_CHANGE_SPEED + NAV_WAYPOINT per leg (ground speed; holds as waypoint hold times)
+  .  DO_CHANGE_SPEED      descent speed
+  n  NAV_LAND             at the drone's own home
+
+Positions use MAV_FRAME_GLOBAL_RELATIVE_ALT (altitude relative to home); latitude and
+longitude come from the show origin and heading through pymap3d (`showc.geo`) and are kept
+as integers of 1e-7 degree, the unit MISSION_ITEM_INT carries, so a file and an upload hold
+exactly the same numbers.
+
+Waypoints are chosen greedily (longest leg first) so that every straight leg stays within the
+tolerance of the exact zero-order-hold path, and leg speeds are solved against a point-mass
+model with the fleet's acceleration limit (`leg_motion`) so that the modelled arrival times
+follow the plan. The fake vehicles fly AUTO with the same model; a real autopilot's speed
+controller differs, so the report's arrival errors are what to expect from that model.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from showc import geo
+from showc.emit.compiled import drone_name
+from showc.errors import InputError, Problem
+from showc.show.model import Show
+from showc.trajectory import ShowTrajectory
+
+# MAVLink enums used here (common.xml); kept as numbers so compiling needs no pymavlink.
+MAV_FRAME_GLOBAL = 0
+MAV_FRAME_MISSION = 2
+MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
+MAV_CMD_NAV_WAYPOINT = 16
+MAV_CMD_NAV_LAND = 21
+MAV_CMD_NAV_TAKEOFF = 22
+MAV_CMD_DO_CHANGE_SPEED = 178
+SPEED_TYPE_GROUND = 1.0  # DO_CHANGE_SPEED param1
+SPEED_TYPE_CLIMB = 2.0
+SPEED_TYPE_DESCENT = 3.0
+
+DEFAULT_TOLERANCE_M = 0.2
+WPL_HEADER = "QGC WPL 110"
+SETPOINTS_HEADER = (
+    "t_s,north_m,east_m,down_m,vn_mps,ve_mps,vd_mps,an_mps2,ae_mps2,ad_mps2,yaw_deg,r,g,b"
+)
+LATLON_SCALE = 1e7  # MISSION_ITEM_INT x, y are degrees * 1e7
+QUANTIZATION_M = 0.012  # 1e-7 degree of latitude is 1.1 cm
+MIN_LEG_SPEED_MPS = 0.1
+STOP_SPEED_MPS = 0.05  # planned speed below this counts as at rest
+
+
+@dataclass(frozen=True)
+class MissionItem:
+    """One mission item as MISSION_ITEM_INT carries it (seq is its index in the mission)."""
+
+    command: int
+    frame: int
+    param1: float = 0.0
+    param2: float = 0.0
+    param3: float = 0.0
+    param4: float = 0.0
+    x: int = 0  # latitude, degrees * 1e7 (0 for items without a position)
+    y: int = 0  # longitude, degrees * 1e7
+    z: float = 0.0  # altitude, metres (relative to home, or AMSL for MAV_FRAME_GLOBAL)
+    current: int = 0
+    autocontinue: int = 1
+
+    def __post_init__(self) -> None:
+        # The vehicle stores params and z as float32: hold exactly those values, so a mission
+        # read back from a file or a vehicle compares equal to the one written.
+        for name in ("param1", "param2", "param3", "param4", "z"):
+            object.__setattr__(self, name, float(np.float32(getattr(self, name))))
+
+    @property
+    def params(self) -> tuple[float, float, float, float]:
+        return (self.param1, self.param2, self.param3, self.param4)
+
+    @property
+    def latitude_deg(self) -> float:
+        return self.x / LATLON_SCALE
+
+    @property
+    def longitude_deg(self) -> float:
+        return self.y / LATLON_SCALE
+
+
+@dataclass(frozen=True)
+class Mission:
+    """A drone's mission, home first (seq 0)."""
+
+    items: tuple[MissionItem, ...]
+
+    @property
+    def home(self) -> MissionItem:
+        return self.items[0]
+
+
+def _deg_to_int(degrees: float) -> int:
+    return round(degrees * LATLON_SCALE)
+
+
+def positioned(
+    command: int, frame: int, geodetic: np.ndarray, altitude_m: float, *params: float
+) -> MissionItem:
+    """An item at (latitude_deg, longitude_deg, _) with the given altitude."""
+    p = [*params, 0.0, 0.0, 0.0, 0.0][:4]
+    return MissionItem(
+        command,
+        frame,
+        p[0],
+        p[1],
+        p[2],
+        p[3],
+        _deg_to_int(float(geodetic[0])),
+        _deg_to_int(float(geodetic[1])),
+        altitude_m,
+    )
+
+
+def change_speed(speed_type: float, speed_mps: float) -> MissionItem:
+    # param3 = -1: leave the throttle alone.
+    return MissionItem(
+        MAV_CMD_DO_CHANGE_SPEED, MAV_FRAME_MISSION, speed_type, round(speed_mps, 4), -1.0, 0.0
+    )
+
+
+# --- point-mass leg model ------------------------------------------------------------------
+
+
+def leg_motion(
+    length_m: float, v_in_mps: float, cruise_mps: float, stop_at_end: bool, accel_mps2: float
+) -> tuple[float, float]:
+    """Time to fly a straight leg and the speed at its end, for a point mass that changes speed
+    at `accel_mps2` toward `cruise_mps` and, when `stop_at_end`, arrives at rest.
+
+    The speed carried into the leg is `v_in_mps` (the previous leg's end speed).
+    """
+    a, v0, v, length = accel_mps2, max(v_in_mps, 0.0), max(cruise_mps, 1e-6), max(length_m, 0.0)
+    if length <= 0.0:
+        return 0.0, (0.0 if stop_at_end else v0)
+    if not stop_at_end:
+        change_m = abs(v * v - v0 * v0) / (2 * a)
+        if change_m >= length:  # never reaches the cruise speed within the leg
+            v_end = math.sqrt(max(v0 * v0 + (2 * a * length if v > v0 else -2 * a * length), 0.0))
+            return abs(v_end - v0) / a, v_end
+        return abs(v - v0) / a + (length - change_m) / v, v
+    braking_m = v0 * v0 / (2 * a)
+    if braking_m >= length:  # cannot stop in time: brake the whole leg (and overshoot)
+        v_end = math.sqrt(max(v0 * v0 - 2 * a * length, 0.0))
+        return (v0 - v_end) / a, v_end
+    peak = math.sqrt(a * length + v0 * v0 / 2)
+    if peak <= v:  # triangular profile
+        return (peak - v0) / a + peak / a, 0.0
+    change_m = abs(v * v - v0 * v0) / (2 * a)
+    stop_m = v * v / (2 * a)
+    return abs(v - v0) / a + (length - change_m - stop_m) / v + v / a, 0.0
+
+
+def solve_leg_speed(
+    length_m: float,
+    duration_s: float,
+    v_in_mps: float,
+    stop_at_end: bool,
+    accel_mps2: float,
+    max_speed_mps: float,
+) -> float:
+    """Cruise speed that makes `leg_motion` take `duration_s` (clamped to the speed limits)."""
+    low, high = MIN_LEG_SPEED_MPS, max(max_speed_mps, MIN_LEG_SPEED_MPS)
+    if duration_s <= 0:
+        return high
+    if leg_motion(length_m, v_in_mps, high, stop_at_end, accel_mps2)[0] >= duration_s:
+        return high
+    if leg_motion(length_m, v_in_mps, low, stop_at_end, accel_mps2)[0] <= duration_s:
+        return low
+    for _ in range(60):  # the leg time falls monotonically with the cruise speed
+        mid = 0.5 * (low + high)
+        if leg_motion(length_m, v_in_mps, mid, stop_at_end, accel_mps2)[0] > duration_s:
+            low = mid
+        else:
+            high = mid
+    return 0.5 * (low + high)
+
+
+def direction_speed_limit(
+    direction: np.ndarray, max_xy_mps: float, max_up_mps: float, max_down_mps: float
+) -> float:
+    """Largest speed along a unit direction (show frame, z up) within the fleet's limits."""
+    horizontal = float(np.hypot(direction[0], direction[1]))
+    vertical = float(direction[2])
+    limits = [
+        max_xy_mps / horizontal if horizontal > 1e-9 else math.inf,
+        (max_up_mps if vertical > 0 else max_down_mps) / abs(vertical)
+        if abs(vertical) > 1e-9
+        else math.inf,
+    ]
+    return min(limits)
+
+
+# --- waypoint selection --------------------------------------------------------------------
+
+
+def _distance_to_segment(points_m: np.ndarray, a_m: np.ndarray, b_m: np.ndarray) -> np.ndarray:
+    """Distances (m,) of points (m, 3) to the segment a-b."""
+    ab = b_m - a_m
+    denom = float(ab @ ab)
+    t = np.zeros(len(points_m)) if denom < 1e-18 else np.clip((points_m - a_m) @ ab / denom, 0, 1)
+    return np.linalg.norm(points_m - (a_m + t[:, None] * ab), axis=1)
+
+
+@dataclass(frozen=True)
+class _Path:
+    """One drone's exact ZOH path: samples and the midpoints of every interval."""
+
+    samples_m: np.ndarray  # (K+1, 3)
+    mids_m: np.ndarray  # (K, 3)
+
+    def deviation(self, a: int, b: int) -> float:
+        """Largest distance of the path between samples a and b from the chord a-b."""
+        pts = np.vstack([self.samples_m[a : b + 1], self.mids_m[a:b]])
+        return float(_distance_to_segment(pts, self.samples_m[a], self.samples_m[b]).max())
+
+
+def _path(trajectory: ShowTrajectory, drone: int) -> tuple[_Path, float]:
+    """The path of one drone and the bound on how far the arc strays between check points."""
+    p = trajectory.positions_m[drone]
+    v = trajectory.velocities_mps[drone]
+    acc = trajectory.accelerations_mps2[drone]
+    dt = np.diff(trajectory.times_s)[:, None]
+    half = dt / 2
+    mids = p[:-1] + v[:-1] * half + 0.5 * acc * half * half
+    # Between two check points half a step apart a ZOH arc leaves their chord by at most
+    # |a| (dt/2)^2 / 8; the chord stays within the tolerance because distance to a segment is convex.
+    arc = float((np.linalg.norm(acc, axis=1) * (dt[:, 0] / 2) ** 2 / 8).max()) if len(acc) else 0.0
+    return _Path(p, mids), arc
+
+
+def fit_legs(path: _Path, start: int, stop: int, tolerance_m: float) -> list[int]:
+    """Sample indices start..stop (both kept) whose chords stay within tolerance of the path.
+
+    Greedy longest reach: gallop then bisect for the farthest valid end. The chosen legs are
+    always checked; only minimality rests on validity being (nearly) monotonic in the end.
+    """
+    chosen = [start]
+    a = start
+    while a < stop:
+        good, step = a + 1, 1
+        bad = None
+        while True:
+            probe = min(a + step, stop)
+            if path.deviation(a, probe) <= tolerance_m:
+                good = probe
+                if probe == stop:
+                    break
+                step *= 2
+            else:
+                bad = probe
+                break
+        if bad is not None:
+            while bad - good > 1:
+                mid = (good + bad) // 2
+                if path.deviation(a, mid) <= tolerance_m:
+                    good = mid
+                else:
+                    bad = mid
+        chosen.append(good)
+        a = good
+    return chosen
+
+
+# --- building one mission ------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Leg:
+    target: int  # sample index the leg ends at
+    hold_s: float  # time to wait at the target
+
+
+@dataclass(frozen=True)
+class DroneMission:
+    mission: Mission
+    waypoints: int  # NAV_WAYPOINTs along the show
+    max_arrival_error_s: float  # modelled arrival time minus planned, largest magnitude
+    max_deviation_m: float  # straight legs from the exact path, largest
+    speeds_mps: tuple[float, ...]  # cruise speed per leg
+
+
+def _plan_legs(
+    trajectory: ShowTrajectory, path: _Path, first: int, last: int, tolerance_m: float
+) -> list[_Leg]:
+    """Legs from sample `first` to `last`: fitted within moving stretches, holds merged."""
+    segments = [s for s in trajectory.segments if s.stop > first and s.start < last]
+    if not segments:
+        spans = [("move", first, last)]
+    else:
+        spans = [
+            ("hold" if s.kind == "hold" else "move", max(s.start, first), min(s.stop, last))
+            for s in segments
+        ]
+    legs: list[_Leg] = []
+    times = trajectory.times_s
+    for kind, a, b in spans:
+        if b <= a:
+            continue
+        still = float(np.ptp(path.samples_m[a : b + 1], axis=0).max()) < 1e-9
+        if kind == "hold" or still:
+            hold = float(times[b] - times[a])
+            if legs:
+                legs[-1] = replace(legs[-1], hold_s=legs[-1].hold_s + hold)
+            else:
+                legs.append(_Leg(a, hold))
+            continue
+        for index in fit_legs(path, a, b, tolerance_m)[1:]:
+            legs.append(_Leg(index, 0.0))
+    return legs
+
+
+def build_mission(
+    show: Show, trajectory: ShowTrajectory, drone: int, tolerance_m: float = DEFAULT_TOLERANCE_M
+) -> DroneMission:
+    """The mission of one drone; see the module docstring for its layout."""
+    origin = (show.latitude_deg, show.longitude_deg, show.altitude_amsl_m)
+    limits = show.limits
+    accel = limits.max_accel_mps2
+    times = trajectory.times_s
+    path, arc_m = _path(trajectory, drone)
+    budget_m = tolerance_m - arc_m - QUANTIZATION_M
+    if budget_m <= 0:
+        budget_m = tolerance_m / 2  # very coarse steps: keep some margin rather than none
+    home_show = show.homes_m[drone]
+    home_geo = geo.show_to_geodetic(home_show, origin, show.heading_deg)
+    home_alt = float(home_geo[2])
+
+    def relative_alt(geodetic: np.ndarray) -> float:
+        return float(geodetic[2]) - home_alt
+
+    samples = path.samples_m
+    samples_geo = geo.show_to_geodetic(samples, origin, show.heading_deg)
+    # The first sample high enough to be airborne: the end of a vertical takeoff, or sample 0
+    # when the show starts in its first formation.
+    takeoff = next((s for s in trajectory.segments if s.kind == "takeoff"), None)
+    first = takeoff.stop if takeoff is not None else 0
+    descent = next((s for s in trajectory.segments if s.kind == "descent"), None)
+    last = descent.start if descent is not None else len(times) - 1
+
+    items: list[MissionItem] = [
+        MissionItem(
+            MAV_CMD_NAV_WAYPOINT,
+            MAV_FRAME_GLOBAL,
+            x=_deg_to_int(float(home_geo[0])),
+            y=_deg_to_int(float(home_geo[1])),
+            z=home_alt,
+            current=1,
+        ),
+    ]
+    errors: list[float] = []
+    speeds: list[float] = []
+    takeoff_alt = relative_alt(samples_geo[first])
+    climb_time = float(times[first] - times[0]) if takeoff is not None else 0.0
+    climb = (
+        solve_leg_speed(takeoff_alt, climb_time, 0.0, True, accel, limits.max_speed_up_mps)
+        if climb_time > 0
+        else limits.max_speed_up_mps / 2
+    )
+    items.append(change_speed(SPEED_TYPE_CLIMB, climb))
+    items.append(
+        positioned(MAV_CMD_NAV_TAKEOFF, MAV_FRAME_GLOBAL_RELATIVE_ALT, home_geo, takeoff_alt)
+    )
+    legs = _plan_legs(trajectory, path, first, last, budget_m)
+    initial_hold = legs[0].hold_s if legs and legs[0].target == first else 0.0
+    if initial_hold:
+        legs = legs[1:]
+    if takeoff is not None:
+        climbed = leg_motion(takeoff_alt, 0.0, climb, True, accel)[0]
+        errors.append(climbed - climb_time)
+        clock = float(times[0]) + climbed
+    else:
+        clock = float(times[first])  # without a takeoff the show clock starts at the first point
+    position = np.array([home_show[0], home_show[1], samples[first, 2]])
+    transfer = float(np.linalg.norm(position - samples[first])) > budget_m
+    if transfer or initial_hold:
+        # Without a planned takeoff: climb above home, then fly straight to the first point.
+        items.append(change_speed(SPEED_TYPE_GROUND, limits.max_speed_xy_mps / 2))
+        items.append(
+            positioned(
+                MAV_CMD_NAV_WAYPOINT,
+                MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                samples_geo[first],
+                relative_alt(samples_geo[first]),
+                initial_hold,
+            )
+        )
+        clock += initial_hold
+    position = samples[first]
+    speed_in = 0.0
+    deviation = 0.0
+    previous = first
+    for j, leg in enumerate(legs):
+        target = samples[leg.target]
+        delta = target - position
+        length = float(np.linalg.norm(delta))
+        stop = (
+            leg.hold_s > 0
+            or j == len(legs) - 1
+            or float(np.linalg.norm(trajectory.velocities_mps[drone, leg.target])) < STOP_SPEED_MPS
+        )
+        limit = direction_speed_limit(
+            delta / max(length, 1e-12),
+            limits.max_speed_xy_mps,
+            limits.max_speed_up_mps,
+            limits.max_speed_down_mps,
+        )
+        planned = float(times[leg.target])
+        speed = solve_leg_speed(length, planned - clock, speed_in, stop, accel, limit)
+        duration, speed_in = leg_motion(length, speed_in, speed, stop, accel)
+        clock += duration
+        errors.append(clock - planned)
+        clock += leg.hold_s  # the vehicle waits the full hold time after it arrives
+        speeds.append(speed)
+        items.append(change_speed(SPEED_TYPE_GROUND, speed))
+        items.append(
+            positioned(
+                MAV_CMD_NAV_WAYPOINT,
+                MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                samples_geo[leg.target],
+                relative_alt(samples_geo[leg.target]),
+                leg.hold_s,
+            )
+        )
+        deviation = max(deviation, path.deviation(previous, leg.target) + arc_m)
+        previous = leg.target
+        position = target
+    if descent is not None:
+        down_time = float(times[descent.stop] - times[descent.start])
+        height = float(samples[descent.start, 2] - samples[descent.stop, 2])
+        down = solve_leg_speed(height, down_time, 0.0, True, accel, limits.max_speed_down_mps)
+        errors.append(
+            clock + leg_motion(height, 0.0, down, True, accel)[0] - float(times[descent.stop])
+        )
+    else:
+        down = limits.max_speed_down_mps / 2
+        if np.linalg.norm(position[:2] - home_show[:2]) > budget_m:
+            # NAV_LAND flies home at the last leg's speed; the show did not plan this return.
+            items.append(change_speed(SPEED_TYPE_GROUND, limits.max_speed_xy_mps / 2))
+    items.append(change_speed(SPEED_TYPE_DESCENT, down))
+    items.append(positioned(MAV_CMD_NAV_LAND, MAV_FRAME_GLOBAL_RELATIVE_ALT, home_geo, 0.0))
+    worst = max((abs(e) for e in errors), default=0.0)
+    waypoints = sum(1 for it in items[1:] if it.command == MAV_CMD_NAV_WAYPOINT)
+    return DroneMission(Mission(tuple(items)), waypoints, worst, deviation, tuple(speeds))
+
+
+# --- files ---------------------------------------------------------------------------------
+
+
+def _format_number(value: float) -> str:
+    if math.isnan(value):
+        return "nan"
+    return f"{value:.9g}" if value != int(value) or abs(value) >= 1e15 else f"{int(value)}"
+
+
+def format_waypoints(mission: Mission) -> str:
+    """QGC WPL 110 text: tab-separated, latitude/longitude with 7 decimals (exact 1e-7 degree)."""
+    lines = [WPL_HEADER]
+    for seq, it in enumerate(mission.items):
+        cells = [
+            str(seq),
+            str(it.current),
+            str(it.frame),
+            str(it.command),
+            *(_format_number(p) for p in it.params),
+            f"{it.x / LATLON_SCALE:.7f}",
+            f"{it.y / LATLON_SCALE:.7f}",
+            _format_number(it.z),
+            str(it.autocontinue),
+        ]
+        lines.append("\t".join(cells))
+    return "\n".join(lines) + "\n"
+
+
+def parse_waypoints(text: str, file: Path | str) -> Mission:
+    """Parse QGC WPL 110 text; every problem is an InputError naming the file and line."""
+    rows = text.splitlines()
+    if not rows or rows[0].strip() != WPL_HEADER:
+        got = rows[0].strip()[:40] if rows else "an empty file"
+        raise InputError(file, [Problem("", f"expected the header '{WPL_HEADER}', got '{got}'", 1)])
+    items: list[MissionItem] = []
+    for number, row in enumerate(rows[1:], start=2):
+        if not row.strip():
+            continue
+        cells = row.strip().split("\t") if "\t" in row else row.split()
+        if len(cells) != 12:
+            raise InputError(
+                file,
+                [
+                    Problem(
+                        "",
+                        f"expected 12 tab-separated columns (INDEX CURRENT FRAME "
+                        f"COMMAND P1 P2 P3 P4 LAT LON ALT AUTOCONTINUE), got {len(cells)}",
+                        number,
+                    )
+                ],
+            )
+        try:
+            seq, current, frame, command = (int(c) for c in cells[:4])
+            params = [float(c) for c in cells[4:8]]
+            lat, lon, alt = (float(c) for c in cells[8:11])
+            autocontinue = int(cells[11])
+        except ValueError:
+            raise InputError(
+                file, [Problem("", f"not a number in '{row.strip()}'", number)]
+            ) from None
+        if seq != len(items):
+            raise InputError(
+                file, [Problem("", f"index {seq} out of order; expected {len(items)}", number)]
+            )
+        if not (-90 <= lat <= 90 and -180 <= lon <= 180) or not math.isfinite(alt):
+            raise InputError(
+                file,
+                [Problem("", f"position ({lat}, {lon}, {alt}) is not a valid location", number)],
+            )
+        if current not in (0, 1) or autocontinue not in (0, 1):
+            raise InputError(file, [Problem("", "CURRENT and AUTOCONTINUE must be 0 or 1", number)])
+        items.append(
+            MissionItem(
+                command,
+                frame,
+                params[0],
+                params[1],
+                params[2],
+                params[3],
+                x=_deg_to_int(lat),
+                y=_deg_to_int(lon),
+                z=alt,
+                current=current,
+                autocontinue=autocontinue,
+            )
+        )
+    if not items:
+        raise InputError(file, [Problem("", "no mission items after the header", 1)])
+    return Mission(tuple(items))
+
+
+def read_waypoints(path: Path | str) -> Mission:
+    file = Path(path)
+    try:
+        text = file.read_text(encoding="utf-8")
+    except FileNotFoundError as exc:
+        raise InputError(file, [Problem("", "no such file")]) from exc
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(file, [Problem("", f"cannot read: {exc}")]) from exc
+    return parse_waypoints(text, file)
+
+
+def plan_document(
+    mission: Mission, cruise_speed_mps: float, hover_speed_mps: float
+) -> dict[str, Any]:
+    """QGroundControl plan JSON: home as plannedHomePosition, the other items as SimpleItems."""
+    home = mission.home
+
+    def param(value: float) -> float | None:
+        return None if math.isnan(value) else value
+
+    items = [
+        {
+            "type": "SimpleItem",
+            "autoContinue": bool(it.autocontinue),
+            "command": it.command,
+            "doJumpId": seq,
+            "frame": it.frame,
+            "params": [param(p) for p in it.params]
+            + [it.x / LATLON_SCALE, it.y / LATLON_SCALE, it.z],
+        }
+        for seq, it in enumerate(mission.items)
+        if seq > 0
+    ]
+    return {
+        "fileType": "Plan",
+        "version": 1,
+        "groundStation": "showc",
+        "mission": {
+            "version": 2,
+            "firmwareType": 3,  # MAV_AUTOPILOT_ARDUPILOTMEGA
+            "vehicleType": 2,  # MAV_TYPE_QUADROTOR
+            "cruiseSpeed": cruise_speed_mps,
+            "hoverSpeed": hover_speed_mps,
+            "plannedHomePosition": [home.x / LATLON_SCALE, home.y / LATLON_SCALE, home.z],
+            "items": items,
+        },
+        "geoFence": {"version": 2, "circles": [], "polygons": []},
+        "rallyPoints": {"version": 2, "points": []},
+    }
+
+
+def setpoint_table(show: Show, trajectory: ShowTrajectory, drone: int) -> np.ndarray:
+    """Rows of drone_NNN.setpoints.csv (K+1, 14): the trajectory in the NED frame of the drone's
+    home. Yaw is constant, the show heading (every drone faces the show's +x axis)."""
+    origin = (show.latitude_deg, show.longitude_deg, show.altitude_amsl_m)
+    home = tuple(geo.show_to_geodetic(show.homes_m[drone], origin, show.heading_deg))
+    home_t = (float(home[0]), float(home[1]), float(home[2]))
+    ned = geo.show_to_home_ned(trajectory.positions_m[drone], origin, show.heading_deg, home_t)
+    vel = geo.show_vectors_to_home_ned(
+        trajectory.velocities_mps[drone], origin, show.heading_deg, home_t
+    )
+    acc = geo.show_vectors_to_home_ned(
+        trajectory.accel_rows()[drone], origin, show.heading_deg, home_t
+    )
+    yaw = np.full((len(trajectory.times_s), 1), show.heading_deg % 360.0)
+    return np.hstack(
+        [trajectory.times_s[:, None], ned, vel, acc, yaw, trajectory.colors_rgb[drone]]
+    )
+
+
+def read_setpoints(path: Path | str) -> np.ndarray:
+    """Rows (m, 14) of a setpoints file; an InputError names the file and what is wrong."""
+    file = Path(path)
+    try:
+        with file.open(encoding="utf-8") as handle:
+            header = handle.readline().strip()
+        table = np.loadtxt(file, delimiter=",", skiprows=1, ndmin=2)
+    except FileNotFoundError as exc:
+        raise InputError(file, [Problem("", "no such file")]) from exc
+    except (OSError, ValueError) as exc:
+        raise InputError(file, [Problem("", f"cannot read setpoints: {exc}")]) from exc
+    if header != SETPOINTS_HEADER:
+        raise InputError(file, [Problem("", f"expected the header '{SETPOINTS_HEADER}'", 1)])
+    if table.shape[1] != 14 or not np.all(np.isfinite(table)):
+        raise InputError(file, [Problem("", "expected 14 finite columns per row")])
+    return table
+
+
+def write_missions(
+    show: Show, trajectory: ShowTrajectory, out_dir: Path, tolerance_m: float = DEFAULT_TOLERANCE_M
+) -> dict[str, Any]:
+    """Write drone_NNN.waypoints, .plan and .setpoints.csv into out_dir/drones; return the
+    report.json section {"missions": {...}}."""
+    folder = Path(out_dir) / "drones"
+    folder.mkdir(parents=True, exist_ok=True)
+    drones: list[dict[str, Any]] = []
+    for i in range(trajectory.n_drones):
+        built = build_mission(show, trajectory, i, tolerance_m)
+        name = drone_name(i)
+        (folder / f"{name}.waypoints").write_text(format_waypoints(built.mission), encoding="utf-8")
+        cruise = max(built.speeds_mps, default=show.limits.max_speed_xy_mps / 2)
+        plan = plan_document(built.mission, cruise, cruise)
+        (folder / f"{name}.plan").write_text(
+            json.dumps(plan, indent=2, allow_nan=False) + "\n", encoding="utf-8"
+        )
+        np.savetxt(
+            folder / f"{name}.setpoints.csv",
+            setpoint_table(show, trajectory, i),
+            delimiter=",",
+            header=SETPOINTS_HEADER,
+            comments="",
+            fmt="%.6f",
+        )
+        drones.append(
+            {
+                "drone": name,
+                "items": len(built.mission.items),
+                "waypoints": built.waypoints,
+                "max_arrival_error_s": round(built.max_arrival_error_s, 4),
+                "max_deviation_m": round(built.max_deviation_m, 4),
+            }
+        )
+    has_takeoff = any(s.kind == "takeoff" for s in trajectory.segments)
+    has_descent = any(s.kind == "descent" for s in trajectory.segments)
+    notes = []
+    if not has_takeoff:
+        notes.append(
+            "the show has no takeoff: each mission climbs above its home and flies straight "
+            "to its first formation point; that transfer is not part of the verified plan"
+        )
+    if not has_descent:
+        notes.append(
+            "the show has no landing: NAV_LAND flies each drone straight home at its last "
+            "altitude; that return is not part of the verified plan"
+        )
+    return {
+        "missions": {
+            "tolerance_m": tolerance_m,
+            "frame": "MAV_FRAME_GLOBAL_RELATIVE_ALT",
+            "arrival_model": "point mass, fleet max_accel_mps2, DO_CHANGE_SPEED as speed along each leg",
+            "max_arrival_error_s": max((d["max_arrival_error_s"] for d in drones), default=0.0),
+            "notes": notes,
+            "drones": drones,
+        }
+    }

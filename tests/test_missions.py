@@ -1,0 +1,290 @@
+import itertools
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mission_fixtures import paper_show, straight_show
+
+from showc import geo
+from showc.emit import missions as ms
+from showc.errors import InputError
+from showc.trajectory import Segment, ShowTrajectory, integrate_zoh
+
+
+@pytest.fixture(scope="module")
+def show():
+    return paper_show()
+
+
+def circle_trajectory(
+    show, radius_m: float = 10.0, speed_mps: float = 3.0, laps: float = 1.0, dt_s: float = 0.1
+) -> ShowTrajectory:
+    """Every drone flies its own circle at constant speed (ZOH centripetal acceleration)."""
+    n = show.n_drones
+    omega = speed_mps / radius_m
+    steps = round(laps * 2 * math.pi / omega / dt_s)
+    t = np.arange(steps) * dt_s
+    # Acceleration sampled at the middle of each step keeps the ZOH path on the circle.
+    angle = omega * (t + dt_s / 2)
+    accel_one = (
+        -(omega**2) * radius_m * np.stack([np.cos(angle), np.sin(angle), 0 * angle], axis=-1)
+    )
+    accel = np.repeat(accel_one[None], n, axis=0)
+    start = show.homes_m + np.array([radius_m, 0.0, 10.0])
+    p, v = integrate_zoh(start, np.tile([0.0, speed_mps, 0.0], (n, 1)), accel, dt_s)
+    times = np.arange(steps + 1) * dt_s
+    return ShowTrajectory(
+        times, p, v, accel, np.ones_like(p), (Segment("transition", 0, steps, "a", "b"),)
+    )
+
+
+def item_points_show(mission: ms.Mission, show) -> np.ndarray:
+    """NAV_WAYPOINT positions of a mission back in the show frame (m, 3)."""
+    origin = (show.latitude_deg, show.longitude_deg, show.altitude_amsl_m)
+    home_alt = mission.home.z
+    rows = [
+        (it.latitude_deg, it.longitude_deg, home_alt + it.z)
+        for it in mission.items[1:]
+        if it.command == ms.MAV_CMD_NAV_WAYPOINT
+    ]
+    return geo.geodetic_to_show(np.array(rows), origin, show.heading_deg)
+
+
+def dense_distance_to_polyline(
+    trajectory: ShowTrajectory, drone: int, vertices: np.ndarray
+) -> float:
+    """Largest distance from the exact path (20 points per step) to the polyline."""
+    worst = 0.0
+    for t in np.linspace(
+        trajectory.times_s[0], trajectory.times_s[-1], 20 * len(trajectory.times_s)
+    ):
+        p = trajectory.state_at(t)[0][drone]
+        best = math.inf
+        for a, b in itertools.pairwise(vertices):
+            ab = b - a
+            s = 0.0 if ab @ ab == 0 else float(np.clip((p - a) @ ab / (ab @ ab), 0, 1))
+            best = min(best, float(np.linalg.norm(p - a - s * ab)))
+        worst = max(worst, best)
+    return worst
+
+
+def test_circle_legs_stay_within_tolerance_with_few_waypoints(show) -> None:
+    trajectory = circle_trajectory(show)
+    built = ms.build_mission(show, trajectory, 0, tolerance_m=0.2)
+    vertices = item_points_show(built.mission, show)
+    # The greedy fit starts at the first sample, which the mission reaches first.
+    assert np.linalg.norm(vertices[0] - trajectory.positions_m[0, 0]) < 0.02
+    assert dense_distance_to_polyline(trajectory, 0, vertices) <= 0.2
+    assert built.max_deviation_m <= 0.2
+    # A chord of a 10 m circle with 0.2 m sagitta spans 2 acos(1 - 0.02) = 0.4 rad: at least 16 legs.
+    minimum = math.ceil(2 * math.pi / (2 * math.acos(1 - 0.2 / 10.0)))
+    legs = len(vertices) - 1
+    assert minimum <= legs <= math.ceil(1.35 * minimum)
+    coarser = ms.build_mission(show, trajectory, 0, tolerance_m=1.0)
+    assert coarser.waypoints < built.waypoints
+
+
+def test_mission_layout_and_timing(show) -> None:
+    trajectory = straight_show(show, takeoff=True, hold_s=2.0)
+    for drone in (0, 7):
+        built = ms.build_mission(show, trajectory, drone)
+        items = built.mission.items
+        home = geo.show_to_geodetic(
+            show.homes_m[drone],
+            (show.latitude_deg, show.longitude_deg, show.altitude_amsl_m),
+            show.heading_deg,
+        )
+        assert items[0].frame == ms.MAV_FRAME_GLOBAL and items[0].command == ms.MAV_CMD_NAV_WAYPOINT
+        assert (items[0].x, items[0].y) == (round(home[0] * 1e7), round(home[1] * 1e7))
+        takeoff = items[2]
+        assert takeoff.command == ms.MAV_CMD_NAV_TAKEOFF and (takeoff.x, takeoff.y) == (
+            items[0].x,
+            items[0].y,
+        )
+        assert takeoff.z == pytest.approx(5.0, abs=1e-3)  # the end of the planned climb
+        land = items[-1]
+        assert land.command == ms.MAV_CMD_NAV_LAND and (land.x, land.y) == (items[0].x, items[0].y)
+        for k, it in enumerate(items):
+            if (
+                it.command in (ms.MAV_CMD_NAV_WAYPOINT, ms.MAV_CMD_NAV_TAKEOFF, ms.MAV_CMD_NAV_LAND)
+                and k > 0
+            ):
+                assert items[k - 1].command == ms.MAV_CMD_DO_CHANGE_SPEED
+                assert it.frame == ms.MAV_FRAME_GLOBAL_RELATIVE_ALT
+        holds = [
+            it.param1 for it in items if it.command == ms.MAV_CMD_NAV_WAYPOINT and it.param1 > 0
+        ]
+        assert holds == [pytest.approx(2.0)]
+        # Speed-solved legs: the modelled arrivals follow the plan.
+        assert built.max_arrival_error_s < 0.05
+        assert all(0 < s <= show.limits.max_speed_xy_mps for s in built.speeds_mps)
+
+
+def replay_arrivals(mission: ms.Mission, show, accel: float) -> list[float]:
+    """Modelled arrival times at each NAV_WAYPOINT, from the file's items only."""
+    origin = (show.latitude_deg, show.longitude_deg, show.altitude_amsl_m)
+    home_alt = mission.home.z
+    clock, speed_in, ground, position = 0.0, 0.0, 1.0, None
+    arrivals = []
+    items = mission.items
+    for k, it in enumerate(items):
+        if it.command == ms.MAV_CMD_DO_CHANGE_SPEED and it.param1 == ms.SPEED_TYPE_GROUND:
+            ground = it.param2
+        elif it.command in (ms.MAV_CMD_NAV_TAKEOFF, ms.MAV_CMD_NAV_WAYPOINT) and k > 0:
+            here = geo.geodetic_to_show(
+                np.array([it.latitude_deg, it.longitude_deg, home_alt + it.z]),
+                origin,
+                show.heading_deg,
+            )
+            if it.command == ms.MAV_CMD_NAV_TAKEOFF or position is None:
+                # No planned takeoff: the show clock starts at the first waypoint, after its hold.
+                clock = it.param1 if it.command == ms.MAV_CMD_NAV_WAYPOINT else 0.0
+                position = None if it.command == ms.MAV_CMD_NAV_TAKEOFF else here
+                continue
+            nxt = [i for i in items[k + 1 :] if i.command != ms.MAV_CMD_DO_CHANGE_SPEED]
+            stop = it.param1 > 0 or nxt[0].command != ms.MAV_CMD_NAV_WAYPOINT
+            duration, speed_in = ms.leg_motion(
+                float(np.linalg.norm(here - position)), speed_in, ground, stop, accel
+            )
+            clock += duration
+            arrivals.append(clock)
+            clock += it.param1
+            position = here
+    return arrivals
+
+
+def test_waypoint_files_replay_to_planned_times(show, tmp_path: Path) -> None:
+    trajectory = straight_show(show, hold_s=1.5)
+    ms.write_missions(show, trajectory, tmp_path)
+    mission = ms.read_waypoints(tmp_path / "drones" / "drone_005.waypoints")
+    arrivals = replay_arrivals(mission, show, show.limits.max_accel_mps2)
+    # Hold 1.5 s at the first point, then one straight leg that the plan flies in 5 s.
+    assert arrivals[0] == pytest.approx(1.5 + 5.0, abs=0.02)
+
+
+def test_leg_motion_covers_the_leg_in_the_time_it_states() -> None:
+    rng = np.random.default_rng(4)
+    checked = 0
+    for _ in range(40):
+        length, v_in, cruise = rng.uniform(0.5, 30), rng.uniform(0, 6), rng.uniform(0.3, 8)
+        stop = bool(rng.integers(2))
+        accel = rng.uniform(1, 6)
+        if stop and v_in * v_in / (2 * accel) >= length:
+            continue  # cannot stop within the leg: modelled as braking through it
+        duration, v_end = ms.leg_motion(length, v_in, cruise, stop, accel)
+        # The speed profile: toward the cruise speed at `accel`, and under the braking curve
+        # that reaches zero at `duration` when stopping; its integral must be the leg length.
+        t = np.linspace(0.0, duration, 200_001)
+        forward = np.where(
+            v_in < cruise,
+            np.minimum(v_in + accel * t, cruise),
+            np.maximum(v_in - accel * t, cruise),
+        )
+        speed = np.minimum(forward, accel * (duration - t)) if stop else forward
+        assert float(np.sum((speed[1:] + speed[:-1]) / 2 * np.diff(t))) == pytest.approx(
+            length, rel=1e-4
+        )
+        assert v_end == pytest.approx(0.0 if stop else speed[-1], abs=1e-6)
+        solved = ms.solve_leg_speed(length, duration, v_in, stop, accel, 10.0)
+        assert ms.leg_motion(length, v_in, solved, stop, accel)[0] == pytest.approx(
+            duration, abs=1e-6
+        )
+        checked += 1
+    assert checked > 20
+
+
+def test_waypoints_round_trip_and_precision(show, tmp_path: Path) -> None:
+    trajectory = straight_show(show)
+    built = ms.build_mission(show, trajectory, 2)
+    text = ms.format_waypoints(built.mission)
+    lines = text.splitlines()
+    assert lines[0] == "QGC WPL 110"
+    lat = lines[1].split("\t")[8]
+    assert len(lat.split(".")[1]) >= 7
+    parsed = ms.parse_waypoints(text, "x.waypoints")
+    assert parsed == built.mission
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("", "expected the header 'QGC WPL 110'"),
+        ("QGC WPL 120\n", "expected the header"),
+        (
+            "QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t47.1\t8.5\t488\n",
+            r"bad\.waypoints:2: .*12 tab-separated columns.*got 11",
+        ),
+        (
+            "QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t47.1\t8.5\t488\t1\n1\t0\t3\t16\tx\t0\t0\t0\t47.1\t8.5\t10\t1\n",
+            r"bad\.waypoints:3: not a number",
+        ),
+        (
+            "QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t47.1\t8.5\t488\t1\n2\t0\t3\t16\t0\t0\t0\t0\t47.1\t8.5\t10\t1\n",
+            r"bad\.waypoints:3: index 2 out of order",
+        ),
+        (
+            "QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t97.1\t8.5\t488\t1\n",
+            r"bad\.waypoints:2: .*not a valid location",
+        ),
+        ("QGC WPL 110\n\n", "no mission items"),
+    ],
+)
+def test_waypoints_reader_rejects_bad_files(tmp_path: Path, text: str, match: str) -> None:
+    path = tmp_path / "bad.waypoints"
+    path.write_text(text)
+    with pytest.raises(InputError, match=match):
+        ms.read_waypoints(path)
+
+
+def test_plan_file_matches_waypoints(show, tmp_path: Path) -> None:
+    trajectory = straight_show(show, takeoff=True)
+    report = ms.write_missions(show, trajectory, tmp_path)
+    section = report["missions"]
+    assert section["tolerance_m"] == 0.2 and len(section["drones"]) == show.n_drones
+    for i in (0, 15):
+        name = f"drone_{i + 1:03d}"
+        mission = ms.read_waypoints(tmp_path / "drones" / f"{name}.waypoints")
+        plan = json.loads((tmp_path / "drones" / f"{name}.plan").read_text())
+        assert (
+            plan["fileType"] == "Plan" and plan["version"] == 1 and plan["mission"]["version"] == 2
+        )
+        home = plan["mission"]["plannedHomePosition"]
+        assert home == pytest.approx(
+            [mission.home.latitude_deg, mission.home.longitude_deg, mission.home.z]
+        )
+        items = plan["mission"]["items"]
+        assert len(items) == len(mission.items) - 1
+        for entry, it in zip(items, mission.items[1:], strict=True):
+            assert entry["type"] == "SimpleItem" and entry["command"] == it.command
+            assert entry["frame"] == it.frame and len(entry["params"]) == 7
+            assert entry["params"][:4] == list(it.params)
+            assert (
+                round(entry["params"][4] * 1e7) == it.x and round(entry["params"][5] * 1e7) == it.y
+            )
+        assert section["drones"][i]["items"] == len(mission.items)
+
+
+def test_setpoints_are_local_ned_of_home(show, tmp_path: Path) -> None:
+    trajectory = straight_show(show, takeoff=True)
+    ms.write_missions(show, trajectory, tmp_path)
+    table = ms.read_setpoints(tmp_path / "drones" / "drone_004.setpoints.csv")
+    assert table.shape == (len(trajectory.times_s), 14)
+    assert np.allclose(table[:, 0], trajectory.times_s, atol=1e-6)
+    # Heading 90: the show frame is ENU, so NED of home is (y, x, -z) relative to the home.
+    rel = trajectory.positions_m[3] - show.homes_m[3]
+    assert np.allclose(
+        table[:, 1:4], np.stack([rel[:, 1], rel[:, 0], -rel[:, 2]], axis=-1), atol=2e-4
+    )
+    v = trajectory.velocities_mps[3]
+    assert np.allclose(table[:, 4:7], np.stack([v[:, 1], v[:, 0], -v[:, 2]], axis=-1), atol=1e-4)
+    assert np.allclose(table[0, 1:4], 0.0, atol=1e-6)  # starts on its home
+    assert np.allclose(table[:, 10], 90.0)
+
+
+def test_setpoints_reader_rejects_bad_files(tmp_path: Path) -> None:
+    path = tmp_path / "s.setpoints.csv"
+    path.write_text("t,x\n1,2\n")
+    with pytest.raises(InputError, match=r"s\.setpoints\.csv"):
+        ms.read_setpoints(path)
