@@ -37,7 +37,9 @@ class Problem:
 
     def render(self, file: Path | str) -> str:
         where = f"{file}:{self.line}" if self.line is not None else f"{file}"
-        return f"{where}: {self.field}: {self.message}" if self.field else f"{where}: {self.message}"
+        return (
+            f"{where}: {self.field}: {self.message}" if self.field else f"{where}: {self.message}"
+        )
 
 
 class InputError(ShowcError):
@@ -45,7 +47,9 @@ class InputError(ShowcError):
 
     exit_code = 2
 
-    def __init__(self, file: Path | str, problems: list[Problem], *, hint: str | None = None) -> None:
+    def __init__(
+        self, file: Path | str, problems: list[Problem], *, hint: str | None = None
+    ) -> None:
         self.file = Path(file)
         self.problems = list(problems)
         lines = [p.render(self.file) for p in self.problems]
@@ -69,8 +73,9 @@ class SolverError(ShowcError):
 
     exit_code = 4
 
-    def __init__(self, message: str, *, status: str, iterations: int | None = None,
-                 hint: str | None = None) -> None:
+    def __init__(
+        self, message: str, *, status: str, iterations: int | None = None, hint: str | None = None
+    ) -> None:
         super().__init__(message, hint=hint)
         self.status = status
         self.iterations = iterations

@@ -29,7 +29,9 @@ def _line_map(node: yaml.Node, loc: Loc, out: dict[Loc, int], problems: list[Pro
             key = key_node.value
             child = (*loc, key)
             if key in seen:
-                problems.append(Problem(field_path(child), "key given twice", key_node.start_mark.line + 1))
+                problems.append(
+                    Problem(field_path(child), "key given twice", key_node.start_mark.line + 1)
+                )
             seen.add(key)
             out[child] = key_node.start_mark.line + 1
             _line_map(value_node, child, out, problems)
@@ -82,14 +84,25 @@ def parse_script(text: str, file: Path | str) -> tuple[ShowScript, dict[Loc, int
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         line = mark.line + 1 if mark is not None else None
-        raise ShowScriptError(file, [Problem("", f"YAML syntax error: {exc.problem or exc}", line)]) from exc
+        raise ShowScriptError(
+            file, [Problem("", f"YAML syntax error: {exc.problem or exc}", line)]
+        ) from exc
     except yaml.YAMLError as exc:
         raise ShowScriptError(file, [Problem("", f"YAML error: {exc}")]) from exc
     if problems:
         raise ShowScriptError(file, problems)
     if not isinstance(data, dict):
-        raise ShowScriptError(file, [Problem("", "a show script is a YAML mapping with keys showc, show, "
-                                             "fleet, formations, timeline", 1)])
+        raise ShowScriptError(
+            file,
+            [
+                Problem(
+                    "",
+                    "a show script is a YAML mapping with keys showc, show, "
+                    "fleet, formations, timeline",
+                    1,
+                )
+            ],
+        )
     locate = _locator(lines)
     try:
         script = ShowScript.model_validate(data)
@@ -106,7 +119,9 @@ def _read_csv_points(path: Path, script_file: Path, loc: Loc, line: int | None) 
     try:
         rows = path.read_text(encoding="utf-8").splitlines()
     except OSError as exc:
-        raise ShowScriptError(script_file, [Problem(field_path(loc), f"cannot read {path}: {exc.strerror}", line)]) from exc
+        raise ShowScriptError(
+            script_file, [Problem(field_path(loc), f"cannot read {path}: {exc.strerror}", line)]
+        ) from exc
     points: list[list[float]] = []
     for number, row in enumerate(rows, start=1):
         stripped = row.strip()
@@ -118,9 +133,13 @@ def _read_csv_points(path: Path, script_file: Path, loc: Loc, line: int | None) 
         except ValueError:
             if not points and number == 1:
                 continue  # a header row
-            raise ShowScriptError(path, [Problem("", f"expected numbers x,y,z, got '{stripped}'", number)]) from None
+            raise ShowScriptError(
+                path, [Problem("", f"expected numbers x,y,z, got '{stripped}'", number)]
+            ) from None
         if len(values) != 3:
-            raise ShowScriptError(path, [Problem("", f"expected 3 columns x,y,z, got {len(values)}", number)])
+            raise ShowScriptError(
+                path, [Problem("", f"expected 3 columns x,y,z, got {len(values)}", number)]
+            )
         if not all(np.isfinite(values)):
             raise ShowScriptError(path, [Problem("", "coordinates must be finite", number)])
         points.append(values)
@@ -134,7 +153,9 @@ def load_show(path: Path | str) -> Show:
     file = Path(path)
     try:
         if file.stat().st_size > MAX_SCRIPT_BYTES:
-            raise ShowScriptError(file, [Problem("", f"the file is larger than {MAX_SCRIPT_BYTES} bytes")])
+            raise ShowScriptError(
+                file, [Problem("", f"the file is larger than {MAX_SCRIPT_BYTES} bytes")]
+            )
         text = file.read_text(encoding="utf-8")
     except FileNotFoundError as exc:
         raise ShowScriptError(file, [Problem("", "no such file")]) from exc

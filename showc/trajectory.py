@@ -52,7 +52,9 @@ class ShowTrajectory:
     def state_at(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         """Exact positions (n, 3) and velocities (n, 3) at time t_s (clamped to the show)."""
         t = float(np.clip(t_s, self.times_s[0], self.times_s[-1]))
-        k = int(np.clip(np.searchsorted(self.times_s, t, side="right") - 1, 0, len(self.times_s) - 2))
+        k = int(
+            np.clip(np.searchsorted(self.times_s, t, side="right") - 1, 0, len(self.times_s) - 2)
+        )
         tau = t - self.times_s[k]
         a = self.accelerations_mps2[:, k]
         p = self.positions_m[:, k] + self.velocities_mps[:, k] * tau + 0.5 * a * tau * tau
@@ -61,7 +63,9 @@ class ShowTrajectory:
 
     def color_at(self, t_s: float) -> np.ndarray:
         """LED colours (n, 3) of the sample at or before t_s."""
-        k = int(np.clip(np.searchsorted(self.times_s, t_s, side="right") - 1, 0, len(self.times_s) - 1))
+        k = int(
+            np.clip(np.searchsorted(self.times_s, t_s, side="right") - 1, 0, len(self.times_s) - 1)
+        )
         return self.colors_rgb[:, k]
 
     def accel_rows(self) -> np.ndarray:
@@ -70,12 +74,14 @@ class ShowTrajectory:
         return np.concatenate([self.accelerations_mps2, np.zeros((n, 1, 3))], axis=1)
 
 
-def integrate_zoh(p0_m: np.ndarray, v0_mps: np.ndarray, accel_mps2: np.ndarray,
-                  dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+def integrate_zoh(
+    p0_m: np.ndarray, v0_mps: np.ndarray, accel_mps2: np.ndarray, dt_s: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Exact ZOH integration: p0, v0 (n, 3), accel (n, N, 3) -> positions, velocities (n, N+1, 3)."""
-    n, steps, _ = accel_mps2.shape
     dv = accel_mps2 * dt_s
-    velocities = np.concatenate([v0_mps[:, None, :], v0_mps[:, None, :] + np.cumsum(dv, axis=1)], axis=1)
+    velocities = np.concatenate(
+        [v0_mps[:, None, :], v0_mps[:, None, :] + np.cumsum(dv, axis=1)], axis=1
+    )
     dp = velocities[:, :-1] * dt_s + 0.5 * accel_mps2 * dt_s * dt_s
     positions = np.concatenate([p0_m[:, None, :], p0_m[:, None, :] + np.cumsum(dp, axis=1)], axis=1)
     return positions, velocities

@@ -73,8 +73,11 @@ def show_metadata(show: Show, trajectory: ShowTrajectory, showc_version: str) ->
         "schema_version": SCHEMA_VERSION,
         "showc_version": showc_version,
         "name": show.name,
-        "origin": {"latitude_deg": show.latitude_deg, "longitude_deg": show.longitude_deg,
-                   "altitude_amsl_m": show.altitude_amsl_m},
+        "origin": {
+            "latitude_deg": show.latitude_deg,
+            "longitude_deg": show.longitude_deg,
+            "altitude_amsl_m": show.altitude_amsl_m,
+        },
         "heading_deg": show.heading_deg,
         "start_time": show.start_time.isoformat() if show.start_time else None,
         "drones": show.n_drones,
@@ -82,20 +85,35 @@ def show_metadata(show: Show, trajectory: ShowTrajectory, showc_version: str) ->
         "limits": show.limits.model_dump(),
         "safety_distance_m": show.safety_distance_m,
         "no_fly_zones": [
-            {"name": z.name, "center_m": z.center_xy_m.tolist(), "radius_m": z.radius_m,
-             "z_min_m": None if np.isinf(z.z_min_m) else z.z_min_m,
-             "z_max_m": None if np.isinf(z.z_max_m) else z.z_max_m}
+            {
+                "name": z.name,
+                "center_m": z.center_xy_m.tolist(),
+                "radius_m": z.radius_m,
+                "z_min_m": None if np.isinf(z.z_min_m) else z.z_min_m,
+                "z_max_m": None if np.isinf(z.z_max_m) else z.z_max_m,
+            }
             for z in show.zones
         ],
-        "geofence": None if show.fence is None else {
+        "geofence": None
+        if show.fence is None
+        else {
             "polygon_m": show.fence.vertices_xy_m.tolist(),
             "ceiling_m": None if np.isinf(show.fence.ceiling_m) else show.fence.ceiling_m,
         },
-        "formations": {name: {"slots_m": f.slots_m.round(6).tolist(), "color_rgb": f.color_rgb.tolist()}
-                       for name, f in show.formations.items()},
+        "formations": {
+            name: {"slots_m": f.slots_m.round(6).tolist(), "color_rgb": f.color_rgb.tolist()}
+            for name, f in show.formations.items()
+        },
         "segments": [
-            {"kind": s.kind, "start": s.start, "stop": s.stop, "source": s.source, "target": s.target,
-             "t_start_s": float(trajectory.times_s[s.start]), "t_stop_s": float(trajectory.times_s[s.stop])}
+            {
+                "kind": s.kind,
+                "start": s.start,
+                "stop": s.stop,
+                "source": s.source,
+                "target": s.target,
+                "t_start_s": float(trajectory.times_s[s.start]),
+                "t_stop_s": float(trajectory.times_s[s.stop]),
+            }
             for s in trajectory.segments
         ],
         "duration_s": trajectory.duration_s,
@@ -105,16 +123,29 @@ def show_metadata(show: Show, trajectory: ShowTrajectory, showc_version: str) ->
 def trajectory_table(trajectory: ShowTrajectory, drone: int) -> np.ndarray:
     """Rows t,x,y,z,vx,vy,vz,ax,ay,az,r,g,b of one drone: (K+1, 13)."""
     t = trajectory.times_s[:, None]
-    return np.hstack([t, trajectory.positions_m[drone], trajectory.velocities_mps[drone],
-                      trajectory.accel_rows()[drone], trajectory.colors_rgb[drone]])
+    return np.hstack(
+        [
+            t,
+            trajectory.positions_m[drone],
+            trajectory.velocities_mps[drone],
+            trajectory.accel_rows()[drone],
+            trajectory.colors_rgb[drone],
+        ]
+    )
 
 
 def write_trajectory_csvs(trajectory: ShowTrajectory, folder: Path) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     for i in range(trajectory.n_drones):
         # 9 decimals: nanometre positions, so a reader can recompute the ZOH path exactly.
-        np.savetxt(folder / f"{drone_name(i)}.csv", trajectory_table(trajectory, i), delimiter=",",
-                   header=CSV_HEADER, comments="", fmt="%.9f")
+        np.savetxt(
+            folder / f"{drone_name(i)}.csv",
+            trajectory_table(trajectory, i),
+            delimiter=",",
+            header=CSV_HEADER,
+            comments="",
+            fmt="%.9f",
+        )
 
 
 def write_json(path: Path, data: Any) -> None:
@@ -133,7 +164,9 @@ def staged_output(out_dir: Path) -> Iterator[Path]:
         parent.mkdir(parents=True, exist_ok=True)
         staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.staging-", dir=parent))
     except OSError as exc:
-        raise OutputError(f"cannot create the output folder next to {out_dir}: {exc.strerror}") from exc
+        raise OutputError(
+            f"cannot create the output folder next to {out_dir}: {exc.strerror}"
+        ) from exc
     try:
         yield staging
         if out_dir.exists() and not out_dir.is_dir():
@@ -160,7 +193,9 @@ def read_compiled(folder: Path | str) -> CompiledShow:
         meta = json.loads(meta_path.read_text(encoding="utf-8"))
         report = json.loads(report_path.read_text(encoding="utf-8"))
     except FileNotFoundError as exc:
-        raise OutputError(f"{exc.filename}: not found; is {folder} a folder written by 'showc compile'?") from exc
+        raise OutputError(
+            f"{exc.filename}: not found; is {folder} a folder written by 'showc compile'?"
+        ) from exc
     except (OSError, ValueError) as exc:
         raise OutputError(f"{folder}: cannot read the compiled show: {exc}") from exc
     for path, data in ((meta_path, meta), (report_path, report)):
@@ -180,10 +215,16 @@ def read_compiled(folder: Path | str) -> CompiledShow:
     if len({t.shape for t in tables}) != 1:
         raise OutputError(f"{folder}/drones: trajectory files have different lengths")
     stack = np.stack(tables)
-    segments = tuple(Segment(s["kind"], s["start"], s["stop"], s["source"], s["target"])
-                     for s in meta["segments"])
+    segments = tuple(
+        Segment(s["kind"], s["start"], s["stop"], s["source"], s["target"])
+        for s in meta["segments"]
+    )
     trajectory = ShowTrajectory(
-        times_s=stack[0, :, 0], positions_m=stack[:, :, 1:4], velocities_mps=stack[:, :, 4:7],
-        accelerations_mps2=stack[:, :-1, 7:10], colors_rgb=stack[:, :, 10:13], segments=segments,
+        times_s=stack[0, :, 0],
+        positions_m=stack[:, :, 1:4],
+        velocities_mps=stack[:, :, 4:7],
+        accelerations_mps2=stack[:, :-1, 7:10],
+        colors_rgb=stack[:, :, 10:13],
+        segments=segments,
     )
     return CompiledShow(folder, meta, report, trajectory)

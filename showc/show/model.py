@@ -108,8 +108,10 @@ def _fence(script: ShowScript) -> Fence | None:
         vertices = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], dtype=float)
     elif spec.polygon_m is not None:
         vertices = np.asarray(spec.polygon_m, dtype=float)
-        signed_area = 0.5 * np.sum(vertices[:, 0] * np.roll(vertices[:, 1], -1)
-                                   - np.roll(vertices[:, 0], -1) * vertices[:, 1])
+        signed_area = 0.5 * np.sum(
+            vertices[:, 0] * np.roll(vertices[:, 1], -1)
+            - np.roll(vertices[:, 0], -1) * vertices[:, 1]
+        )
         if signed_area < 0:
             vertices = vertices[::-1]
     else:
@@ -165,47 +167,69 @@ def resolve(
     safety = script.fleet.safety_distance_m
     homes = _home_points(script)
     if len(homes) != n:
-        problem(("fleet", "homes"), f"{len(homes)} home positions for {n} drones; give one per drone")
+        problem(
+            ("fleet", "homes"), f"{len(homes)} home positions for {n} drones; give one per drone"
+        )
     elif min_spacing(homes) < safety:
-        problem(("fleet", "homes"), f"homes are {min_spacing(homes):.2f} m apart, less than the "
-                f"safety distance {safety} m")
+        problem(
+            ("fleet", "homes"),
+            f"homes are {min_spacing(homes):.2f} m apart, less than the safety distance {safety} m",
+        )
 
     zones = tuple(
         CylinderZone(
-            z.name, np.asarray(z.center_m, dtype=float), z.radius_m,
+            z.name,
+            np.asarray(z.center_m, dtype=float),
+            z.radius_m,
             z.z_min_m if z.z_min_m is not None else -np.inf,
             z.z_max_m if z.z_max_m is not None else np.inf,
         )
         for z in script.obstacles.no_fly_zones
     )
     fence = _fence(script)
-    if fence is not None and script.obstacles.geofence is not None and \
-            script.obstacles.geofence.polygon_m is not None and not _fence_is_convex(fence):
+    if (
+        fence is not None
+        and script.obstacles.geofence is not None
+        and script.obstacles.geofence.polygon_m is not None
+        and not _fence_is_convex(fence)
+    ):
         problem(("obstacles", "geofence", "polygon_m"), "the geofence polygon must be convex")
-    if fence is not None and len(homes) == n and np.any(fence_clearance(fence, homes + [0, 0, 0]) < 0):
+    if fence is not None and len(homes) == n and np.any(fence_clearance(fence, homes) < 0):
         problem(("obstacles", "geofence"), "some home positions lie outside the geofence")
 
     def check_points(points: np.ndarray, loc: Loc, what: str) -> None:
         low = points[:, 2] < limits.min_altitude_m - 1e-9
         high = points[:, 2] > limits.max_altitude_m + 1e-9
         if low.any():
-            problem(loc, f"{what} {int(np.argmax(low))} is at z = {points[low][0, 2]:.2f} m, below "
-                    f"min_altitude_m {limits.min_altitude_m}")
+            problem(
+                loc,
+                f"{what} {int(np.argmax(low))} is at z = {points[low][0, 2]:.2f} m, below "
+                f"min_altitude_m {limits.min_altitude_m}",
+            )
         if high.any():
-            problem(loc, f"{what} {int(np.argmax(high))} is at z = {points[high][0, 2]:.2f} m, above "
-                    f"max_altitude_m {limits.max_altitude_m}")
+            problem(
+                loc,
+                f"{what} {int(np.argmax(high))} is at z = {points[high][0, 2]:.2f} m, above "
+                f"max_altitude_m {limits.max_altitude_m}",
+            )
         for zone in zones:
             inside = zone_clearance(zone, points) < 0
             if inside.any():
                 k = int(np.argmax(inside))
-                problem(loc, f"{what} {k} at ({points[k, 0]:.2f}, {points[k, 1]:.2f}, {points[k, 2]:.2f}) "
-                        f"lies inside no-fly zone '{zone.name}'")
+                problem(
+                    loc,
+                    f"{what} {k} at ({points[k, 0]:.2f}, {points[k, 1]:.2f}, {points[k, 2]:.2f}) "
+                    f"lies inside no-fly zone '{zone.name}'",
+                )
         if fence is not None:
             outside = fence_clearance(fence, points) < 0
             if outside.any():
                 k = int(np.argmax(outside))
-                problem(loc, f"{what} {k} at ({points[k, 0]:.2f}, {points[k, 1]:.2f}, {points[k, 2]:.2f}) "
-                        "lies outside the geofence")
+                problem(
+                    loc,
+                    f"{what} {k} at ({points[k, 0]:.2f}, {points[k, 1]:.2f}, {points[k, 2]:.2f}) "
+                    "lies outside the geofence",
+                )
 
     formations: dict[str, FormationTarget] = {}
     fleet_parking = np.asarray(script.fleet.parking_m or [], dtype=float).reshape(-1, 3)
@@ -220,27 +244,44 @@ def resolve(
             problem((*loc, "shape"), str(exc))
             continue
         m = len(slots)
-        parking = (np.asarray(spec.parking_m, dtype=float).reshape(-1, 3)
-                   if spec.parking_m is not None else fleet_parking)
+        parking = (
+            np.asarray(spec.parking_m, dtype=float).reshape(-1, 3)
+            if spec.parking_m is not None
+            else fleet_parking
+        )
         spacing = min_spacing(slots)
         if m > n:
-            problem((*loc, "shape"), f"formation '{spec.name}' has {m} slots but the fleet has only "
-                    f"{n} drones; remove slots or add drones")
+            problem(
+                (*loc, "shape"),
+                f"formation '{spec.name}' has {m} slots but the fleet has only "
+                f"{n} drones; remove slots or add drones",
+            )
         elif m < n and len(parking) < n - m:
-            problem((*loc, "parking_m"), f"formation '{spec.name}' has {m} slots for {n} drones: "
-                    f"declare at least {n - m} parking positions (fleet.parking_m or the formation's "
-                    f"parking_m), {len(parking)} given")
+            problem(
+                (*loc, "parking_m"),
+                f"formation '{spec.name}' has {m} slots for {n} drones: "
+                f"declare at least {n - m} parking positions (fleet.parking_m or the formation's "
+                f"parking_m), {len(parking)} given",
+            )
         if spacing < safety:
-            problem((*loc, "shape"), f"slots of '{spec.name}' are {spacing:.2f} m apart, less than the "
-                    f"safety distance {safety} m; increase spacing or scale")
+            problem(
+                (*loc, "shape"),
+                f"slots of '{spec.name}' are {spacing:.2f} m apart, less than the "
+                f"safety distance {safety} m; increase spacing or scale",
+            )
         check_points(slots, (*loc, "shape"), "slot")
         if m < n and len(parking):
             check_points(parking, (*loc, "parking_m"), "parking position")
             all_points = np.vstack([slots, parking])
             if min_spacing(all_points) < safety:
-                problem((*loc, "parking_m"), "parking positions are closer than the safety distance "
-                        "to slots or to each other")
-        formations[spec.name] = FormationTarget(spec.name, slots, colour_rgb(spec.color), parking, spacing)
+                problem(
+                    (*loc, "parking_m"),
+                    "parking positions are closer than the safety distance "
+                    "to slots or to each other",
+                )
+        formations[spec.name] = FormationTarget(
+            spec.name, slots, colour_rgb(spec.color), parking, spacing
+        )
 
     timeline = script.timeline
 
@@ -250,20 +291,32 @@ def resolve(
             problem(loc, f"{duration} s is not a whole number of {step} s steps")
 
     if timeline.takeoff is not None:
-        check_multiple(timeline.takeoff.duration_s, timeline.step_s, ("timeline", "takeoff", "duration_s"))
+        check_multiple(
+            timeline.takeoff.duration_s, timeline.step_s, ("timeline", "takeoff", "duration_s")
+        )
         if not limits.min_altitude_m <= timeline.takeoff.altitude_m <= limits.max_altitude_m:
-            problem(("timeline", "takeoff", "altitude_m"), "takeoff altitude must lie between the "
-                    "fleet's min_altitude_m and max_altitude_m")
+            problem(
+                ("timeline", "takeoff", "altitude_m"),
+                "takeoff altitude must lie between the fleet's min_altitude_m and max_altitude_m",
+            )
     for k, key in enumerate(timeline.keyframes):
         loc = ("timeline", "keyframes", k)
-        if key.formation not in formations and all(f.name != key.formation for f in script.formations):
-            problem((*loc, "formation"), f"unknown formation '{key.formation}'; defined: "
-                    + ", ".join(f.name for f in script.formations))
+        if key.formation not in formations and all(
+            f.name != key.formation for f in script.formations
+        ):
+            problem(
+                (*loc, "formation"),
+                f"unknown formation '{key.formation}'; defined: "
+                + ", ".join(f.name for f in script.formations),
+            )
         step = key.step_s or timeline.step_s
         first_without_takeoff = k == 0 and timeline.takeoff is None
         if first_without_takeoff and key.transition_s > 0:
-            problem((*loc, "transition_s"), "the first keyframe has no transition without a takeoff "
-                    "(the show starts at rest in it); add timeline.takeoff or remove transition_s")
+            problem(
+                (*loc, "transition_s"),
+                "the first keyframe has no transition without a takeoff "
+                "(the show starts at rest in it); add timeline.takeoff or remove transition_s",
+            )
         if not first_without_takeoff and key.transition_s <= 0:
             problem((*loc, "transition_s"), "a keyframe needs a transition_s > 0 to be reached")
         check_multiple(key.transition_s, step, (*loc, "transition_s"))
@@ -272,11 +325,18 @@ def resolve(
         landing = timeline.landing
         altitude = landing.altitude_m or (timeline.takeoff.altitude_m if timeline.takeoff else None)
         if altitude is None:
-            problem(("timeline", "landing", "altitude_m"), "give the landing altitude (there is no takeoff to take it from)")
+            problem(
+                ("timeline", "landing", "altitude_m"),
+                "give the landing altitude (there is no takeoff to take it from)",
+            )
         elif not limits.min_altitude_m <= altitude <= limits.max_altitude_m:
-            problem(("timeline", "landing", "altitude_m"), "landing altitude must lie between the "
-                    "fleet's min_altitude_m and max_altitude_m")
-        check_multiple(landing.transition_s, timeline.step_s, ("timeline", "landing", "transition_s"))
+            problem(
+                ("timeline", "landing", "altitude_m"),
+                "landing altitude must lie between the fleet's min_altitude_m and max_altitude_m",
+            )
+        check_multiple(
+            landing.transition_s, timeline.step_s, ("timeline", "landing", "transition_s")
+        )
         check_multiple(landing.descent_s, timeline.step_s, ("timeline", "landing", "descent_s"))
 
     planner = script.planner
@@ -288,7 +348,9 @@ def resolve(
         indices = group.indices()
         bad = [i for i in indices if i >= n]
         if bad:
-            problem(("groups", g, "drones"), f"drone {bad[0]} does not exist (drones are 0 to {n - 1})")
+            problem(
+                ("groups", g, "drones"), f"drone {bad[0]} does not exist (drones are 0 to {n - 1})"
+            )
             continue
         for i in indices:
             if i in seen:

@@ -31,7 +31,9 @@ class Strict(BaseModel):
 class Origin(Strict):
     latitude_deg: Annotated[float, Field(ge=-90, le=90)]
     longitude_deg: Annotated[float, Field(ge=-180, le=180)]
-    altitude_amsl_m: float = Field(description="ground altitude at the origin, metres above mean sea level")
+    altitude_amsl_m: float = Field(
+        description="ground altitude at the origin, metres above mean sea level"
+    )
 
 
 class ShowInfo(Strict):
@@ -42,7 +44,9 @@ class ShowInfo(Strict):
         description="compass bearing of the show frame's +x axis, degrees clockwise from north; "
         "the default 90 makes the show frame east-north-up",
     )
-    start_time: datetime | None = Field(None, description="wall-clock start, used to timestamp logs")
+    start_time: datetime | None = Field(
+        None, description="wall-clock start, used to timestamp logs"
+    )
 
     @field_validator("heading_deg")
     @classmethod
@@ -75,7 +79,9 @@ class Limits(Strict):
     max_speed_up_mps: PositiveFloat
     max_speed_down_mps: PositiveFloat
     max_accel_mps2: PositiveFloat
-    min_altitude_m: NonNegativeFloat = Field(description="lowest altitude above the origin in flight")
+    min_altitude_m: NonNegativeFloat = Field(
+        description="lowest altitude above the origin in flight"
+    )
     max_altitude_m: PositiveFloat
 
     @model_validator(mode="after")
@@ -91,7 +97,8 @@ class Fleet(Strict):
     limits: Limits
     safety_distance_m: PositiveFloat = Field(description="minimum centre-to-centre distance")
     parking_m: list[Point3] | None = Field(
-        None, description="where drones without a slot wait (lights off) when a formation is smaller than the fleet"
+        None,
+        description="where drones without a slot wait (lights off) when a formation is smaller than the fleet",
     )
 
 
@@ -175,8 +182,11 @@ class Shape(Strict):
 
     @model_validator(mode="after")
     def _exactly_one(self) -> Shape:
-        given = [name for name in ("grid", "circle", "line", "sphere", "points_m", "csv")
-                 if getattr(self, name) is not None]
+        given = [
+            name
+            for name in ("grid", "circle", "line", "sphere", "points_m", "csv")
+            if getattr(self, name) is not None
+        ]
         if len(given) != 1:
             raise ValueError(
                 "give exactly one shape of grid, circle, line, sphere, points_m, csv"
@@ -248,7 +258,9 @@ class Takeoff(Strict):
 
 
 class Landing(Strict):
-    altitude_m: PositiveFloat | None = None  # where drones gather above their homes; default: takeoff's
+    altitude_m: PositiveFloat | None = (
+        None  # where drones gather above their homes; default: takeoff's
+    )
     transition_s: PositiveFloat  # last formation to above-home
     descent_s: PositiveFloat  # vertical descent to the ground
 
@@ -272,11 +284,12 @@ class Planner(Strict):
     trust_region_min_m: PositiveFloat = 1e-3
     trust_region_max_m: PositiveFloat = 10.0
     max_iterations: PositiveInt = 30
-    convergence_tolerance: PositiveFloat = 1e-4  # relative change of the weighted cost
+    convergence_tolerance: PositiveFloat = 1e-3  # stop when the cost falls by less than this share
     ip_tolerance: PositiveFloat = 1e-4  # Clarabel's gap and feasibility tolerances
     regularization: PositiveFloat = 1e-8  # Clarabel's static KKT regularization
     barrier_reduction: Annotated[float, Field(gt=0, lt=1)] | None = Field(
-        None, description="not exposed by Clarabel (it picks the centring adaptively); accepted and recorded"
+        None,
+        description="not exposed by Clarabel (it picks the centring adaptively); accepted and recorded",
     )
     tracking_weight: NonNegativeFloat = 1.0  # Q for drones outside any group
     control_weight: NonNegativeFloat = 0.1  # R for drones outside any group

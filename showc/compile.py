@@ -1,0 +1,129 @@
+"""`showc compile`: script -> plan -> independent verification -> output folder.
+
+The edge that ties the numerical core to files: nothing is written unless the plan
+verified, and the output folder appears whole (see `showc.emit.compiled.staged_output`).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from showc import __version__
+from showc.emit.compiled import (
+    SCHEMA_VERSION,
+    show_metadata,
+    staged_output,
+    write_json,
+    write_trajectory_csvs,
+)
+from showc.errors import VerificationError
+from showc.plan.show_plan import PlanResult, ProgressFn, plan_show
+from showc.script_file import load_show
+from showc.show.model import Show
+from showc.trajectory import ShowTrajectory
+from showc.verify import Verification, verify
+
+# An emitter adds files to the staging folder and returns entries for report.json.
+Emitter = Callable[[Show, ShowTrajectory, dict[str, Any], Path], dict[str, Any] | None]
+
+
+@dataclass
+class CompileOptions:
+    log_rate_hz: float = 10.0
+    progress: ProgressFn | None = None
+    extra_emitters: list[Emitter] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class CompileResult:
+    show: Show
+    plan: PlanResult
+    verification: Verification
+    report: dict[str, Any]
+    output: Path
+
+
+def planner_settings(show: Show) -> dict[str, Any]:
+    settings = show.planner.model_dump()
+    settings["barrier_reduction_note"] = (
+        "Clarabel does not expose a fixed barrier reduction: its predictor-corrector chooses the centring "
+        "per iteration. The value is recorded, not applied."
+    )
+    return settings
+
+
+def build_report(
+    show: Show, plan: PlanResult, verification: Verification, timing: dict[str, float]
+) -> dict[str, Any]:
+    return {
+        "schema_version": SCHEMA_VERSION,
+        "showc_version": __version__,
+        "show": show.name,
+        "script": str(show.script_path) if show.script_path else None,
+        "passed": verification.passed,
+        "drones": show.n_drones,
+        "duration_s": plan.trajectory.duration_s,
+        "safety_distance_m": show.safety_distance_m,
+        "verification": verification.to_report(),
+        "transitions": [t.to_report() for t in plan.transitions],
+        "planner": planner_settings(show),
+        "timing": timing,
+    }
+
+
+def plan_and_verify(
+    show: Show, progress: ProgressFn | None = None
+) -> tuple[PlanResult, Verification, dict[str, float]]:
+    """The in-process core: plan the show, verify it independently; raises on an unsafe plan."""
+    t0 = time.perf_counter()
+    plan = plan_show(show, progress)
+    t1 = time.perf_counter()
+    verification = verify(show, plan.trajectory)
+    t2 = time.perf_counter()
+    if not verification.passed:
+        raise VerificationError(
+            verification.failure_message(),
+            violations=[v.message for v in verification.violations],
+            hint="lengthen the transitions, increase formation spacing, or relax the limits; nothing was written",
+        )
+    timing = {
+        "assign_s": plan.assign_s,
+        "plan_s": plan.plan_s,
+        "verify_s": t2 - t1,
+        "total_s": t2 - t0,
+    }
+    return plan, verification, timing
+
+
+def compile_show(
+    script: Path, output: Path, options: CompileOptions | None = None
+) -> CompileResult:
+    options = options or CompileOptions()
+    t0 = time.perf_counter()
+    show = load_show(script)
+    load_s = time.perf_counter() - t0
+    plan, verification, timing = plan_and_verify(show, options.progress)
+    timing = {"load_s": load_s, **timing}
+    report = build_report(show, plan, verification, timing)
+    t_emit = time.perf_counter()
+    with staged_output(output) as stage:
+        (stage / "show.yaml").write_text(show.script_text, encoding="utf-8")
+        write_trajectory_csvs(plan.trajectory, stage / "drones")
+        write_json(stage / "show.json", show_metadata(show, plan.trajectory, __version__))
+        report["outputs"] = {
+            "trajectories": "drones/drone_NNN.csv",
+            "show": "show.json",
+            "script": "show.yaml",
+        }
+        for emitter in options.extra_emitters:
+            extra = emitter(show, plan.trajectory, report, stage)
+            if extra:
+                report["outputs"].update(extra)
+        report["timing"]["emit_s"] = time.perf_counter() - t_emit
+        report["timing"]["total_s"] = time.perf_counter() - t0
+        write_json(stage / "report.json", report)
+    return CompileResult(show, plan, verification, report, Path(output))

@@ -1,0 +1,654 @@
+"""Sequential convex programming for one cluster of drones over one transition.
+
+Each iteration linearizes the separation and no-fly constraints around the current
+iterate and solves a sparse conic program (see `build_subproblem`, a pure function):
+
+- Separation |p_i - p_j| >= D is replaced by n . (p_i - p_j) >= D with a unit normal n.
+  Since |r| >= n . r, that half-space lies inside the true feasible set: every QP solution
+  is safe at the samples (an inner approximation).
+- The same normal is imposed at both ends of an interval, with D = d + a_max dt^2 / 4: the
+  relative position is a quadratic in time, and a linear function of it dips at most
+  |n . delta_a| dt^2 / 8 <= a_max dt^2 / 4 between its end values. So the continuous-time path
+  keeps the safety distance d, not only the samples.
+- n is the direction of the chord's closest point to the origin. If the previous iterate
+  satisfied its own half-spaces, its chord lies in them, so it also satisfies the new ones:
+  once feasible, every later iterate is feasible and the weighted cost cannot increase.
+- Dynamics are equality constraints (exact zero-order-hold double integrator); horizontal
+  speed and acceleration are second-order cones; climb, descent, altitude, geofence and the
+  trust region are linear. An L1 slack with a large penalty keeps early subproblems solvable
+  when the straight-line start penetrates deeper than the trust region allows.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from showc.errors import InfeasibleError, SolverError
+from showc.plan.conflicts import chord_closest, chord_distances, close_zones
+from showc.plan.qp import ConicProblem, SolverSettings, solve
+from showc.show.model import CylinderZone, Fence
+from showc.show.schema import Limits
+from showc.trajectory import integrate_zoh
+
+
+@dataclass(frozen=True)
+class Margins:
+    separation_m: float  # D used at samples: d + a_max dt^2 / 4
+    separation_check_m: float  # what counts as feasible: the above without the solver buffer
+    zone_m: float  # extra clearance for no-fly zones at samples: a_max dt^2 / 8 (one drone's bulge) + buffer
+    zone_check_m: float  # what counts as feasible: the above without the solver buffer
+    altitude_m: float  # a_max dt^2 / 8
+    neighbour_m: float  # pairs within D + this get constraints
+
+
+@dataclass(frozen=True)
+class Cluster:
+    """What the SCP needs to know about one cluster and its surroundings."""
+
+    drones: np.ndarray  # (c,) global indices
+    dt_s: float
+    start_m: np.ndarray  # (c, 3)
+    goal_m: np.ndarray  # (c, 3)
+    reference_m: np.ndarray  # (c, N+1, 3) tracking reference
+    tracking_weight: np.ndarray  # (c,) alpha * Q
+    control_weight: np.ndarray  # (c,) alpha * R
+    others_m: np.ndarray  # (o, N+1, 3) fixed trajectories of nearby drones outside the cluster
+    limits: Limits
+    zones: tuple[CylinderZone, ...]
+    fence: Fence | None
+    margins: Margins
+
+    @property
+    def steps(self) -> int:
+        return int(self.reference_m.shape[1] - 1)
+
+
+@dataclass(frozen=True)
+class Iterate:
+    positions_m: np.ndarray  # (c, N+1, 3)
+    velocities_mps: np.ndarray  # (c, N+1, 3)
+    accelerations_mps2: np.ndarray  # (c, N, 3)
+
+
+@dataclass(frozen=True)
+class Rows:
+    """Linearized rows: pair-intervals inside the cluster, against fixed drones, and zones."""
+
+    pair_a: np.ndarray  # local index
+    pair_b: np.ndarray  # local index
+    pair_k: np.ndarray
+    fixed_a: np.ndarray  # local index
+    fixed_o: np.ndarray  # index into others_m
+    fixed_k: np.ndarray
+    zone_a: np.ndarray
+    zone_z: np.ndarray
+    zone_k: np.ndarray
+
+    @property
+    def slack_count(self) -> int:
+        return len(self.pair_k) + len(self.fixed_k) + len(self.zone_k)
+
+    def merged(self, other: Rows) -> Rows:
+        def unique(*cols: np.ndarray) -> tuple[np.ndarray, ...]:
+            if not len(cols[0]):
+                return cols
+            stacked = np.unique(np.stack(cols, axis=1), axis=0)
+            return tuple(stacked[:, i] for i in range(len(cols)))
+
+        pair = unique(
+            *(
+                np.concatenate([x, y])
+                for x, y in zip(
+                    (self.pair_a, self.pair_b, self.pair_k),
+                    (other.pair_a, other.pair_b, other.pair_k),
+                    strict=True,
+                )
+            )
+        )
+        fixed = unique(
+            *(
+                np.concatenate([x, y])
+                for x, y in zip(
+                    (self.fixed_a, self.fixed_o, self.fixed_k),
+                    (other.fixed_a, other.fixed_o, other.fixed_k),
+                    strict=True,
+                )
+            )
+        )
+        zone = unique(
+            *(
+                np.concatenate([x, y])
+                for x, y in zip(
+                    (self.zone_a, self.zone_z, self.zone_k),
+                    (other.zone_a, other.zone_z, other.zone_k),
+                    strict=True,
+                )
+            )
+        )
+        return Rows(*pair, *fixed, *zone)
+
+
+@dataclass
+class ClusterResult:
+    drones: np.ndarray
+    iterate: Iterate
+    cost: list[float] = field(
+        default_factory=list
+    )  # merit J + penalty * violation per accepted iterate, start first
+    objective: list[float] = field(default_factory=list)  # J alone, same indexing
+    solve_s: list[float] = field(default_factory=list)  # per accepted iteration
+    build_s: list[float] = field(default_factory=list)
+    ip_iterations: list[int] = field(default_factory=list)
+    trust_radius_m: list[float] = field(default_factory=list)
+    status: list[str] = field(default_factory=list)
+    rows: list[int] = field(default_factory=list)
+    rejected: int = 0
+    converged: bool = False
+
+
+def _unit_normals(closest: np.ndarray, chord: np.ndarray) -> np.ndarray:
+    """Normalize closest points; where a chord passes through the origin, use a perpendicular."""
+    norm = np.linalg.norm(closest, axis=1)
+    out = np.empty_like(closest)
+    good = norm > 1e-6
+    out[good] = closest[good] / norm[good, None]
+    if (~good).any():
+        d = chord[~good]
+        if closest.shape[1] == 3:
+            perp = np.cross(d, np.array([0.0, 0.0, 1.0]))
+            flat = np.linalg.norm(perp, axis=1) < 1e-9
+            perp[flat] = np.array([1.0, 0.0, 0.0])
+        else:
+            perp = np.stack([-d[:, 1], d[:, 0]], axis=1)
+            flat = np.linalg.norm(perp, axis=1) < 1e-9
+            perp[flat] = np.array([1.0, 0.0])
+        out[~good] = perp / np.linalg.norm(perp, axis=1)[:, None]
+    return out
+
+
+def find_rows(cluster: Cluster, positions_m: np.ndarray, radius_m: float) -> Rows:
+    """Rows for every pair-interval whose chord comes within radius_m, and every zone-interval
+    within the zone margin plus the neighbour margin. Vectorized over intervals: clusters are
+    small and `others_m` holds only the drones that can reach them."""
+    c = len(cluster.drones)
+    ia, ib = np.triu_indices(c, k=1)
+    inner = (
+        chord_distances(positions_m[ia], positions_m[ib])
+        if len(ia)
+        else np.empty((0, cluster.steps))
+    )
+    pair, pk = np.nonzero(inner < radius_m)
+    o = len(cluster.others_m)
+    if o:
+        fa, fo = (g.ravel() for g in np.meshgrid(np.arange(c), np.arange(o), indexing="ij"))
+        outer = chord_distances(positions_m[fa], cluster.others_m[fo])
+        fixed, fk = np.nonzero(outer < radius_m)
+    else:
+        fa = fo = fixed = fk = np.empty(0, dtype=int)
+    zones = close_zones(
+        positions_m, cluster.zones, cluster.margins.neighbour_m + cluster.margins.zone_m
+    )
+    return Rows(ia[pair], ib[pair], pk, fa[fixed], fo[fixed], fk, zones.drone, zones.zone, zones.k)
+
+
+def violation(cluster: Cluster, positions_m: np.ndarray) -> tuple[float, float]:
+    """Total and worst shortfall of chord separation and zone clearance against the feasibility margins."""
+    check = cluster.margins.separation_check_m
+    rows = find_rows(cluster, positions_m, check)
+    everything = (
+        np.concatenate([positions_m, cluster.others_m], axis=0)
+        if len(cluster.others_m)
+        else positions_m
+    )
+    shortfalls = []
+    for a, b, k in (
+        (rows.pair_a, rows.pair_b, rows.pair_k),
+        (rows.fixed_a, rows.fixed_o + len(positions_m), rows.fixed_k),
+    ):
+        if len(k):
+            closest = chord_closest(
+                everything[a, k] - everything[b, k], everything[a, k + 1] - everything[b, k + 1]
+            )
+            shortfalls.append(np.clip(check - np.linalg.norm(closest, axis=1), 0, None))
+    for z, zone in enumerate(cluster.zones):
+        sel = rows.zone_z == z
+        if sel.any():
+            a, k = rows.zone_a[sel], rows.zone_k[sel]
+            closest = chord_closest(
+                positions_m[a, k, :2] - zone.center_xy_m,
+                positions_m[a, k + 1, :2] - zone.center_xy_m,
+            )
+            need = zone.radius_m + cluster.margins.zone_check_m
+            shortfalls.append(np.clip(need - np.linalg.norm(closest, axis=1), 0, None))
+    if not shortfalls:
+        return 0.0, 0.0
+    allv = np.concatenate(shortfalls)
+    return float(allv.sum()), float(allv.max(initial=0.0))
+
+
+def weighted_cost(cluster: Cluster, it: Iterate) -> float:
+    """J = sum_i [alpha Q_i dt sum_k |p_ik - ref_ik|^2 + alpha R_i dt sum_k |a_ik|^2]."""
+    dt = cluster.dt_s
+    track = ((it.positions_m - cluster.reference_m) ** 2).sum(axis=(1, 2))
+    control = (it.accelerations_mps2**2).sum(axis=(1, 2))
+    return float(dt * (cluster.tracking_weight @ track + cluster.control_weight @ control))
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Variable indices: positions, velocities, accelerations per (drone, step, axis), then slacks."""
+
+    drones: int
+    steps: int
+    slacks: int
+
+    def p(self, a: np.ndarray | int, k: np.ndarray | int, axis: np.ndarray | int) -> np.ndarray:
+        return np.asarray((np.asarray(a) * (self.steps + 1) + k) * 3 + axis)
+
+    def v(self, a: np.ndarray | int, k: np.ndarray | int, axis: np.ndarray | int) -> np.ndarray:
+        return self.drones * (self.steps + 1) * 3 + self.p(a, k, axis)
+
+    def acc(self, a: np.ndarray | int, k: np.ndarray | int, axis: np.ndarray | int) -> np.ndarray:
+        return 2 * self.drones * (self.steps + 1) * 3 + np.asarray(
+            (np.asarray(a) * self.steps + k) * 3 + axis
+        )
+
+    @property
+    def slack0(self) -> int:
+        return 2 * self.drones * (self.steps + 1) * 3 + self.drones * self.steps * 3
+
+    @property
+    def size(self) -> int:
+        return self.slack0 + self.slacks
+
+
+class _Block:
+    """Accumulates sparse rows (row, col, value) and right-hand sides."""
+
+    def __init__(self) -> None:
+        self.rows: list[np.ndarray] = []
+        self.cols: list[np.ndarray] = []
+        self.vals: list[np.ndarray] = []
+        self.rhs: list[np.ndarray] = []
+        self.count = 0
+
+    def add(self, cols: np.ndarray, vals: np.ndarray | float, rhs: np.ndarray) -> None:
+        """cols, vals: (m, w) entries of m new rows of width w; rhs: (m,)."""
+        m = len(rhs)
+        if m == 0:
+            return
+        cols = np.asarray(cols).reshape(m, -1)
+        vals = np.broadcast_to(np.asarray(vals, dtype=float), cols.shape)
+        keep = vals != 0.0  # explicit zeros cost real solver time
+        row_ids = np.broadcast_to(self.count + np.arange(m)[:, None], cols.shape)
+        self.rows.append(row_ids[keep])
+        self.cols.append(cols[keep])
+        self.vals.append(vals[keep])
+        self.rhs.append(np.asarray(rhs, dtype=float))
+        self.count += m
+
+    def empty_rows(self, rhs: np.ndarray) -> None:
+        self.rhs.append(np.asarray(rhs, dtype=float))
+        self.count += len(rhs)
+
+    def matrix(self, width: int) -> tuple[sp.csc_matrix, np.ndarray]:
+        if not self.rows:
+            return sp.csc_matrix((self.count, width)), (
+                np.concatenate(self.rhs) if self.rhs else np.zeros(0)
+            )
+        mat = sp.coo_matrix(
+            (np.concatenate(self.vals), (np.concatenate(self.rows), np.concatenate(self.cols))),
+            shape=(self.count, width),
+        ).tocsc()
+        return mat, np.concatenate(self.rhs)
+
+
+def build_subproblem(
+    cluster: Cluster, iterate: Iterate, rows: Rows, trust_radius_m: float, slack_penalty: float
+) -> tuple[ConicProblem, Layout]:
+    """The convex subproblem around `iterate`: pure, inspectable without a solver."""
+    c, n_steps, dt = len(cluster.drones), cluster.steps, cluster.dt_s
+    lay = Layout(c, n_steps, rows.slack_count)
+    lim = cluster.limits
+    drones = np.arange(c)
+    axes = np.arange(3)
+    p_bar = iterate.positions_m
+
+    # Cost: tracking on interior positions, control on accelerations, L1 on slacks.
+    diag = np.zeros(lay.size)
+    q = np.zeros(lay.size)
+    interior = np.arange(1, n_steps)
+    a_grid, k_grid, x_grid = np.meshgrid(drones, interior, axes, indexing="ij")
+    pid = lay.p(a_grid, k_grid, x_grid).ravel()
+    wq = np.broadcast_to(cluster.tracking_weight[:, None, None], a_grid.shape).ravel()
+    diag[pid] = 2.0 * wq * dt
+    q[pid] = -2.0 * wq * dt * cluster.reference_m[:, 1:-1].reshape(-1)
+    a_grid2, k_grid2, x_grid2 = np.meshgrid(drones, np.arange(n_steps), axes, indexing="ij")
+    aid = lay.acc(a_grid2, k_grid2, x_grid2).ravel()
+    diag[aid] = (
+        2.0 * np.broadcast_to(cluster.control_weight[:, None, None], a_grid2.shape).ravel() * dt
+    )
+    q[lay.slack0 :] = slack_penalty
+    P = sp.diags(diag, format="csc")
+
+    # Equalities: fixed ends and the exact ZOH dynamics.
+    eq = _Block()
+    dd, xx = (g.ravel() for g in np.meshgrid(drones, axes, indexing="ij"))
+    ones = np.ones((len(dd), 1))
+    eq.add(lay.p(dd, 0, xx)[:, None], ones, cluster.start_m.reshape(-1))
+    eq.add(lay.v(dd, 0, xx)[:, None], ones, np.zeros(len(dd)))
+    eq.add(lay.p(dd, n_steps, xx)[:, None], ones, cluster.goal_m.reshape(-1))
+    eq.add(lay.v(dd, n_steps, xx)[:, None], ones, np.zeros(len(dd)))
+    ad, ak, ax = (g.ravel() for g in np.meshgrid(drones, np.arange(n_steps), axes, indexing="ij"))
+    eq.add(
+        np.stack(
+            [lay.p(ad, ak + 1, ax), lay.p(ad, ak, ax), lay.v(ad, ak, ax), lay.acc(ad, ak, ax)],
+            axis=1,
+        ),
+        np.array([1.0, -1.0, -dt, -0.5 * dt * dt]),
+        np.zeros(len(ad)),
+    )
+    eq.add(
+        np.stack([lay.v(ad, ak + 1, ax), lay.v(ad, ak, ax), lay.acc(ad, ak, ax)], axis=1),
+        np.array([1.0, -1.0, -dt]),
+        np.zeros(len(ad)),
+    )
+
+    # Inequalities A x <= b.
+    le = _Block()
+    ia, ik = (g.ravel() for g in np.meshgrid(drones, interior, indexing="ij"))
+    vz = lay.v(ia, ik, 2)[:, None]
+    le.add(vz, 1.0, np.full(len(ia), lim.max_speed_up_mps))
+    le.add(vz, -1.0, np.full(len(ia), lim.max_speed_down_mps))
+    z_id = lay.p(ia, ik, 2)[:, None]
+    lowest = np.minimum(cluster.start_m[:, 2], cluster.goal_m[:, 2])
+    highest = np.maximum(cluster.start_m[:, 2], cluster.goal_m[:, 2])
+    floor = np.minimum(lim.min_altitude_m + cluster.margins.altitude_m, lowest)[ia]
+    ceiling_alt = (
+        lim.max_altitude_m
+        if cluster.fence is None
+        else min(lim.max_altitude_m, cluster.fence.ceiling_m)
+    )
+    ceiling = np.maximum(ceiling_alt - cluster.margins.altitude_m, highest)[ia]
+    le.add(z_id, -1.0, -floor)
+    le.add(z_id, 1.0, ceiling)
+    # Trust region (infinity norm) around the iterate.
+    ta, tk, tx = (g.ravel() for g in np.meshgrid(drones, interior, axes, indexing="ij"))
+    tp = lay.p(ta, tk, tx)[:, None]
+    centre = p_bar[ta, tk, tx]
+    le.add(tp, 1.0, centre + trust_radius_m)
+    le.add(tp, -1.0, -centre + trust_radius_m)
+    # Geofence edges (convex, exact as linear rows), with the between-sample margin.
+    if cluster.fence is not None and len(cluster.fence.offsets_m):
+        fence = cluster.fence
+        for e in range(len(fence.offsets_m)):
+            nrm = fence.normals_xy[e]
+            cols = np.stack([lay.p(ia, ik, 0), lay.p(ia, ik, 1)], axis=1)
+            le.add(
+                cols,
+                nrm[None, :],
+                np.full(len(ia), fence.offsets_m[e] - cluster.margins.altitude_m),
+            )
+
+    slack = lay.slack0
+    sep = cluster.margins.separation_m
+    # Pairs inside the cluster: one normal per interval, imposed at both ends.
+    if len(rows.pair_k):
+        a, b, k = rows.pair_a, rows.pair_b, rows.pair_k
+        r0 = p_bar[a, k] - p_bar[b, k]
+        r1 = p_bar[a, k + 1] - p_bar[b, k + 1]
+        normal = _unit_normals(chord_closest(r0, r1), r1 - r0)
+        s_id = slack + np.arange(len(k))
+        for end in (0, 1):
+            kk = k + end
+            cols = np.concatenate(
+                [
+                    lay.p(a[:, None], kk[:, None], axes[None, :]),
+                    lay.p(b[:, None], kk[:, None], axes[None, :]),
+                    s_id[:, None],
+                ],
+                axis=1,
+            )
+            vals = np.concatenate([-normal, normal, -np.ones((len(k), 1))], axis=1)
+            rhs = np.full(len(k), -sep)
+            fixed_end = (kk == 0) | (kk == n_steps)
+            if fixed_end.any():
+                # Ends are fixed formation slots: never ask more there than they already give.
+                value = np.einsum("ij,ij->i", normal, (r0 if end == 0 else r1))
+                rhs = np.where(fixed_end, -np.minimum(sep, value), rhs)
+            le.add(cols, vals, rhs)
+        slack += len(k)
+    if len(rows.fixed_k):
+        a, o, k = rows.fixed_a, rows.fixed_o, rows.fixed_k
+        others = cluster.others_m
+        r0 = p_bar[a, k] - others[o, k]
+        r1 = p_bar[a, k + 1] - others[o, k + 1]
+        normal = _unit_normals(chord_closest(r0, r1), r1 - r0)
+        s_id = slack + np.arange(len(k))
+        for end in (0, 1):
+            kk = k + end
+            cols = np.concatenate(
+                [lay.p(a[:, None], kk[:, None], axes[None, :]), s_id[:, None]], axis=1
+            )
+            vals = np.concatenate([-normal, -np.ones((len(k), 1))], axis=1)
+            rhs = -sep - np.einsum("ij,ij->i", normal, others[o, kk])
+            fixed_end = (kk == 0) | (kk == n_steps)
+            if fixed_end.any():
+                value = np.einsum("ij,ij->i", normal, (r0 if end == 0 else r1))
+                rhs = np.where(
+                    fixed_end,
+                    -np.minimum(sep, value) - np.einsum("ij,ij->i", normal, others[o, kk]),
+                    rhs,
+                )
+            le.add(cols, vals, rhs)
+        slack += len(k)
+    if len(rows.zone_k):
+        for z, zone in enumerate(cluster.zones):
+            sel = rows.zone_z == z
+            if not sel.any():
+                continue
+            a, k = rows.zone_a[sel], rows.zone_k[sel]
+            s_id = slack + np.nonzero(sel)[0]
+            need = zone.radius_m + cluster.margins.zone_m
+            z0, z1 = p_bar[a, k, 2], p_bar[a, k + 1, 2]
+            above = np.minimum(z0, z1) > zone.z_max_m
+            below = np.maximum(z0, z1) < zone.z_min_m
+            side = ~(above | below)
+            r0 = p_bar[a, k, :2] - zone.center_xy_m
+            r1 = p_bar[a, k + 1, :2] - zone.center_xy_m
+            normal = _unit_normals(chord_closest(r0, r1), r1 - r0)
+            for end in (0, 1):
+                kk = k + end
+                h = side
+                cols = np.concatenate(
+                    [lay.p(a[h, None], kk[h, None], np.arange(2)[None, :]), s_id[h, None]], axis=1
+                )
+                vals = np.concatenate([-normal[h], -np.ones((int(h.sum()), 1))], axis=1)
+                rhs = -need - normal[h] @ zone.center_xy_m
+                fixed_end = (kk[h] == 0) | (kk[h] == n_steps)
+                if fixed_end.any():
+                    value = np.einsum("ij,ij->i", normal[h], (r0 if end == 0 else r1)[h])
+                    rhs = np.where(
+                        fixed_end,
+                        -np.minimum(need, value + zone.radius_m) - normal[h] @ zone.center_xy_m,
+                        rhs,
+                    )
+                le.add(cols, vals, rhs)
+                for mask, sign, bound in (
+                    (above, -1.0, zone.z_max_m + cluster.margins.zone_m),
+                    (below, 1.0, zone.z_min_m - cluster.margins.zone_m),
+                ):
+                    if mask.any():
+                        cols = np.stack([lay.p(a[mask], kk[mask], 2), s_id[mask]], axis=1)
+                        le.add(cols, np.array([sign, -1.0]), np.full(int(mask.sum()), sign * bound))
+        slack += len(rows.zone_k)
+    # Slacks are nonnegative.
+    s_all = lay.slack0 + np.arange(rows.slack_count)
+    le.add(s_all[:, None], -1.0, np.zeros(len(s_all)))
+
+    # Second-order cones: per drone and interior sample (v_max; v_x, v_y), then per step
+    # (a_max; a_x, a_y, a_z). Rows are [0; -v_x; -v_y] so that s = b - A x = (v_max, v_x, v_y).
+    sa, sk = (g.ravel() for g in np.meshgrid(drones, interior, indexing="ij"))
+    ga, gk = (g.ravel() for g in np.meshgrid(drones, np.arange(n_steps), indexing="ij"))
+    speed_base = np.arange(len(sa)) * 3
+    accel_base = 3 * len(sa) + np.arange(len(ga)) * 4
+    soc_rows = [speed_base + 1, speed_base + 2] + [accel_base + j for j in (1, 2, 3)]
+    soc_cols = [lay.v(sa, sk, 0), lay.v(sa, sk, 1)] + [lay.acc(ga, gk, j) for j in (0, 1, 2)]
+    soc_count = 3 * len(sa) + 4 * len(ga)
+    all_cols = np.concatenate(soc_cols)
+    A_soc = sp.coo_matrix(
+        (-np.ones(len(all_cols)), (np.concatenate(soc_rows), all_cols)), shape=(soc_count, lay.size)
+    ).tocsc()
+    b_soc = np.zeros(soc_count)
+    b_soc[speed_base] = lim.max_speed_xy_mps
+    b_soc[accel_base] = lim.max_accel_mps2
+    cone_sizes = (3,) * len(sa) + (4,) * len(ga)
+
+    A_eq, b_eq = eq.matrix(lay.size)
+    A_le, b_le = le.matrix(lay.size)
+    A = sp.vstack([A_eq, A_le, A_soc], format="csc")
+    b = np.concatenate([b_eq, b_le, b_soc])
+    problem = ConicProblem(P, q, A, b, eq.count, le.count, cone_sizes)
+    return problem, lay
+
+
+def unpack(solution_x: np.ndarray, lay: Layout) -> tuple[Iterate, np.ndarray]:
+    c, n = lay.drones, lay.steps
+    size = c * (n + 1) * 3
+    p = solution_x[:size].reshape(c, n + 1, 3)
+    v = solution_x[size : 2 * size].reshape(c, n + 1, 3)
+    a = solution_x[2 * size : 2 * size + c * n * 3].reshape(c, n, 3)
+    return Iterate(p, v, a), solution_x[lay.slack0 :]
+
+
+def exact_from_accelerations(
+    start_m: np.ndarray, goal_m: np.ndarray, accel_mps2: np.ndarray, dt_s: float
+) -> Iterate:
+    """Integrate the accelerations exactly, then correct them by the least-norm change that
+    lands every drone on its goal at rest (the solver meets equalities only to its tolerance)."""
+    n_steps = accel_mps2.shape[1]
+    k = np.arange(n_steps)
+    m_pos = (n_steps - k - 0.5) * dt_s * dt_s  # effect of a_k on p_N
+    m_vel = np.full(n_steps, dt_s)  # effect of a_k on v_N
+    M = np.stack([m_pos, m_vel])  # (2, N)
+    gram_inv = np.linalg.inv(M @ M.T)
+    positions, velocities = integrate_zoh(start_m, np.zeros_like(start_m), accel_mps2, dt_s)
+    error = np.stack([goal_m - positions[:, -1], -velocities[:, -1]], axis=1)  # (c, 2, 3)
+    correction = np.einsum("kn,nm,cmx->ckx", M.T, gram_inv, error)
+    accel = accel_mps2 + correction
+    positions, velocities = integrate_zoh(start_m, np.zeros_like(start_m), accel, dt_s)
+    return Iterate(positions, velocities, accel)
+
+
+def solve_cluster(
+    cluster: Cluster,
+    initial: Iterate,
+    *,
+    trust_radius_m: float,
+    trust_min_m: float,
+    trust_max_m: float,
+    max_iterations: int,
+    tolerance: float,
+    slack_penalty: float,
+    solver: SolverSettings,
+) -> ClusterResult:
+    """SCP with a trust region accepted or shrunk on actual versus predicted merit decrease."""
+    it = initial
+    total, _ = violation(cluster, it.positions_m)
+    merit = weighted_cost(cluster, it) + slack_penalty * total
+    result = ClusterResult(cluster.drones, it, cost=[merit], objective=[weighted_cost(cluster, it)])
+    radius = trust_radius_m
+    radius_rows = cluster.margins.separation_m + cluster.margins.neighbour_m
+    last_error: SolverError | None = None
+    for _ in range(max_iterations):
+        rows = find_rows(cluster, it.positions_m, radius_rows)
+        t0 = time.perf_counter()
+        solved = None
+        build_s = solve_s = 0.0
+        ip_iters = 0
+        for _active in range(6):
+            problem, lay = build_subproblem(cluster, it, rows, radius, slack_penalty)
+            build_s += time.perf_counter() - t0
+            try:
+                sol = solve(problem, solver)
+            except SolverError as exc:
+                last_error = exc
+                solved = None
+                break
+            solve_s += sol.solve_s
+            build_s += sol.build_s
+            ip_iters += sol.iterations
+            candidate, slacks = unpack(sol.x, lay)
+            candidate = exact_from_accelerations(
+                cluster.start_m, cluster.goal_m, candidate.accelerations_mps2, cluster.dt_s
+            )
+            # Pairs that were not in the subproblem may have come close: add them and solve again.
+            missing = find_rows(cluster, candidate.positions_m, cluster.margins.separation_m)
+            grown = rows.merged(
+                Rows(
+                    missing.pair_a,
+                    missing.pair_b,
+                    missing.pair_k,
+                    missing.fixed_a,
+                    missing.fixed_o,
+                    missing.fixed_k,
+                    missing.zone_a,
+                    missing.zone_z,
+                    missing.zone_k,
+                )
+            )
+            solved = (candidate, slacks, sol)
+            if grown.slack_count == rows.slack_count:
+                break
+            rows = grown
+            t0 = time.perf_counter()
+        if solved is None:
+            radius *= 0.5
+            result.rejected += 1
+            if radius < trust_min_m:
+                break
+            continue
+        candidate, slacks, sol = solved
+        new_total, _ = violation(cluster, candidate.positions_m)
+        new_cost = weighted_cost(cluster, candidate)
+        new_merit = new_cost + slack_penalty * new_total
+        predicted = merit - (new_cost + slack_penalty * float(np.clip(slacks, 0, None).sum()))
+        actual = merit - new_merit
+        small = tolerance * max(1.0, abs(merit))
+        if actual < 0.0 or (predicted > small and actual / predicted < 0.1):
+            radius *= 0.5
+            result.rejected += 1
+            if radius < trust_min_m or (total == 0.0 and predicted <= small):
+                break
+            continue
+        step = float(np.abs(candidate.positions_m - it.positions_m).max())
+        it, merit, total = candidate, new_merit, new_total
+        result.cost.append(merit)
+        result.objective.append(new_cost)
+        result.solve_s.append(solve_s)
+        result.build_s.append(build_s)
+        result.ip_iterations.append(ip_iters)
+        result.trust_radius_m.append(radius)
+        result.status.append(sol.status)
+        result.rows.append(rows.slack_count)
+        if new_total == 0.0 and actual <= small:
+            result.converged = True
+            break
+        if step >= 0.9 * radius:
+            radius = min(2.0 * radius, trust_max_m)
+    result.iterate = it
+    final_total, worst = violation(cluster, it.positions_m)
+    if final_total > 0.0:
+        if last_error is not None and len(result.cost) == 1:
+            raise last_error
+        raise InfeasibleError(
+            f"the planner could not separate drones {', '.join(f'drone_{d + 1:03d}' for d in cluster.drones[:8])}"
+            f"{' ...' if len(cluster.drones) > 8 else ''}: still {worst:.3f} m short of the required clearance "
+            f"after {len(result.cost) - 1} SCP iterations",
+            hint="lengthen the transition, increase formation spacing, or move the no-fly zone",
+        )
+    return result
