@@ -1,0 +1,693 @@
+"""`show.mcap`: the compiled show as an MCAP log that Foxglove renders without set-up.
+
+Writer: foxglove-sdk (its Rust MCAP writer and native message types). Measured on this
+project's 2-core machine for 1,000 drones, 60 s at 10 Hz (scene, poses, frames): 4.0 s with
+foxglove-sdk against 4.3 s with mcap + mcap-protobuf-support + foxglove-schemas-protobuf
+without any JSON topic, and its chunks compress in background threads; it writes a file
+with no server, under Foxglove's exact schema names. JSON payloads go through orjson, which
+serializes numpy arrays directly (0.34 ms against 2.9 ms per 1,000-drone tick for `json`).
+
+Timestamps: log time = publish time = every message's own timestamp, in nanoseconds since
+the Unix epoch: show time 0 is the script's `show.start_time` (a time without a zone is
+taken as UTC, so the log is the same on every machine), else the whole second at which the
+log was written (the compile time); the metadata record says which (`time_base`).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import foxglove
+import numpy as np
+import orjson
+from foxglove.channels import FrameTransformChannel, PosesInFrameChannel, SceneUpdateChannel
+from foxglove.mcap import MCAPCompression, MCAPWriteOptions
+from foxglove.messages import (
+    Color,
+    CylinderPrimitive,
+    FrameTransform,
+    LinePrimitive,
+    LinePrimitiveLineType,
+    Point3,
+    Pose,
+    PosesInFrame,
+    Quaternion,
+    SceneEntity,
+    SceneUpdate,
+    SpherePrimitive,
+    TextPrimitive,
+    Timestamp,
+    Vector3,
+)
+
+from showc import __version__
+from showc.emit.compiled import drone_name, show_metadata
+from showc.errors import OutputError
+from showc.flown import min_separation
+from showc.mcaplog import (
+    LOG_FORMAT_VERSION,
+    METADATA_NAME,
+    ROOT_FRAME,
+    SHOW_FRAME,
+    TOPIC_PLANNER,
+    TOPIC_POSES,
+    TOPIC_SCENE,
+    TOPIC_STATE,
+    TOPIC_TF,
+    TOPIC_VERIFY,
+)
+from showc.show.model import Show
+from showc.trajectory import ShowTrajectory
+
+DRONE_DIAMETER_M = 0.5  # the sphere drawn for a drone (its body and light, not its safety envelope)
+ZONE_COLOR = (0.9, 0.1, 0.1, 0.35)
+FENCE_COLOR = (1.0, 0.85, 0.1, 1.0)
+LABEL_COLOR = (1.0, 1.0, 1.0, 1.0)
+_NS = 1_000_000_000
+_JSON = orjson.OPT_SERIALIZE_NUMPY
+
+_TIMESTAMP_SCHEMA = {
+    "type": "object",
+    "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}},
+}
+_VECTORS = {
+    "type": "array",
+    "items": {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3},
+}
+STATE_SCHEMA: dict[str, Any] = {
+    "title": "showc.DroneStates",
+    "description": "Planned state of every drone at one instant, show frame (ENU before heading). "
+    "Row i belongs to drone_{i+1:03d} (MAVLink system id i+1).",
+    "type": "object",
+    "properties": {
+        "timestamp": _TIMESTAMP_SCHEMA,
+        "t_s": {"type": "number", "description": "seconds since show start"},
+        "position_m": _VECTORS,
+        "velocity_mps": _VECTORS,
+        "acceleration_mps2": {
+            **_VECTORS,
+            "description": "constant until the next trajectory sample",
+        },
+        "color_rgb": {**_VECTORS, "description": "LED colour, floats 0-1"},
+    },
+    "required": [
+        "timestamp",
+        "t_s",
+        "position_m",
+        "velocity_mps",
+        "acceleration_mps2",
+        "color_rgb",
+    ],
+}
+PLANNER_SCHEMA: dict[str, Any] = {
+    "title": "showc.PlannerIteration",
+    "description": "One SCP iteration of one transition, logged at the transition's start.",
+    "type": "object",
+    "properties": {
+        "timestamp": _TIMESTAMP_SCHEMA,
+        "transition": {"type": "integer"},
+        "label": {"type": "string"},
+        "iteration": {"type": "integer"},
+        "iterations": {"type": "integer"},
+        "cost": {"type": ["number", "null"]},
+        "trust_radius_m": {"type": ["number", "null"]},
+        "solve_s": {"type": ["number", "null"]},
+        "status": {"type": ["string", "null"]},
+    },
+    "required": ["timestamp", "transition", "iteration"],
+}
+VERIFY_SCHEMA: dict[str, Any] = {
+    "title": "showc.VerifyTick",
+    "description": "Safety figures of the plan at this instant (the compile's verifier checks "
+    "continuous time; these are the values at the log's ticks).",
+    "type": "object",
+    "properties": {
+        "timestamp": _TIMESTAMP_SCHEMA,
+        "t_s": {"type": "number"},
+        "min_separation_m": {"type": ["number", "null"]},
+        "closest_pair": {"type": "array", "items": {"type": "string"}},
+        "min_zone_clearance_m": {"type": ["number", "null"]},
+        "min_fence_clearance_m": {"type": ["number", "null"]},
+        "max_altitude_m": {"type": "number"},
+        "max_speed_mps": {"type": "number"},
+        "violations": {"type": "array", "items": {"type": "string"}},
+    },
+    "required": ["timestamp", "t_s", "violations"],
+}
+
+
+@dataclass(frozen=True)
+class LogSource:
+    """What a log is written from: the compiled show as data (show.json layout), not objects."""
+
+    meta: dict[str, Any]  # `showc.emit.compiled.show_metadata` layout
+    trajectory: ShowTrajectory
+    report: dict[str, Any]
+    script_text: str
+
+
+def epoch_from_start_time(start_time: datetime | str | None) -> float | None:
+    """Unix seconds of the show's start; a time without a zone is taken as UTC."""
+    if start_time is None:
+        return None
+    when = datetime.fromisoformat(start_time) if isinstance(start_time, str) else start_time
+    if when.tzinfo is None:
+        when = when.replace(tzinfo=UTC)
+    return when.timestamp()
+
+
+def log_ticks(duration_s: float, rate_hz: float) -> np.ndarray:
+    """Tick times 0, 1/rate, ... up to and including the show's end (T,)."""
+    if not (math.isfinite(rate_hz) and rate_hz > 0):
+        raise OutputError(f"the log rate must be a positive number of hertz, got {rate_hz}")
+    count = math.floor(duration_s * rate_hz + 1e-9) + 1
+    ticks = np.arange(count) / rate_hz
+    if duration_s - ticks[-1] > 1e-9:
+        ticks = np.append(ticks, duration_s)
+    return ticks
+
+
+def _timestamp(ns: int) -> Timestamp:
+    return Timestamp(ns // _NS, ns % _NS)
+
+
+def _stamp(ns: int) -> dict[str, int]:
+    return {"sec": ns // _NS, "nsec": ns % _NS}
+
+
+def _color(rgba: tuple[float, float, float, float]) -> Color:
+    return Color(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
+
+
+def _finite_or_none(value: float) -> float | None:
+    return float(value) if math.isfinite(value) else None
+
+
+class LogWriter:
+    """One MCAP file written through foxglove-sdk; whole or absent (written aside, then renamed)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+        self.messages = 0
+        self._context = foxglove.Context()  # our own: never the SDK's global one
+        self._partial = self.path.with_name(f".{self.path.name}.partial-{os.getpid()}")
+        self._writer: foxglove.mcap.MCAPWriter | None = None
+
+    def __enter__(self) -> LogWriter:
+        options = MCAPWriteOptions(compression=MCAPCompression.Zstd, profile="")
+        try:
+            self._writer = foxglove.open_mcap(
+                self._partial, allow_overwrite=True, context=self._context, writer_options=options
+            )
+        except Exception as exc:  # the SDK raises its own (Rust) error types
+            raise OutputError(f"cannot create {self.path}: {exc}") from exc
+        return self
+
+    def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
+        assert self._writer is not None
+        try:
+            self._writer.close()
+            if exc_type is None:
+                os.replace(self._partial, self.path)
+        except Exception as error:
+            if exc_type is None:
+                raise OutputError(f"cannot write {self.path}: {error}") from error
+        finally:
+            if self._partial.exists():
+                self._partial.unlink()
+
+    @property
+    def context(self) -> foxglove.Context:
+        return self._context
+
+    def json_channel(self, topic: str, schema: dict[str, Any]) -> foxglove.Channel:
+        return foxglove.Channel(topic, schema=schema, context=self._context)
+
+    def log_json(self, channel: foxglove.Channel, payload: dict[str, Any], ns: int) -> None:
+        channel.log(orjson.dumps(payload, option=_JSON), log_time=ns)
+        self.messages += 1
+
+    def metadata(self, name: str, values: dict[str, str]) -> None:
+        assert self._writer is not None
+        self._writer.write_metadata(name, values)
+
+    def attach(self, name: str, media_type: str, data: bytes, ns: int) -> None:
+        assert self._writer is not None
+        self._writer.attach(
+            log_time=ns, create_time=ns, name=name, media_type=media_type, data=data
+        )
+
+
+def _states_at(trajectory: ShowTrajectory, ticks_s: np.ndarray) -> dict[str, np.ndarray]:
+    """Exact ZOH states at the ticks, (T, n, 3) each, C-ordered for per-tick serialization."""
+    times = trajectory.times_s
+    last_interval = max(len(times) - 2, 0)
+    k = np.clip(np.searchsorted(times, ticks_s, side="right") - 1, 0, last_interval)
+    tau = (ticks_s - times[k])[None, :, None]
+    accel = trajectory.accel_rows()
+    # Past the last sample the drones rest (the final row of accel_rows is zero).
+    at_end = ticks_s >= times[-1]
+    k_accel = np.where(at_end, len(times) - 1, k)
+    a = accel[:, k]
+    positions = (
+        trajectory.positions_m[:, k] + trajectory.velocities_mps[:, k] * tau + 0.5 * a * tau**2
+    )
+    velocities = trajectory.velocities_mps[:, k] + a * tau
+    positions[:, at_end] = trajectory.positions_m[:, -1:]
+    velocities[:, at_end] = trajectory.velocities_mps[:, -1:]
+    colour_k = np.clip(np.searchsorted(times, ticks_s + 1e-9, side="right") - 1, 0, len(times) - 1)
+    return {
+        "position_m": np.ascontiguousarray(positions.transpose(1, 0, 2)),
+        "velocity_mps": np.ascontiguousarray(velocities.transpose(1, 0, 2)),
+        "acceleration_mps2": np.ascontiguousarray(accel[:, k_accel].transpose(1, 0, 2)),
+        "color_rgb": np.ascontiguousarray(
+            np.clip(trajectory.colors_rgb[:, colour_k], 0.0, 1.0).transpose(1, 0, 2)
+        ),
+    }
+
+
+def _zone_clearance(meta: dict[str, Any], positions_m: np.ndarray) -> np.ndarray:
+    """Smallest horizontal distance outside any no-fly cylinder at each tick (T,); +inf without zones."""
+    out = np.full(positions_m.shape[0], np.inf)
+    for zone in meta.get("no_fly_zones") or []:
+        horizontal = np.linalg.norm(positions_m[..., :2] - np.asarray(zone["center_m"]), axis=-1)
+        clearance = horizontal - float(zone["radius_m"])
+        z = positions_m[..., 2]
+        z_min = -np.inf if zone.get("z_min_m") is None else float(zone["z_min_m"])
+        z_max = np.inf if zone.get("z_max_m") is None else float(zone["z_max_m"])
+        clearance = np.where((z < z_min) | (z > z_max), np.inf, clearance)
+        out = np.minimum(out, clearance.min(axis=1))
+    return out
+
+
+def _fence_clearance(meta: dict[str, Any], positions_m: np.ndarray) -> np.ndarray:
+    """Smallest distance inside the geofence prism at each tick (T,); +inf without a fence."""
+    fence = meta.get("geofence")
+    if not fence:
+        return np.full(positions_m.shape[0], np.inf)
+    vertices = np.asarray(fence["polygon_m"], dtype=float)  # counter-clockwise (see show.model)
+    edges = np.roll(vertices, -1, axis=0) - vertices
+    normals = np.stack([edges[:, 1], -edges[:, 0]], axis=-1)
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    offsets = np.einsum("ij,ij->i", normals, vertices)
+    inside = (offsets - positions_m[..., :2] @ normals.T).min(axis=-1)
+    if fence.get("ceiling_m") is not None:
+        inside = np.minimum(inside, float(fence["ceiling_m"]) - positions_m[..., 2])
+    return inside.min(axis=1)
+
+
+def _static_entities(meta: dict[str, Any]) -> dict[str, Any]:
+    """Primitives drawn on every tick: no-fly cylinders and the geofence, in the show frame."""
+    ceiling = float(meta["limits"]["max_altitude_m"])
+    cylinders = []
+    for zone in meta.get("no_fly_zones") or []:
+        bottom = 0.0 if zone.get("z_min_m") is None else float(zone["z_min_m"])
+        top = ceiling if zone.get("z_max_m") is None else float(zone["z_max_m"])
+        cx, cy = (float(c) for c in zone["center_m"])
+        diameter = 2.0 * float(zone["radius_m"])
+        cylinders.append(
+            CylinderPrimitive(
+                pose=Pose(
+                    position=Vector3(x=cx, y=cy, z=0.5 * (bottom + top)),
+                    orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0),
+                ),
+                size=Vector3(x=diameter, y=diameter, z=top - bottom),
+                bottom_scale=1.0,
+                top_scale=1.0,
+                color=_color(ZONE_COLOR),
+            )
+        )
+    lines = []
+    fence = meta.get("geofence")
+    if fence:
+        top = ceiling if fence.get("ceiling_m") is None else float(fence["ceiling_m"])
+        corners = [(float(x), float(y)) for x, y in fence["polygon_m"]]
+        identity = Pose(
+            position=Vector3(x=0.0, y=0.0, z=0.0),
+            orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0),
+        )
+
+        def fence_line(kind: LinePrimitiveLineType, points: list[Point3]) -> LinePrimitive:
+            return LinePrimitive(
+                type=kind,
+                pose=identity,
+                thickness=2.0,
+                scale_invariant=True,
+                color=_color(FENCE_COLOR),
+                points=points,
+            )
+
+        for z in (0.0, top):  # the outline on the ground and at the ceiling
+            lines.append(
+                fence_line(
+                    LinePrimitiveLineType.LineLoop, [Point3(x=x, y=y, z=z) for x, y in corners]
+                )
+            )
+        uprights = [Point3(x=x, y=y, z=z) for x, y in corners for z in (0.0, top)]
+        lines.append(fence_line(LinePrimitiveLineType.LineList, uprights))
+    return {"cylinders": cylinders, "lines": lines, "label_height_m": ceiling}
+
+
+def _segment_labels(meta: dict[str, Any], ticks_s: np.ndarray) -> list[str]:
+    """The label of the segment flown at each tick (the later one on a boundary)."""
+    segments = meta.get("segments") or []
+    if not segments:
+        return [""] * len(ticks_s)
+    starts = np.array([float(s["t_start_s"]) for s in segments])
+    index = np.clip(np.searchsorted(starts, ticks_s + 1e-9, side="right") - 1, 0, len(segments) - 1)
+    labels = []
+    for s in segments:
+        if s["kind"] == "hold":
+            labels.append(str(s["target"]))
+        else:
+            labels.append(f"{s['kind']}: {s['source']} -> {s['target']}")
+    return [labels[i] for i in index]
+
+
+def _as_list(value: Any, length: int) -> list[Any]:
+    if isinstance(value, list | tuple):
+        return list(value) + [None] * (length - len(value))
+    return [value] * length
+
+
+def _planner_messages(
+    meta: dict[str, Any], report: dict[str, Any], ticks_s: np.ndarray
+) -> dict[int, list[dict[str, Any]]]:
+    """Per tick index, the SCP iterations of the transitions starting there (report may be partial)."""
+    transitions = report.get("transitions") or []
+    starts = [
+        float(s["t_start_s"]) for s in meta.get("segments") or [] if s.get("kind") == "transition"
+    ]
+    labels = [
+        f"{s['source']} -> {s['target']}"
+        for s in meta.get("segments") or []
+        if s.get("kind") == "transition"
+    ]
+    out: dict[int, list[dict[str, Any]]] = {}
+    for number, transition in enumerate(transitions):
+        if not isinstance(transition, dict):
+            continue
+        per_iteration = {
+            key: transition.get(key)
+            for key in ("cost", "trust_radius_m", "solve_s", "solver_status")
+        }
+        counted = transition.get("scp_iterations")
+        lengths = [len(v) for v in per_iteration.values() if isinstance(v, list | tuple)]
+        if isinstance(counted, int):
+            lengths.append(counted)
+        elif isinstance(counted, list | tuple):
+            lengths.append(len(counted))
+        iterations = max(lengths, default=0)
+        columns = {key: _as_list(value, iterations) for key, value in per_iteration.items()}
+        start_s = starts[number] if number < len(starts) else 0.0
+        tick = min(int(np.searchsorted(ticks_s, start_s - 1e-9)), len(ticks_s) - 1)
+        label = str(transition.get("name") or (labels[number] if number < len(labels) else number))
+        for j in range(iterations):
+            out.setdefault(tick, []).append(
+                {
+                    "transition": number,
+                    "label": label,
+                    "iteration": j,
+                    "iterations": iterations,
+                    "cost": columns["cost"][j],
+                    "trust_radius_m": columns["trust_radius_m"][j],
+                    "solve_s": columns["solve_s"][j],
+                    "status": None
+                    if columns["solver_status"][j] is None
+                    else str(columns["solver_status"][j]),
+                }
+            )
+    return out
+
+
+class PlannedScene:
+    """The planned topics of one log, computed for all ticks at once and written tick by tick."""
+
+    def __init__(
+        self, log: LogWriter, source: LogSource, ticks_s: np.ndarray, epoch_ns: int
+    ) -> None:
+        self.log = log
+        self.source = source
+        self.ticks_s = ticks_s
+        self.tick_ns = epoch_ns + np.round(ticks_s * _NS).astype(np.int64)
+        meta = source.meta
+        context = log.context
+        self._tf = FrameTransformChannel(TOPIC_TF, context=context)
+        self._scene = SceneUpdateChannel(TOPIC_SCENE, context=context)
+        self._poses = PosesInFrameChannel(TOPIC_POSES, context=context)
+        self._state = log.json_channel(TOPIC_STATE, STATE_SCHEMA)
+        self._planner = log.json_channel(TOPIC_PLANNER, PLANNER_SCHEMA)
+        self._verify = log.json_channel(TOPIC_VERIFY, VERIFY_SCHEMA)
+
+        self.states = _states_at(source.trajectory, ticks_s)
+        positions = self.states["position_m"]
+        self._separation, self._pairs = min_separation(positions)
+        self._zone = _zone_clearance(meta, positions)
+        self._fence = _fence_clearance(meta, positions)
+        self._top = positions[..., 2].max(axis=1)
+        self._speed = np.linalg.norm(self.states["velocity_mps"], axis=2).max(axis=1)
+        self._labels = _segment_labels(meta, ticks_s)
+        self._planner_at = _planner_messages(meta, source.report, ticks_s)
+        self._static = _static_entities(meta)
+        self._names = [drone_name(i) for i in range(source.trajectory.n_drones)]
+        # The show frame in the world (ENU) frame: a yaw of 90 - heading degrees about up.
+        yaw = math.radians(90.0 - float(meta["heading_deg"]))
+        self._show_rotation = Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))
+        self._safety_m = float(meta["safety_distance_m"])
+        self._max_altitude_m = float(meta["limits"]["max_altitude_m"])
+
+    def write_records(self) -> None:
+        """Metadata and attachments: the log explains itself without the compiled folder."""
+        meta, ns = self.source.meta, int(self.tick_ns[0])
+        origin = meta["origin"]
+        self.log.metadata(
+            METADATA_NAME,
+            {
+                "log_format_version": str(LOG_FORMAT_VERSION),
+                "showc_version": __version__,
+                "show_name": str(meta["name"]),
+                "drones": str(self.source.trajectory.n_drones),
+                "origin_latitude_deg": repr(float(origin["latitude_deg"])),
+                "origin_longitude_deg": repr(float(origin["longitude_deg"])),
+                "origin_altitude_amsl_m": repr(float(origin["altitude_amsl_m"])),
+                "heading_deg": repr(float(meta["heading_deg"])),
+                "safety_distance_m": repr(float(meta["safety_distance_m"])),
+                "limits": orjson.dumps(meta["limits"]).decode(),
+                "duration_s": repr(self.source.trajectory.duration_s),
+                "start_epoch_ns": str(ns - round(float(self.ticks_s[0]) * _NS)),
+                "frames": f"{ROOT_FRAME}: ENU at the origin; {SHOW_FRAME}: ENU rotated so +x has the heading",
+                "show_json": orjson.dumps(meta).decode(),
+            },
+        )
+        verification = self.source.report.get("verification")
+        if isinstance(verification, dict) and verification:
+            self.log.metadata(
+                "verification",
+                {str(k): orjson.dumps(v, option=_JSON).decode() for k, v in verification.items()},
+            )
+        if self.source.script_text:
+            self.log.attach(
+                "show.yaml", "application/yaml", self.source.script_text.encode("utf-8"), ns
+            )
+        if self.source.report:
+            self.log.attach(
+                "report.json",
+                "application/json",
+                orjson.dumps(self.source.report, option=_JSON | orjson.OPT_INDENT_2),
+                ns,
+            )
+
+    def write_tick(self, j: int) -> None:
+        ns = int(self.tick_ns[j])
+        stamp = _timestamp(ns)
+        t_s = float(self.ticks_s[j])
+        self._tf.log(
+            FrameTransform(
+                timestamp=stamp,
+                parent_frame_id=ROOT_FRAME,
+                child_frame_id=SHOW_FRAME,
+                translation=Vector3(x=0.0, y=0.0, z=0.0),
+                rotation=self._show_rotation,
+            ),
+            log_time=ns,
+        )
+
+        positions = self.states["position_m"][j].tolist()
+        colours = self.states["color_rgb"][j].tolist()
+        identity = Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
+        size = Vector3(x=DRONE_DIAMETER_M, y=DRONE_DIAMETER_M, z=DRONE_DIAMETER_M)
+        poses = [
+            Pose(position=Vector3(x=p[0], y=p[1], z=p[2]), orientation=identity) for p in positions
+        ]
+        entities = [
+            SceneEntity(
+                timestamp=stamp,
+                frame_id=SHOW_FRAME,
+                id=name,
+                spheres=[
+                    SpherePrimitive(
+                        pose=pose, size=size, color=Color(r=c[0], g=c[1], b=c[2], a=1.0)
+                    )
+                ],
+            )
+            for name, pose, c in zip(self._names, poses, colours, strict=True)
+        ]
+        static = self._static
+        if static["cylinders"]:
+            entities.append(
+                SceneEntity(
+                    timestamp=stamp,
+                    frame_id=SHOW_FRAME,
+                    id="no_fly_zones",
+                    cylinders=static["cylinders"],
+                )
+            )
+        if static["lines"]:
+            entities.append(
+                SceneEntity(
+                    timestamp=stamp, frame_id=SHOW_FRAME, id="geofence", lines=static["lines"]
+                )
+            )
+        entities.append(
+            SceneEntity(
+                timestamp=stamp,
+                frame_id=SHOW_FRAME,
+                id="formation",
+                texts=[
+                    TextPrimitive(
+                        pose=Pose(
+                            position=Vector3(x=0.0, y=0.0, z=static["label_height_m"]),
+                            orientation=identity,
+                        ),
+                        billboard=True,
+                        font_size=14.0,
+                        scale_invariant=True,
+                        color=_color(LABEL_COLOR),
+                        text=self._labels[j],
+                    )
+                ],
+            )
+        )
+        self._scene.log(SceneUpdate(entities=entities), log_time=ns)
+        self._poses.log(
+            PosesInFrame(timestamp=stamp, frame_id=SHOW_FRAME, poses=poses), log_time=ns
+        )
+        self.log.messages += 3
+
+        self.log.log_json(
+            self._state,
+            {
+                "timestamp": _stamp(ns),
+                "t_s": t_s,
+                "position_m": self.states["position_m"][j],
+                "velocity_mps": self.states["velocity_mps"][j],
+                "acceleration_mps2": self.states["acceleration_mps2"][j],
+                "color_rgb": self.states["color_rgb"][j],
+            },
+            ns,
+        )
+        for message in self._planner_at.get(j, []):
+            self.log.log_json(self._planner, {"timestamp": _stamp(ns), **message}, ns)
+        self.log.log_json(self._verify, self._verify_message(j, ns), ns)
+
+    def _verify_message(self, j: int, ns: int) -> dict[str, Any]:
+        separation, zone, fence = (
+            float(self._separation[j]),
+            float(self._zone[j]),
+            float(self._fence[j]),
+        )
+        violations = []
+        if separation < self._safety_m - 1e-6:
+            a, b = self._pairs[j]
+            violations.append(
+                f"{self._names[a]} and {self._names[b]} are {separation:.3f} m apart, "
+                f"less than the safety distance {self._safety_m} m"
+            )
+        if zone < 0:
+            violations.append(f"a drone is {-zone:.3f} m inside a no-fly zone")
+        if fence < 0:
+            violations.append(f"a drone is {-fence:.3f} m outside the geofence")
+        if self._top[j] > self._max_altitude_m + 1e-6:
+            violations.append(
+                f"a drone is at {self._top[j]:.3f} m, above max_altitude_m {self._max_altitude_m}"
+            )
+        pair = self._pairs[j]
+        return {
+            "timestamp": _stamp(ns),
+            "t_s": float(self.ticks_s[j]),
+            "min_separation_m": _finite_or_none(separation),
+            "closest_pair": [self._names[pair[0]], self._names[pair[1]]] if pair[0] >= 0 else [],
+            "min_zone_clearance_m": _finite_or_none(zone),
+            "min_fence_clearance_m": _finite_or_none(fence),
+            "max_altitude_m": float(self._top[j]),
+            "max_speed_mps": float(self._speed[j]),
+            "violations": violations,
+        }
+
+    def write_all(self) -> None:
+        self.write_records()
+        for j in range(len(self.ticks_s)):
+            self.write_tick(j)
+
+
+@contextmanager
+def _wrapped_errors(path: Path) -> Iterator[None]:
+    """The SDK's own exceptions become an OutputError naming the file."""
+    try:
+        yield
+    except OutputError:
+        raise
+    except (OSError, RuntimeError, ValueError, TypeError) as exc:
+        raise OutputError(f"cannot write {path}: {exc}") from exc
+
+
+def write_show_mcap(
+    show: Show,
+    trajectory: ShowTrajectory,
+    report: dict[str, Any],
+    path: Path,
+    *,
+    log_rate_hz: float = 10.0,
+    start_epoch_s: float | None = None,
+) -> dict[str, Any]:
+    """Write the compiled show as `path` (an MCAP file); returns the entry for report.json.
+
+    start_epoch_s overrides the Unix time of show time 0 (default: show.start_time, else now).
+    """
+    path = Path(path)
+    source = LogSource(
+        show_metadata(show, trajectory, __version__), trajectory, report, show.script_text
+    )
+    epoch_s = start_epoch_s if start_epoch_s is not None else epoch_from_start_time(show.start_time)
+    time_base = (
+        "show.start_time"
+        if show.start_time is not None and start_epoch_s is None
+        else ("given" if start_epoch_s is not None else "compile time")
+    )
+    if epoch_s is None:
+        epoch_s = float(math.floor(time.time()))
+    ticks = log_ticks(trajectory.duration_s, log_rate_hz)
+    epoch_ns = round(epoch_s * _NS)
+    with _wrapped_errors(path), LogWriter(path) as log:
+        scene = PlannedScene(log, source, ticks, epoch_ns)
+        log.metadata("time", {"time_base": time_base, "log_rate_hz": repr(float(log_rate_hz))})
+        scene.write_all()
+    return {
+        "mcap": {
+            "file": path.name,
+            "messages": log.messages,
+            "bytes": path.stat().st_size,
+            "log_rate_hz": float(log_rate_hz),
+            "ticks": len(ticks),
+            "time_base": time_base,
+            "start_time": datetime.fromtimestamp(epoch_ns / _NS, tz=UTC).isoformat(),
+        }
+    }

@@ -1,0 +1,254 @@
+"""show.mcap read back with the `mcap` package: what Foxglove needs, and the plan exactly."""
+
+from __future__ import annotations
+
+import math
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_mcap_support import (
+    fake_report,
+    paper_show,
+    read_back,
+    script_show,
+    straight_trajectory,
+)
+
+from showc.errors import OutputError
+from showc.mcaplog.writer import write_show_mcap
+
+EPOCH_S = 1_780_000_000.0
+NS = 1_000_000_000
+
+
+@pytest.fixture(scope="module")
+def paper_log(tmp_path_factory):
+    show = paper_show()
+    trajectory = straight_trajectory(show)
+    path = tmp_path_factory.mktemp("log") / "show.mcap"
+    entry = write_show_mcap(show, trajectory, fake_report(), path, start_epoch_s=EPOCH_S)
+    return show, trajectory, path, entry, read_back(path)
+
+
+def _stamp_ns(stamp) -> int:
+    return stamp.seconds * NS + stamp.nanos
+
+
+def _quaternions(back):
+    for _, _, tf in back.messages["/tf"]:
+        yield tf.rotation
+    for _, _, poses in back.messages["/drones/poses"]:
+        for pose in poses.poses:
+            yield pose.orientation
+    for _, _, scene in back.messages["/scene"]:
+        for entity in scene.entities:
+            for primitive in [*entity.spheres, *entity.cylinders, *entity.lines, *entity.texts]:
+                yield primitive.pose.orientation
+
+
+def test_foxglove_schema_names_and_encodings(paper_log):
+    *_, back = paper_log
+    assert back.schemas["/tf"] == "foxglove.FrameTransform"
+    assert back.schemas["/scene"] == "foxglove.SceneUpdate"
+    assert back.schemas["/drones/poses"] == "foxglove.PosesInFrame"
+    for topic in ("/tf", "/scene", "/drones/poses"):
+        assert back.encodings[topic] == "protobuf"
+    for topic in ("/drones/state", "/planner/stats", "/verify"):
+        assert back.encodings[topic] == "json"
+        assert back.schemas[topic].startswith("showc.")
+    assert back.compression == {"zstd"}
+
+
+def test_every_frame_reaches_the_one_root(paper_log):
+    *_, back = paper_log
+    parent = {}
+    for _, _, tf in back.messages["/tf"]:
+        parent[tf.child_frame_id] = tf.parent_frame_id
+    used = set(parent) | set(parent.values())
+    for _, _, scene in back.messages["/scene"]:
+        used |= {entity.frame_id for entity in scene.entities}
+    for _, _, poses in back.messages["/drones/poses"]:
+        used.add(poses.frame_id)
+    roots = set()
+    for frame in used:
+        seen = {frame}
+        while frame in parent:
+            frame = parent[frame]
+            assert frame not in seen, "cycle in the frame tree"
+            seen.add(frame)
+        roots.add(frame)
+    assert roots == {"world"}
+    assert "" not in used
+
+
+def test_colours_within_0_1_and_quaternions_unit(paper_log):
+    *_, back = paper_log
+    colours = []
+    for _, _, scene in back.messages["/scene"]:
+        for entity in scene.entities:
+            for primitive in [*entity.spheres, *entity.cylinders, *entity.lines, *entity.texts]:
+                c = primitive.color
+                colours.append((c.r, c.g, c.b, c.a))
+    colours = np.array(colours)
+    assert len(colours) > 0 and colours.min() >= 0.0 and colours.max() <= 1.0
+    norms = [math.sqrt(q.x**2 + q.y**2 + q.z**2 + q.w**2) for q in _quaternions(back)]
+    assert len(norms) > 1000
+    assert np.allclose(norms, 1.0, atol=1e-12)
+
+
+def test_log_time_publish_time_and_timestamps_agree_and_never_decrease(paper_log):
+    *_, back = paper_log
+    assert np.all(np.diff(back.log_times) >= 0)
+    assert back.log_times[0] == int(EPOCH_S) * NS
+    for topic, rows in back.messages.items():
+        for log_time, publish_time, message in rows:
+            assert log_time == publish_time, topic
+            if topic == "/tf" or topic == "/drones/poses":
+                assert _stamp_ns(message.timestamp) == log_time
+            elif topic == "/scene":
+                assert {_stamp_ns(e.timestamp) for e in message.entities} == {log_time}
+            else:
+                stamp = message["timestamp"]
+                assert stamp["sec"] * NS + stamp["nsec"] == log_time, topic
+
+
+def test_one_scene_per_tick_with_one_sphere_entity_per_drone(paper_log):
+    show, trajectory, _, entry, back = paper_log
+    ticks = len(trajectory.times_s)  # 10 Hz over a 0.1 s trajectory: one tick per sample
+    assert entry["mcap"]["ticks"] == ticks
+    for topic in ("/tf", "/scene", "/drones/poses", "/drones/state", "/verify"):
+        assert len(back.messages[topic]) == ticks, topic
+    names = {f"drone_{i + 1:03d}" for i in range(show.n_drones)}
+    for _, _, scene in back.messages["/scene"]:
+        drones = [e for e in scene.entities if e.id.startswith("drone_")]
+        assert {e.id for e in drones} == names and len(drones) == show.n_drones
+        assert all(len(e.spheres) == 1 for e in drones)
+        others = {e.id for e in scene.entities} - names
+        assert others == {"no_fly_zones", "formation"}
+    zones = next(e for e in back.messages["/scene"][0][2].entities if e.id == "no_fly_zones")
+    assert [(c.pose.position.x, c.pose.position.y) for c in zones.cylinders] == [
+        (-7.0, 4.0),
+        (7.0, -4.0),
+    ]
+    assert [c.size.x for c in zones.cylinders] == [2.0, 2.0]
+
+
+def test_positions_colours_and_state_equal_the_trajectory(paper_log):
+    show, trajectory, _, _, back = paper_log
+    for k, (_, _, scene) in enumerate(back.messages["/scene"]):
+        spheres = {e.id: e.spheres[0] for e in scene.entities if e.id.startswith("drone_")}
+        for i in range(show.n_drones):
+            s = spheres[f"drone_{i + 1:03d}"]
+            p = (s.pose.position.x, s.pose.position.y, s.pose.position.z)
+            assert np.allclose(p, trajectory.positions_m[i, k], atol=1e-9, rtol=0)
+            assert np.allclose((s.color.r, s.color.g, s.color.b), trajectory.colors_rgb[i, k])
+    for k, (_, _, poses) in enumerate(back.messages["/drones/poses"]):
+        flat = np.array([(q.position.x, q.position.y, q.position.z) for q in poses.poses])
+        assert np.allclose(flat, trajectory.positions_m[:, k], atol=1e-9, rtol=0)
+    for k, (_, _, state) in enumerate(back.messages["/drones/state"]):
+        assert np.allclose(state["position_m"], trajectory.positions_m[:, k], atol=1e-9, rtol=0)
+        assert np.allclose(
+            state["velocity_mps"], trajectory.velocities_mps[:, k], atol=1e-9, rtol=0
+        )
+        assert np.allclose(
+            state["acceleration_mps2"], trajectory.accel_rows()[:, k], atol=1e-9, rtol=0
+        )
+        assert np.allclose(state["color_rgb"], trajectory.colors_rgb[:, k])
+
+
+def test_positions_between_samples_follow_the_exact_zoh_path(tmp_path):
+    show = paper_show()
+    trajectory = straight_trajectory(show, transition_s=5.0, hold_s=0.3)
+    path = tmp_path / "show.mcap"
+    entry = write_show_mcap(show, trajectory, {}, path, log_rate_hz=3.0, start_epoch_s=EPOCH_S)
+    back = read_back(path)
+    ticks = [
+        (log_time - int(EPOCH_S) * NS) / NS for log_time, _, _ in back.messages["/drones/poses"]
+    ]
+    # 0, 1/3, ..., 5.0 and the show's end at 5.3 s.
+    assert entry["mcap"]["ticks"] == len(ticks) == 17
+    assert ticks[-1] == pytest.approx(5.3)
+    for t, (_, _, poses) in zip(ticks, back.messages["/drones/poses"], strict=True):
+        expected, _ = trajectory.state_at(t)
+        flat = np.array([(q.position.x, q.position.y, q.position.z) for q in poses.poses])
+        assert np.allclose(flat, expected, atol=1e-6, rtol=0)
+
+
+def test_the_script_is_attached_and_the_metadata_explains_the_log(paper_log):
+    show, _, _, entry, back = paper_log
+    media_type, data = back.attachments["show.yaml"]
+    assert media_type == "application/yaml"
+    assert data == show.script_text.encode("utf-8") == Path(show.script_path).read_bytes()
+    assert "report.json" in back.attachments
+    meta = back.metadata["showc"]
+    assert meta["show_name"] == show.name
+    assert float(meta["origin_latitude_deg"]) == show.latitude_deg
+    assert float(meta["heading_deg"]) == show.heading_deg
+    assert float(meta["safety_distance_m"]) == show.safety_distance_m
+    assert meta["showc_version"]
+    assert int(meta["drones"]) == show.n_drones
+    assert back.metadata["verification"]["passed"] == "true"
+    assert entry["mcap"]["file"] == "show.mcap"
+    assert entry["mcap"]["messages"] == sum(len(rows) for rows in back.messages.values())
+    assert entry["mcap"]["bytes"] > 0
+
+
+def test_planner_stats_follow_the_report_and_verify_flags_close_pairs(paper_log):
+    *_, back = paper_log
+    stats = [m for _, _, m in back.messages["/planner/stats"]]
+    assert [s["iteration"] for s in stats] == [0, 1, 2]
+    assert [s["cost"] for s in stats] == [12.5, 8.25, 8.0]
+    assert [s["trust_radius_m"] for s in stats] == [2.0, 1.0, 1.0]
+    assert {s["status"] for s in stats} == {"Solved"}
+    verify = [m for _, _, m in back.messages["/verify"]]
+    # The start is the 3.2 m grid; the straight lines (not planned) bring drones closer.
+    assert verify[0]["min_separation_m"] == pytest.approx(3.2)
+    assert verify[0]["violations"] == []
+    assert min(v["min_separation_m"] for v in verify) < 3.0
+    assert any("less than the safety distance" in text for v in verify for text in v["violations"])
+
+
+def test_start_time_gives_a_deterministic_log_on_its_epoch(tmp_path):
+    show = script_show(tmp_path, start_time="2026-07-01T21:30:00")
+    trajectory = straight_trajectory(show, transition_s=2.0, hold_s=0.0)
+    first, second = tmp_path / "a.mcap", tmp_path / "b.mcap"
+    entry = write_show_mcap(show, trajectory, fake_report(), first)
+    write_show_mcap(show, trajectory, fake_report(), second)
+    assert first.read_bytes() == second.read_bytes()
+    back = read_back(first)
+    start_ns = int(datetime(2026, 7, 1, 21, 30, tzinfo=UTC).timestamp()) * NS
+    assert back.log_times[0] == start_ns
+    assert entry["mcap"]["time_base"] == "show.start_time"
+    assert back.metadata["time"]["time_base"] == "show.start_time"
+    scene = back.messages["/scene"][0][2]
+    assert {e.id for e in scene.entities} >= {"no_fly_zones", "geofence", "formation"}
+    fence = next(e for e in scene.entities if e.id == "geofence")
+    heights = {p.z for line in fence.lines for p in line.points}
+    assert heights == {0.0, 55.0}
+
+
+def test_heading_rotates_the_show_frame_in_the_world(tmp_path):
+    show = script_show(tmp_path, heading_deg=30.0)
+    trajectory = straight_trajectory(show, transition_s=2.0, hold_s=0.0)
+    path = tmp_path / "show.mcap"
+    write_show_mcap(show, trajectory, {}, path, start_epoch_s=EPOCH_S)
+    tf = read_back(path).messages["/tf"][0][2]
+    q = tf.rotation
+    # Rotate show +x by the frame transform: it must point at the bearing 30 degrees.
+    x_axis = np.array(
+        [1 - 2 * (q.y**2 + q.z**2), 2 * (q.x * q.y + q.w * q.z), 2 * (q.x * q.z - q.w * q.y)]
+    )
+    h = math.radians(30.0)
+    assert np.allclose(x_axis, [math.sin(h), math.cos(h), 0.0], atol=1e-12)
+
+
+def test_bad_rate_and_unwritable_path_are_output_errors_and_leave_nothing(tmp_path):
+    show = paper_show()
+    trajectory = straight_trajectory(show)
+    with pytest.raises(OutputError, match="log rate"):
+        write_show_mcap(show, trajectory, {}, tmp_path / "show.mcap", log_rate_hz=0.0)
+    with pytest.raises(OutputError, match="missing"):
+        write_show_mcap(show, trajectory, {}, tmp_path / "missing" / "show.mcap")
+    assert list(tmp_path.iterdir()) == []
