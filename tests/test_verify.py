@@ -1,0 +1,386 @@
+"""The independent verifier: exact continuous-time checks against planted faults."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from showc.script_file import load_show
+from showc.show.model import Show
+from showc.trajectory import Segment, ShowTrajectory, integrate_zoh
+from showc.verify import TERMINAL_TOL_M, squared_distance_min, verify
+
+LIMITS = {
+    "max_speed_xy_mps": 8.0,
+    "max_speed_up_mps": 3.0,
+    "max_speed_down_mps": 2.0,
+    "max_accel_mps2": 6.0,
+    "min_altitude_m": 2.0,
+    "max_altitude_m": 60.0,
+}
+
+
+def make_show(
+    tmp_path: Path,
+    start_m: np.ndarray,
+    end_m: np.ndarray,
+    *,
+    step_s: float,
+    duration_s: float,
+    safety_m: float = 3.0,
+    limits: dict[str, float] | None = None,
+    obstacles: dict[str, Any] | None = None,
+    end_slots_m: np.ndarray | None = None,
+    parking_m: np.ndarray | None = None,
+) -> Show:
+    """A show that starts at rest in formation 'a' (slots start_m) and flies to formation 'b'."""
+    end_slots = end_m if end_slots_m is None else end_slots_m
+    b: dict[str, Any] = {"name": "b", "shape": {"points_m": np.asarray(end_slots).tolist()}}
+    if parking_m is not None:
+        b["parking_m"] = np.asarray(parking_m).tolist()
+    script = {
+        "showc": 1,
+        "show": {
+            "name": "verify test",
+            "origin": {"latitude_deg": 47.0, "longitude_deg": 8.0, "altitude_amsl_m": 400.0},
+        },
+        "fleet": {
+            "drones": len(start_m),
+            "homes": {"points_m": np.asarray(start_m)[:, :2].tolist()},
+            "limits": {**LIMITS, **(limits or {})},
+            "safety_distance_m": safety_m,
+        },
+        "obstacles": obstacles or {},
+        "formations": [{"name": "a", "shape": {"points_m": np.asarray(start_m).tolist()}}, b],
+        "timeline": {
+            "step_s": step_s,
+            "keyframes": [{"formation": "a"}, {"formation": "b", "transition_s": duration_s}],
+        },
+    }
+    path = tmp_path / "show.yaml"
+    path.write_text(yaml.safe_dump(script), encoding="utf-8")
+    return load_show(path)
+
+
+def trajectory(
+    p0_m: np.ndarray,
+    v0_mps: np.ndarray,
+    accel_mps2: np.ndarray,
+    dt_s: float,
+    segments: tuple[Segment, ...] | None = None,
+) -> ShowTrajectory:
+    """ZOH trajectory from initial states (n, 3) and accelerations (n, N, 3)."""
+    n, steps, _ = accel_mps2.shape
+    positions, velocities = integrate_zoh(p0_m, v0_mps, accel_mps2, dt_s)
+    times = np.arange(steps + 1) * dt_s
+    if segments is None:
+        segments = (Segment("transition", 0, steps, "a", "b"),)
+    return ShowTrajectory(
+        times, positions, velocities, accel_mps2, np.ones((n, steps + 1, 3)), segments
+    )
+
+
+def rest_to_rest(start_m: np.ndarray, end_m: np.ndarray, steps: int, dt_s: float) -> np.ndarray:
+    """Accelerations (n, steps, 3) of a straight, synchronized bang-bang move (steps even)."""
+    duration = steps * dt_s
+    peak = 4.0 * (end_m - start_m) / duration**2
+    signs = np.where(np.arange(steps) < steps // 2, 1.0, -1.0)
+    return peak[:, None, :] * signs[None, :, None]
+
+
+def straight_show(
+    tmp_path: Path,
+    start_m: np.ndarray,
+    end_m: np.ndarray,
+    steps: int,
+    dt_s: float,
+    **show_options: Any,
+) -> tuple[Show, ShowTrajectory]:
+    show = make_show(tmp_path, start_m, end_m, step_s=dt_s, duration_s=steps * dt_s, **show_options)
+    accel = rest_to_rest(start_m, end_m, steps, dt_s)
+    return show, trajectory(start_m, np.zeros_like(start_m), accel, dt_s)
+
+
+def kinds(result) -> list[str]:
+    return [v.kind for v in result.violations]
+
+
+# --- the quartic minimum ------------------------------------------------------------------------
+
+coefficients = arrays(np.float64, (3,), elements=st.floats(-5.0, 5.0))
+
+
+def _dense_minimum(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> tuple[float, float]:
+    s = np.linspace(0.0, 1.0, 20001)[:, None]
+    values = np.sum((a + b * s + c * s * s) ** 2, axis=1)
+    return float(values.min()), float(np.abs(np.diff(values)).max())
+
+
+@settings(max_examples=300, deadline=None)
+@given(a=coefficients, b=coefficients, c=coefficients)
+def test_quartic_minimum_matches_dense_sampling(
+    a: np.ndarray, b: np.ndarray, c: np.ndarray
+) -> None:
+    value, s = squared_distance_min(a[None], b[None], c[None])
+    dense, cell_variation = _dense_minimum(a, b, c)
+    r = a + b * s[0] + c * s[0] ** 2
+    assert 0.0 <= s[0] <= 1.0
+    assert value[0] == pytest.approx(float(r @ r), abs=1e-12)
+    assert value[0] <= dense + 1e-12  # exact is never above any sample
+    assert value[0] >= dense - cell_variation - 1e-12  # and no lower than the sampling allows
+
+
+@pytest.mark.parametrize(
+    ("a", "b", "c", "expected"),
+    [
+        ([1.0, 2.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], 5.0),  # not moving
+        (
+            [-1.0, 1.0, 0.0],
+            [2.0, 0.0, 0.0],
+            [0.0, 0.0, 0.0],
+            1.0,
+        ),  # straight pass, closest at s = 0.5
+        ([0.0, 0.0, 0.0], [1.0, 1.0, 1.0], [0.0, 0.0, 0.0], 0.0),  # touching at the start
+        (
+            [1.0, 0.0, 0.0],
+            [-4.0, 0.0, 0.0],
+            [4.0, 0.0, 0.0],
+            0.0,
+        ),  # (1 - 2s)^2: a double root at 0.5
+        ([0.0, 3.0, 0.0], [0.0, 0.0, 0.0], [1.0, 0.0, 0.0], 9.0),  # sideways acceleration only
+    ],
+)
+def test_quartic_minimum_degenerate_cases(a, b, c, expected) -> None:
+    value, _ = squared_distance_min(np.array([a]), np.array([b]), np.array([c]))
+    assert value[0] == pytest.approx(expected, abs=1e-12)
+
+
+# --- separation -------------------------------------------------------------------------------
+
+
+def crossing(tmp_path: Path, lateral_m: float) -> tuple[Show, ShowTrajectory]:
+    """Two drones pass head-on at 4 m/s each, closest half-way between the samples at 2.0 and 2.5 s."""
+    dt, steps, speed = 0.5, 10, 4.0
+    start = np.array([[-9.0, -lateral_m / 2, 10.0], [9.0, lateral_m / 2, 10.0]])
+    v0 = np.array([[speed, 0.0, 0.0], [-speed, 0.0, 0.0]])
+    traj = trajectory(start, v0, np.zeros((2, steps, 3)), dt)
+    show = make_show(tmp_path, start, traj.positions_m[:, -1], step_s=dt, duration_s=steps * dt)
+    return show, traj
+
+
+def test_between_sample_near_miss_is_found(tmp_path: Path) -> None:
+    show, traj = crossing(tmp_path, lateral_m=2.5)
+    at_samples = np.linalg.norm(traj.positions_m[0] - traj.positions_m[1], axis=1)
+    assert at_samples.min() >= 3.0  # sampling alone sees a safe show
+
+    result = verify(show, traj)
+
+    assert not result.passed
+    assert result.min_separation_m == pytest.approx(2.5, abs=1e-9)
+    assert result.min_separation_drones == (0, 1)
+    assert result.min_separation_t_s == pytest.approx(2.25, abs=1e-9)
+    assert kinds(result) == ["separation"]
+    violation = result.violations[0]
+    assert violation.drones == (0, 1)
+    assert "drone_001 and drone_002" in violation.message
+    assert "2.500 m" in violation.message and "t = 2.25 s" in violation.message
+    assert "lengthen the transition" in violation.message
+    assert "separation 1" in result.failure_message()
+
+
+def test_wide_crossing_passes(tmp_path: Path) -> None:
+    show, traj = crossing(tmp_path, lateral_m=3.2)
+    result = verify(show, traj)
+    assert result.passed, result.failure_message()
+    assert result.min_separation_m == pytest.approx(3.2, abs=1e-9)
+
+
+# --- limits -----------------------------------------------------------------------------------
+
+
+def _one_drone_case(kind: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
+    """Drone 1's start (3,), velocity (3,), accelerations (20, 3), and the expected time and value."""
+    steps = 20
+    accel = np.zeros((steps, 3))
+    if kind == "speed_xy":  # speeds up to 10 m/s at the end
+        return (
+            np.array([0.0, 0.0, 10.0]),
+            np.array([6.0, 0.0, 0.0]),
+            accel + np.array([2.0, 0, 0]),
+            2.0,
+            10.0,
+        )
+    if kind == "speed_up":
+        return (
+            np.array([0.0, 0.0, 10.0]),
+            np.array([0.0, 0.0, 2.0]),
+            accel + np.array([0, 0, 0.75]),
+            2.0,
+            3.5,
+        )
+    if kind == "speed_down":
+        return (
+            np.array([0.0, 0.0, 20.0]),
+            np.array([0.0, 0.0, -1.5]),
+            accel + np.array([0, 0, -0.5]),
+            2.0,
+            2.5,
+        )
+    if kind == "accel":
+        accel[7] = [6.5, 0.0, 0.0]
+        return np.array([0.0, 0.0, 10.0]), np.zeros(3), accel, 0.7, 6.5
+    if kind == "altitude_min":  # a dip whose bottom (t = 0.95 s) lies between samples
+        return (
+            np.array([0.0, 0.0, 2.5]),
+            np.array([0.0, 0.0, -1.9]),
+            accel + np.array([0, 0, 2.0]),
+            0.95,
+            1.5975,
+        )
+    if kind == "altitude_max":  # the top at t = 0.95 s, then a slow descent
+        accel[:12] = [0.0, 0.0, -2.0]
+        return np.array([0.0, 0.0, 59.5]), np.array([0.0, 0.0, 1.9]), accel, 0.95, 60.4025
+    raise AssertionError(kind)
+
+
+@pytest.mark.parametrize(
+    "kind", ["speed_xy", "speed_up", "speed_down", "accel", "altitude_min", "altitude_max"]
+)
+def test_limit_violation_names_drone_time_and_value(tmp_path: Path, kind: str) -> None:
+    dt = 0.1
+    p1, v1, a1, t_expected, value_expected = _one_drone_case(kind)
+    start = np.array([[-30.0, 0.0, 10.0], p1])
+    accel = np.stack([np.zeros_like(a1), a1])
+    traj = trajectory(start, np.stack([np.zeros(3), v1]), accel, dt)
+    show = make_show(tmp_path, start, traj.positions_m[:, -1], step_s=dt, duration_s=len(a1) * dt)
+
+    result = verify(show, traj)
+
+    assert kinds(result) == [kind]
+    violation = result.violations[0]
+    assert violation.drones == (1,)
+    assert violation.t_s == pytest.approx(t_expected, abs=1e-9)
+    assert violation.value == pytest.approx(value_expected, abs=1e-9)
+    assert "drone_002" in violation.message
+    assert f"t = {t_expected:.2f} s" in violation.message
+
+
+def test_exact_altitude_extreme_lies_between_samples(tmp_path: Path) -> None:
+    dt = 0.1
+    p1, v1, a1, _, bottom = _one_drone_case("altitude_min")
+    start = np.array([[-30.0, 0.0, 10.0], p1])
+    traj = trajectory(start, np.stack([np.zeros(3), v1]), np.stack([np.zeros_like(a1), a1]), dt)
+    show = make_show(tmp_path, start, traj.positions_m[:, -1], step_s=dt, duration_s=2.0)
+    assert traj.positions_m[1, :, 2].min() > bottom + 1e-3
+    assert verify(show, traj).min_altitude_m == pytest.approx(bottom, abs=1e-12)
+
+
+# --- terminal error ---------------------------------------------------------------------------
+
+GRID_2X2 = np.array([[0.0, 0.0, 10.0], [4.0, 0.0, 10.0], [0.0, 4.0, 10.0], [4.0, 4.0, 10.0]])
+
+
+def test_terminal_error_is_found_per_drone(tmp_path: Path) -> None:
+    end = GRID_2X2 + np.array([0.0, 0.0, 5.0])
+    short = end.copy()
+    short[2, 2] -= 0.05  # drone_003 stops 5 cm below its slot
+    show = make_show(tmp_path, GRID_2X2, short, step_s=0.1, duration_s=4.0, end_slots_m=end)
+    traj = trajectory(GRID_2X2, np.zeros_like(end), rest_to_rest(GRID_2X2, short, 40, 0.1), 0.1)
+
+    result = verify(show, traj)
+
+    assert kinds(result) == ["terminal"]
+    assert result.violations[0].drones == (2,)
+    assert result.violations[0].t_s == pytest.approx(4.0)
+    assert result.terminal_error_max_m == pytest.approx(0.05, abs=1e-9)
+    assert result.keyframes[-1]["segment"] == "transition: a -> b"
+    assert result.keyframes[-1]["terminal_error_max_m"] == pytest.approx(0.05, abs=1e-9)
+
+
+def test_terminal_matching_is_independent_of_drone_order(tmp_path: Path) -> None:
+    end = GRID_2X2 + np.array([0.0, 0.0, 5.0])
+    shuffled_slots = end[[3, 0, 2, 1]]
+    show, traj = straight_show(tmp_path, GRID_2X2, end, 40, 0.1, end_slots_m=shuffled_slots)
+    result = verify(show, traj)
+    assert result.passed, result.failure_message()
+    assert result.terminal_error_max_m < 1e-9
+
+
+def test_two_slots_sharing_a_nearest_drone_is_a_violation(tmp_path: Path) -> None:
+    start = np.array([[0.0, 0.0, 10.0], [20.0, 0.0, 10.0]])
+    slots = np.array([[0.0, 0.0, 10.0], [10.0, 0.0, 10.0]])
+    end = np.array([[3.0, 0.0, 10.0], [20.0, 0.0, 10.0]])
+    show, traj = straight_show(tmp_path, start, end, 20, 0.1, end_slots_m=slots)
+    result = verify(show, traj)
+    shared = [v for v in result.violations if "both have drone_001" in v.message]
+    assert len(shared) == 1
+    assert result.terminal_error_max_m > TERMINAL_TOL_M
+
+
+@pytest.mark.parametrize(("parking_offset_m", "passes"), [(0.0, True), (0.2, False)])
+def test_drones_without_a_slot_must_park(
+    tmp_path: Path, parking_offset_m: float, passes: bool
+) -> None:
+    start = GRID_2X2[:3]
+    slots = GRID_2X2[:2] + np.array([0.0, 0.0, 5.0])
+    parking = np.array([[20.0, 0.0, 10.0], [24.0, 0.0, 10.0]])
+    end = np.vstack([slots, parking[1] + np.array([parking_offset_m, 0.0, 0.0])])
+    show, traj = straight_show(tmp_path, start, end, 80, 0.1, end_slots_m=slots, parking_m=parking)
+    result = verify(show, traj)
+    assert result.passed is passes
+    assert result.terminal_error_max_m == pytest.approx(parking_offset_m, abs=1e-9)
+    if not passes:
+        assert [v.drones for v in result.violations] == [(2,)]
+
+
+# --- a clean show -----------------------------------------------------------------------------
+
+
+def test_clean_straight_line_transition_passes(tmp_path: Path) -> None:
+    end = GRID_2X2 * [1.5, 1.5, 1.0] + np.array([1.0, 2.0, 5.0])
+    show, traj = straight_show(tmp_path, GRID_2X2, end, 40, 0.1)
+
+    result = verify(show, traj)
+
+    assert result.passed, result.failure_message()
+    assert result.violations == [] and result.violation_count == 0
+    assert result.min_separation_m == pytest.approx(4.0, abs=1e-9)
+    assert result.terminal_error_max_m < 1e-9
+    assert result.max_speed_xy_mps > 0 and result.max_accel_mps2 > 0
+    report = result.to_report()
+    json.dumps(report, allow_nan=False)
+    assert report["min_separation_at"]["drones"][0].startswith("drone_")
+    assert report["min_obstacle_clearance_m"] is None
+    for key in (
+        "min_separation_m",
+        "min_separation_at",
+        "min_obstacle_clearance_m",
+        "max_speed_xy_mps",
+        "max_speed_up_mps",
+        "max_speed_down_mps",
+        "max_accel_mps2",
+        "terminal_error_max_m",
+        "terminal_error_mean_m",
+    ):
+        assert key in report
+
+
+def test_a_sample_off_its_integration_is_a_dynamics_violation(tmp_path: Path) -> None:
+    end = GRID_2X2 + np.array([0.0, 0.0, 5.0])
+    show, traj = straight_show(tmp_path, GRID_2X2, end, 40, 0.1)
+    positions = traj.positions_m.copy()
+    positions[1, 17, 0] += 1e-3
+    result = verify(show, dataclasses.replace(traj, positions_m=positions))
+    assert "dynamics" in kinds(result)
+    dynamics = [v for v in result.violations if v.kind == "dynamics"]
+    assert [v.drones for v in dynamics] == [(1,)]
+    assert dynamics[0].t_s == pytest.approx(1.7)
