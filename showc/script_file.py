@@ -123,6 +123,7 @@ def _read_csv_points(path: Path, script_file: Path, loc: Loc, line: int | None) 
             script_file, [Problem(field_path(loc), f"cannot read {path}: {exc.strerror}", line)]
         ) from exc
     points: list[list[float]] = []
+    header_seen = False
     for number, row in enumerate(rows, start=1):
         stripped = row.strip()
         if not stripped or stripped.startswith("#"):
@@ -131,8 +132,9 @@ def _read_csv_points(path: Path, script_file: Path, loc: Loc, line: int | None) 
         try:
             values = [float(c) for c in cells]
         except ValueError:
-            if not points and number == 1:
-                continue  # a header row
+            if not points and not header_seen:
+                header_seen = True  # the first non-comment row may name the columns
+                continue
             raise ShowScriptError(
                 path, [Problem("", f"expected numbers x,y,z, got '{stripped}'", number)]
             ) from None
