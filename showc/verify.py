@@ -179,7 +179,7 @@ def _json(value: Any) -> Any:
 
 def _quadratic_roots(q2: np.ndarray, q1: np.ndarray, q0: np.ndarray) -> np.ndarray:
     """Real roots of q2 s^2 + q1 s + q0 (any of the coefficients may vanish), (m, 2), NaN if absent."""
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         disc = q1 * q1 - 4.0 * q2 * q0
         sq = np.sqrt(np.where(disc >= 0.0, disc, np.nan))
         # the stable form: no cancellation between q1 and the square root

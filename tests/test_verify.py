@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from showc.script_file import load_show
-from showc.show.model import Show
+from showc.show.model import Show, zone_clearance
 from showc.trajectory import Segment, ShowTrajectory, integrate_zoh
 from showc.verify import TERMINAL_TOL_M, squared_distance_min, verify
 
@@ -384,3 +384,318 @@ def test_a_sample_off_its_integration_is_a_dynamics_violation(tmp_path: Path) ->
     dynamics = [v for v in result.violations if v.kind == "dynamics"]
     assert [v.drones for v in dynamics] == [(1,)]
     assert dynamics[0].t_s == pytest.approx(1.7)
+
+
+# --- obstacles and the geofence ------------------------------------------------------------------
+
+
+def past_the_pylon(tmp_path: Path, zone: dict[str, Any]) -> tuple[Show, ShowTrajectory]:
+    """One drone at z = 10 m flies along y = 0.8 m past a pylon of radius 1 m at the origin, 2 m per
+    step: its samples at x = -1 and x = 1 are outside, the path between them is inside."""
+    dt, steps = 0.5, 10
+    start = np.array([[-9.0, 0.8, 10.0], [-9.0, 20.0, 10.0]])
+    v0 = np.array([[4.0, 0.0, 0.0], [4.0, 0.0, 0.0]])
+    traj = trajectory(start, v0, np.zeros((2, steps, 3)), dt)
+    obstacles = {
+        "no_fly_zones": [{"name": "pylon", "center_m": [0.0, 0.0], "radius_m": 1.0, **zone}]
+    }
+    show = make_show(
+        tmp_path,
+        start,
+        traj.positions_m[:, -1],
+        step_s=dt,
+        duration_s=steps * dt,
+        obstacles=obstacles,
+    )
+    return show, traj
+
+
+def test_obstacle_clipped_between_samples_is_found(tmp_path: Path) -> None:
+    show, traj = past_the_pylon(tmp_path, {})
+    at_samples = zone_clearance(show.zones[0], traj.positions_m[0])
+    assert at_samples.min() > 0.0  # the samples alone look clear
+
+    result = verify(show, traj)
+
+    assert kinds(result) == ["no_fly_zone"]
+    violation = result.violations[0]
+    assert violation.drones == (0,)
+    assert violation.t_s == pytest.approx(2.25, abs=1e-9)
+    assert violation.value == pytest.approx(-0.2, abs=1e-9)
+    assert "'pylon'" in violation.message and "drone_001" in violation.message
+    assert result.min_obstacle_clearance_m == pytest.approx(-0.2, abs=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("zone", "violated"),
+    [
+        ({"z_max_m": 8.0}, False),  # the drone flies over it
+        ({"z_min_m": 12.0}, False),  # and under this one
+        ({"z_min_m": 9.0}, True),
+        ({"z_min_m": 5.0, "z_max_m": 10.0}, True),  # touching the top counts as inside
+    ],
+)
+def test_obstacle_height_band(tmp_path: Path, zone: dict[str, float], violated: bool) -> None:
+    show, traj = past_the_pylon(tmp_path, zone)
+    result = verify(show, traj)
+    assert (kinds(result) == ["no_fly_zone"]) is violated
+    assert result.passed is not violated
+
+
+def test_obstacle_band_crossed_between_samples(tmp_path: Path) -> None:
+    """A drone climbs over a 10 m tall pylon while passing it: inside only while still below 10 m."""
+    dt, steps = 0.5, 10
+    start = np.array([[-9.0, 0.0, 5.0], [-9.0, 20.0, 5.0]])
+    v0 = np.array([[4.0, 0.0, 1.0], [4.0, 0.0, 1.0]])
+    traj = trajectory(start, v0, np.zeros((2, steps, 3)), dt)
+    zone = {"name": "mast", "center_m": [0.0, 0.0], "radius_m": 1.0, "z_max_m": 7.0}
+    show = make_show(
+        tmp_path,
+        start,
+        traj.positions_m[:, -1],
+        step_s=dt,
+        duration_s=steps * dt,
+        obstacles={"no_fly_zones": [zone]},
+    )
+    # x(t) = -9 + 4 t, z(t) = 5 + t: z = 7 m at t = 2 s (x = -1, on the wall); inside would need
+    # x in (-1, 1), i.e. t in (2, 2.5), where z > 7: the drone just clears the top
+    result = verify(show, traj)
+    assert result.passed, result.failure_message()
+    assert result.min_obstacle_clearance_m == pytest.approx(0.0, abs=1e-9)
+
+
+def test_geofence_overshoot_between_samples(tmp_path: Path) -> None:
+    """A drone brakes toward the fence's east edge; its turning point (t = 0.95 s) lies beyond it."""
+    dt = 0.1
+    accel = np.zeros((2, 20, 3))
+    accel[1, :10, 0] = -2.0
+    start = np.array([[0.0, 0.0, 10.0], [9.0, 0.0, 10.0]])
+    v0 = np.array([[0.0, 0.0, 0.0], [1.9, 0.0, 0.0]])
+    traj = trajectory(start, v0, accel, dt)
+    fence = {
+        "geofence": {"box_m": {"min_m": [-20.0, -20.0], "max_m": [9.901, 20.0]}, "ceiling_m": 50.0}
+    }
+    show = make_show(
+        tmp_path, start, traj.positions_m[:, -1], step_s=dt, duration_s=2.0, obstacles=fence
+    )
+    assert traj.positions_m[1, :, 0].max() < 9.901
+
+    result = verify(show, traj)
+
+    assert kinds(result) == ["geofence"]
+    violation = result.violations[0]
+    assert violation.drones == (1,)
+    assert violation.t_s == pytest.approx(0.95, abs=1e-9)
+    assert violation.value == pytest.approx(9.901 - 9.9025, abs=1e-9)
+    assert result.min_fence_clearance_m == pytest.approx(9.901 - 9.9025, abs=1e-9)
+
+
+def test_geofence_ceiling(tmp_path: Path) -> None:
+    dt = 0.1
+    accel = np.zeros((2, 20, 3))
+    accel[1, :12, 2] = -2.0
+    start = np.array([[0.0, 0.0, 10.0], [5.0, 0.0, 29.5]])
+    v0 = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 1.9]])
+    traj = trajectory(start, v0, accel, dt)
+    fence = {"geofence": {"polygon_m": [[-20, -20], [20, -20], [0, 20]], "ceiling_m": 30.0}}
+    show = make_show(
+        tmp_path, start, traj.positions_m[:, -1], step_s=dt, duration_s=2.0, obstacles=fence
+    )
+    result = verify(show, traj)
+    assert kinds(result) == ["geofence"]
+    assert result.violations[0].value == pytest.approx(30.0 - 30.4025, abs=1e-9)
+
+
+# --- a whole show: takeoff, transitions, hold, landing, descent -----------------------------------
+
+HOMES_2X2 = GRID_2X2 * np.array([1.0, 1.0, 0.0])
+
+
+def whole_show(tmp_path: Path, hold_steps: int = 20) -> tuple[Show, ShowTrajectory]:
+    dt = 0.1
+    a = GRID_2X2
+    b = GRID_2X2 * np.array([1.5, 1.5, 1.5]) + np.array([2.0, 0.0, 0.0])
+    script = {
+        "showc": 1,
+        "show": {
+            "name": "whole",
+            "origin": {"latitude_deg": 47.0, "longitude_deg": 8.0, "altitude_amsl_m": 400.0},
+        },
+        "fleet": {
+            "drones": 4,
+            "homes": {"points_m": HOMES_2X2[:, :2].tolist()},
+            "limits": LIMITS,
+            "safety_distance_m": 3.0,
+        },
+        "formations": [
+            {"name": "a", "shape": {"points_m": a.tolist()}},
+            {"name": "b", "shape": {"points_m": b.tolist()}},
+        ],
+        "timeline": {
+            "step_s": dt,
+            "takeoff": {"altitude_m": 5.0, "duration_s": 4.0},
+            "keyframes": [
+                {"formation": "a", "transition_s": 4.0, "hold_s": hold_steps * dt},
+                {"formation": "b", "transition_s": 4.0},
+            ],
+            "landing": {"transition_s": 10.0, "descent_s": 6.0},
+        },
+    }
+    path = tmp_path / "whole.yaml"
+    path.write_text(yaml.safe_dump(script), encoding="utf-8")
+    show = load_show(path)
+    lifted = HOMES_2X2 + np.array([0.0, 0.0, 5.0])
+    legs = [
+        ("takeoff", HOMES_2X2, lifted, 40, "homes", "takeoff"),
+        ("transition", lifted, a, 40, "takeoff", "a"),
+        ("hold", a, a, hold_steps, "a", "a"),
+        ("transition", a, b, 40, "a", "b"),
+        ("landing", b, lifted, 100, "b", "homes"),
+        ("descent", lifted, HOMES_2X2, 60, "homes", "homes"),
+    ]
+    pieces, segments, sample = [], [], 0
+    for kind, start, end, steps, source, target in legs:
+        pieces.append(rest_to_rest(start, end, steps, dt))
+        segments.append(Segment(kind, sample, sample + steps, source, target))
+        sample += steps
+    accel = np.concatenate(pieces, axis=1)
+    return show, trajectory(HOMES_2X2, np.zeros((4, 3)), accel, dt, tuple(segments))
+
+
+def test_whole_show_passes_with_every_keyframe_checked(tmp_path: Path) -> None:
+    show, traj = whole_show(tmp_path)
+    result = verify(show, traj)
+    assert result.passed, result.failure_message()
+    assert [frame["segment"] for frame in result.keyframes] == [
+        "takeoff: homes -> takeoff",
+        "transition: takeoff -> a",
+        "hold a",
+        "transition: a -> b",
+        "landing: b -> homes",
+        "descent: homes -> homes",
+    ]
+    assert result.terminal_error_max_m < 1e-9
+    assert result.min_altitude_m == pytest.approx(5.0)  # takeoff and descent are not "in flight"
+    assert result.max_altitude_m == pytest.approx(15.0)
+
+
+def test_holds_are_checked_once(tmp_path: Path) -> None:
+    short = verify(*whole_show(tmp_path, hold_steps=10))
+    long = verify(*whole_show(tmp_path, hold_steps=300))
+    assert long.passed and short.passed
+    assert long.pairs_checked == short.pairs_checked
+
+
+def test_landing_misses_home_and_descent_goes_underground(tmp_path: Path) -> None:
+    show, traj = whole_show(tmp_path)
+    descent = traj.segments[-1]
+    accel = traj.accelerations_mps2.copy()
+    accel[3, descent.start + 5, 2] -= 1.0  # drone_004 dips 1 m/s² harder once in its descent
+    positions, velocities = integrate_zoh(
+        traj.positions_m[:, 0], traj.velocities_mps[:, 0], accel, 0.1
+    )
+    bad = dataclasses.replace(
+        traj, positions_m=positions, velocities_mps=velocities, accelerations_mps2=accel
+    )
+    result = verify(show, bad)
+    assert set(kinds(result)) == {"ground", "terminal"}
+    assert {v.drones for v in result.violations} == {(3,)}
+    terminal = next(v for v in result.violations if v.kind == "terminal")
+    assert terminal.t_s == pytest.approx(traj.times_s[-1])
+    assert "its home" in terminal.message
+
+
+# --- against brute force, and at scale ------------------------------------------------------------
+
+
+def _dense_pair_minima(traj: ShowTrajectory, per_interval: int = 200) -> np.ndarray:
+    """Minimum distance (n, n) of every pair over the show, sampled densely between the samples."""
+    tau = np.linspace(0.0, 1.0, per_interval + 1)[None, None, :, None]
+    h = np.diff(traj.times_s)[None, :, None, None]
+    p = traj.positions_m[:, :-1, None]
+    v = traj.velocities_mps[:, :-1, None]
+    a = traj.accelerations_mps2[:, :, None]
+    dense = (p + v * tau * h + 0.5 * a * (tau * h) ** 2).reshape(traj.n_drones, -1, 3)
+    gaps = np.linalg.norm(dense[:, None] - dense[None, :], axis=-1).min(axis=-1)
+    return gaps + np.diag(np.full(traj.n_drones, np.inf))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_random_show_agrees_with_brute_force(tmp_path: Path, seed: int) -> None:
+    """Erratic random flights: every pair the dense sampling sees too close is reported, and the
+    exact minimum is never above what the sampling saw, nor much below it."""
+    rng = np.random.default_rng(seed)
+    n, steps, dt = 10, 12, 0.25
+    grid = np.stack(np.meshgrid(np.arange(5), np.arange(2), indexing="ij"), axis=-1).reshape(-1, 2)
+    start = np.hstack([grid * 5.0 + rng.uniform(-1, 1, (n, 2)), np.full((n, 1), 100.0)])
+    accel = rng.normal(0.0, 6.0, (n, steps, 3))
+    v0 = rng.normal(0.0, 3.0, (n, 3))
+    traj = trajectory(start, v0, accel, dt)
+    limits = {
+        "max_speed_xy_mps": 1e3,
+        "max_speed_up_mps": 1e3,
+        "max_speed_down_mps": 1e3,
+        "max_accel_mps2": 1e3,
+        "min_altitude_m": 0.0,
+        "max_altitude_m": 1e3,
+    }
+    loaded = make_show(
+        tmp_path,
+        start,
+        traj.positions_m[:, -1],
+        step_s=dt,
+        duration_s=steps * dt,
+        safety_m=1e-3,
+        limits=limits,
+    )
+    show = dataclasses.replace(loaded, safety_distance_m=3.0)
+
+    result = verify(show, traj)
+
+    dense = _dense_pair_minima(traj)
+    assert result.min_separation_m <= dense.min() + 1e-9
+    assert result.min_separation_m >= dense.min() - 1e-3
+    i, j = result.min_separation_drones
+    assert dense[i, j] == pytest.approx(dense.min(), abs=1e-3)
+    reported = {v.drones for v in result.violations if v.kind == "separation"}
+    too_close = {
+        (int(a), int(b)) for a, b in zip(*np.nonzero(dense < 3.0 - 1e-3), strict=True) if a < b
+    }
+    assert too_close <= reported
+    assert all(dense[pair] < 3.0 + 1e-3 for pair in reported)
+
+
+def grid_show(
+    tmp_path: Path, columns: int, rows: int, *, swap: tuple[int, int] | None = None
+) -> tuple[Show, ShowTrajectory]:
+    """A 3 m grid at 10 m expands to 4.5 m spacing at 20 m in 10 s, straight and synchronized."""
+    xy = np.stack(np.meshgrid(np.arange(columns), np.arange(rows), indexing="ij"), axis=-1)
+    xy = xy.reshape(-1, 2) * 3.0
+    start = np.hstack([xy, np.full((len(xy), 1), 10.0)])
+    centre = start.mean(axis=0)
+    end = centre + (start - centre) * np.array([1.5, 1.5, 0.0]) + np.array([0.0, 0.0, 10.0])
+    targets = end.copy()
+    if swap is not None:
+        targets[list(swap)] = targets[list(swap[::-1])]
+    show = make_show(tmp_path, start, end, step_s=0.1, duration_s=10.0)
+    accel = rest_to_rest(start, targets, 100, 0.1)
+    return show, trajectory(start, np.zeros_like(start), accel, 0.1)
+
+
+def test_thousand_drone_show_verifies(tmp_path: Path) -> None:
+    show, traj = grid_show(tmp_path, 40, 25)
+    result = verify(show, traj)
+    assert result.passed, result.failure_message()
+    assert result.min_separation_m == pytest.approx(3.0, abs=1e-9)
+    assert result.min_separation_t_s == pytest.approx(0.0, abs=1e-9)
+    assert 0 < result.pairs_checked < 100 * 4 * 1000  # a few neighbours per drone, never all pairs
+
+
+def test_thousand_drone_show_with_two_drones_swapped(tmp_path: Path) -> None:
+    # drones 500 and 501 are neighbours in a column: swapping their targets makes them meet
+    show, traj = grid_show(tmp_path, 40, 25, swap=(500, 501))
+    result = verify(show, traj)
+    separation = [v for v in result.violations if v.kind == "separation"]
+    assert [v.drones for v in separation] == [(500, 501)]
+    assert separation[0].value < 1.0
+    assert result.min_separation_drones == (500, 501)
