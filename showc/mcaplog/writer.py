@@ -71,7 +71,7 @@ DRONE_DIAMETER_M = 0.5  # the sphere drawn for a drone (its body and light, not 
 ZONE_COLOR = (0.9, 0.1, 0.1, 0.35)
 FENCE_COLOR = (1.0, 0.85, 0.1, 1.0)
 LABEL_COLOR = (1.0, 1.0, 1.0, 1.0)
-_NS = 1_000_000_000
+NS_PER_S = 1_000_000_000
 _JSON = orjson.OPT_SERIALIZE_NUMPY
 
 _TIMESTAMP_SCHEMA = {
@@ -175,12 +175,12 @@ def log_ticks(duration_s: float, rate_hz: float) -> np.ndarray:
     return ticks
 
 
-def _timestamp(ns: int) -> Timestamp:
-    return Timestamp(ns // _NS, ns % _NS)
+def foxglove_timestamp(ns: int) -> Timestamp:
+    return Timestamp(ns // NS_PER_S, ns % NS_PER_S)
 
 
-def _stamp(ns: int) -> dict[str, int]:
-    return {"sec": ns // _NS, "nsec": ns % _NS}
+def json_stamp(ns: int) -> dict[str, int]:
+    return {"sec": ns // NS_PER_S, "nsec": ns % NS_PER_S}
 
 
 def _color(rgba: tuple[float, float, float, float]) -> Color:
@@ -437,7 +437,7 @@ class PlannedScene:
         self.log = log
         self.source = source
         self.ticks_s = ticks_s
-        self.tick_ns = epoch_ns + np.round(ticks_s * _NS).astype(np.int64)
+        self.tick_ns = epoch_ns + np.round(ticks_s * NS_PER_S).astype(np.int64)
         meta = source.meta
         context = log.context
         self._tf = FrameTransformChannel(TOPIC_TF, context=context)
@@ -482,7 +482,7 @@ class PlannedScene:
                 "safety_distance_m": repr(float(meta["safety_distance_m"])),
                 "limits": orjson.dumps(meta["limits"]).decode(),
                 "duration_s": repr(self.source.trajectory.duration_s),
-                "start_epoch_ns": str(ns - round(float(self.ticks_s[0]) * _NS)),
+                "start_epoch_ns": str(ns - round(float(self.ticks_s[0]) * NS_PER_S)),
                 "frames": f"{ROOT_FRAME}: ENU at the origin; {SHOW_FRAME}: ENU rotated so +x has the heading",
                 "show_json": orjson.dumps(meta).decode(),
             },
@@ -507,7 +507,7 @@ class PlannedScene:
 
     def write_tick(self, j: int) -> None:
         ns = int(self.tick_ns[j])
-        stamp = _timestamp(ns)
+        stamp = foxglove_timestamp(ns)
         t_s = float(self.ticks_s[j])
         self._tf.log(
             FrameTransform(
@@ -585,7 +585,7 @@ class PlannedScene:
         self.log.log_json(
             self._state,
             {
-                "timestamp": _stamp(ns),
+                "timestamp": json_stamp(ns),
                 "t_s": t_s,
                 "position_m": self.states["position_m"][j],
                 "velocity_mps": self.states["velocity_mps"][j],
@@ -595,7 +595,7 @@ class PlannedScene:
             ns,
         )
         for message in self._planner_at.get(j, []):
-            self.log.log_json(self._planner, {"timestamp": _stamp(ns), **message}, ns)
+            self.log.log_json(self._planner, {"timestamp": json_stamp(ns), **message}, ns)
         self.log.log_json(self._verify, self._verify_message(j, ns), ns)
 
     def _verify_message(self, j: int, ns: int) -> dict[str, Any]:
@@ -621,7 +621,7 @@ class PlannedScene:
             )
         pair = self._pairs[j]
         return {
-            "timestamp": _stamp(ns),
+            "timestamp": json_stamp(ns),
             "t_s": float(self.ticks_s[j]),
             "min_separation_m": _finite_or_none(separation),
             "closest_pair": [self._names[pair[0]], self._names[pair[1]]] if pair[0] >= 0 else [],
@@ -639,7 +639,7 @@ class PlannedScene:
 
 
 @contextmanager
-def _wrapped_errors(path: Path) -> Iterator[None]:
+def wrapped_errors(path: Path) -> Iterator[None]:
     """The SDK's own exceptions become an OutputError naming the file."""
     try:
         yield
@@ -675,8 +675,8 @@ def write_show_mcap(
     if epoch_s is None:
         epoch_s = float(math.floor(time.time()))
     ticks = log_ticks(trajectory.duration_s, log_rate_hz)
-    epoch_ns = round(epoch_s * _NS)
-    with _wrapped_errors(path), LogWriter(path) as log:
+    epoch_ns = round(epoch_s * NS_PER_S)
+    with wrapped_errors(path), LogWriter(path) as log:
         scene = PlannedScene(log, source, ticks, epoch_ns)
         log.metadata("time", {"time_base": time_base, "log_rate_hz": repr(float(log_rate_hz))})
         scene.write_all()
@@ -688,6 +688,6 @@ def write_show_mcap(
             "log_rate_hz": float(log_rate_hz),
             "ticks": len(ticks),
             "time_base": time_base,
-            "start_time": datetime.fromtimestamp(epoch_ns / _NS, tz=UTC).isoformat(),
+            "start_time": datetime.fromtimestamp(epoch_ns / NS_PER_S, tz=UTC).isoformat(),
         }
     }

@@ -1,0 +1,153 @@
+"""`showc inspect` and `showc replay`: MCAP logs summarized, and put back on the wire as MAVLink."""
+
+from __future__ import annotations
+
+import threading
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.table import Table
+
+from showc.cli import app, stderr, stdout
+from showc.emit.compiled import drone_name
+
+NS_PER_S = 1_000_000_000
+
+
+@app.command()
+def inspect(
+    log_file: Annotated[Path, typer.Argument(metavar="LOG.mcap", help="show.mcap or a flight log")],
+) -> None:
+    """Summarize a log: duration, drones, topics; for flight logs the worst deviation from the plan
+    and the smallest separation flown."""
+    from showc.flown import deviation_from_plan, min_flown_separation
+    from showc.mcaplog.reader import read_log
+
+    log = read_log(log_file)
+    start = datetime.fromtimestamp(log.start_epoch_ns / NS_PER_S, tz=UTC)
+    kind = "flight log" if log.telemetry is not None else "planned show"
+    stdout.print(
+        f"{log_file}: {kind} of '{log.compiled.name}' (showc {log.info.get('showc_version', '?')})",
+        highlight=False,
+        soft_wrap=True,
+    )
+    stdout.print(f"  show start  {start.isoformat()}", highlight=False, soft_wrap=True)
+    stdout.print(
+        f"  duration    {log.duration_s:.1f} s of log time, {log.planned.duration_s:.1f} s planned",
+        highlight=False,
+        soft_wrap=True,
+    )
+    stdout.print(f"  drones      {log.n_drones}", highlight=False, soft_wrap=True)
+    if log.planned_minimum is not None:
+        m = log.planned_minimum
+        stdout.print(
+            f"  planned     smallest separation {m.distance_m:.3f} m ({m.pair[0]}, {m.pair[1]}) "
+            f"at t = {m.t_s:.2f} s (at the log's ticks)",
+            highlight=False,
+            soft_wrap=True,
+        )
+    if log.telemetry is not None:
+        reporting = len({s.drone for s in log.telemetry.samples})
+        stdout.print(
+            f"  telemetry   {len(log.telemetry.samples)} reports from {reporting} drones",
+            highlight=False,
+            soft_wrap=True,
+        )
+        worst, drone, t_s = deviation_from_plan(log.planned, log.telemetry)
+        if drone >= 0:
+            stdout.print(
+                f"  deviation   worst {worst:.3f} m from the plan ({drone_name(drone)} at "
+                f"t = {t_s:.2f} s)",
+                highlight=False,
+                soft_wrap=True,
+            )
+        distance, a, b, t_sep = min_flown_separation(log.telemetry)
+        if a >= 0:
+            stdout.print(
+                f"  flown       smallest separation {distance:.3f} m ({drone_name(a)}, "
+                f"{drone_name(b)}) at t = {t_sep:.2f} s",
+                highlight=False,
+                soft_wrap=True,
+            )
+    table = Table("topic", "schema", "encoding", "messages", box=None, pad_edge=False)
+    for topic in log.topics:
+        table.add_row(topic.topic, topic.schema, topic.encoding, str(topic.messages))
+    stdout.print(table)
+
+
+@app.command()
+def replay(
+    log_file: Annotated[Path, typer.Argument(metavar="LOG.mcap", help="show.mcap or a flight log")],
+    to: Annotated[
+        str, typer.Option("--to", help="MAVLink link: udpout:HOST:PORT, tcp:HOST:PORT, ...")
+    ] = "udpout:127.0.0.1:14550",
+    rate: Annotated[float, typer.Option(help="speed factor: 2 plays twice as fast")] = 1.0,
+    loop: Annotated[
+        bool, typer.Option("--loop", help="start over at the end, until Ctrl-C")
+    ] = False,
+    start: Annotated[float | None, typer.Option(help="first show time to send, seconds")] = None,
+    end: Annotated[float | None, typer.Option(help="last show time to send, seconds")] = None,
+    drones: Annotated[
+        str | None, typer.Option(help="drone numbers (= system ids), e.g. 1-4,7")
+    ] = None,
+    source: Annotated[
+        str, typer.Option(help="auto (telemetry if recorded, else the plan), telemetry or plan")
+    ] = "auto",
+) -> None:
+    """Stream each drone's recorded (or planned) state as MAVLink, system id = drone number."""
+    from showc.errors import LogError
+    from showc.mcaplog.reader import read_log
+    from showc.mcaplog.replay import describe, open_link, parse_drones, streams
+    from showc.mcaplog.replay import replay as run_replay
+
+    if source not in ("auto", "telemetry", "plan"):
+        raise LogError(f"--source must be auto, telemetry or plan, not '{source}'")
+    if start is not None and end is not None and end < start:
+        raise LogError(f"--end {end} s is before --start {start} s")
+    if not rate > 0:
+        raise LogError(f"--rate must be a positive factor, got {rate}")
+    log = read_log(log_file)
+    chosen = parse_drones(drones, log.n_drones) if drones else None
+    drone_streams = streams(log, source=source, drones=chosen, start_s=start, end_s=end)  # type: ignore[arg-type]
+    link = open_link(to)
+    stop = threading.Event()
+    stderr.print(
+        f"replaying {describe(drone_streams)} to {to} at {rate:g}x"
+        + (" (looping; Ctrl-C stops)" if loop else ""),
+        highlight=False,
+        soft_wrap=True,
+    )
+    progress = Progress(
+        TextColumn("replay"),
+        BarColumn(),
+        TextColumn("{task.percentage:>3.0f}%"),
+        TimeRemainingColumn(),
+        console=stderr,
+        disable=not stderr.is_terminal,
+        transient=True,
+    )
+    try:
+        with progress:
+            task = progress.add_task("replay", total=1.0)
+            stats = run_replay(
+                drone_streams,
+                link,
+                rate=rate,
+                loop=loop,
+                stop=stop,
+                progress=lambda done: progress.update(task, completed=done),
+            )
+    except KeyboardInterrupt:
+        stderr.print("stopped")
+        raise typer.Exit(0) from None
+    finally:
+        link.close()
+    stdout.print(
+        f"sent {stats.messages} messages ({stats.samples} states, {stats.loops} pass"
+        f"{'es' if stats.loops != 1 else ''}) in {stats.wall_s:.2f} s",
+        highlight=False,
+        soft_wrap=True,
+    )

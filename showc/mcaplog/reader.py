@@ -1,0 +1,302 @@
+"""Reading showc's MCAP logs back for `inspect` and `replay`: defensive, every failure a LogError.
+
+Only the JSON topics are decoded (the planned state, verification figures and telemetry);
+the Foxglove scene topics are counted, not parsed, so reading needs no protobuf runtime.
+A file that is not MCAP, is truncated, fails a CRC, or is MCAP written by another tool is
+refused with a LogError naming the file and what is wrong.
+"""
+
+from __future__ import annotations
+
+import re
+import struct
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import orjson
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+
+from showc.emit.compiled import CompiledShow
+from showc.errors import LogError
+from showc.mcaplog import (
+    LOG_FORMAT_VERSION,
+    METADATA_NAME,
+    TELEMETRY_PREFIX,
+    TOPIC_STATE,
+    TOPIC_VERIFY,
+)
+from showc.telemetry import FlownTelemetry, TelemetrySample
+from showc.trajectory import ShowTrajectory
+
+_NS = 1_000_000_000
+_REQUIRED_META = ("name", "origin", "heading_deg", "homes_m", "limits", "safety_distance_m")
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+_TELEMETRY_TOPIC = re.compile(re.escape(TELEMETRY_PREFIX) + r"drone_(\d{3,})$")
+# Decompression errors from zstandard / lz4 and malformed records surface as these.
+_READ_ERRORS: tuple[type[BaseException], ...] = (
+    McapError,
+    EOFError,
+    struct.error,
+    ValueError,
+    KeyError,
+    IndexError,
+    TypeError,
+    OSError,
+    MemoryError,
+)
+try:  # zstandard.ZstdError derives from Exception only
+    import zstandard
+
+    _READ_ERRORS = (*_READ_ERRORS, zstandard.ZstdError)
+except ImportError:  # pragma: no cover - mcap requires it for zstd chunks
+    pass
+
+
+@dataclass(frozen=True)
+class TopicInfo:
+    topic: str
+    schema: str  # schema name, "" when the channel has none
+    encoding: str  # message encoding, e.g. "protobuf", "json"
+    messages: int
+
+
+@dataclass(frozen=True)
+class PlannedMinimum:
+    """The smallest planned separation at the log's ticks (from /verify)."""
+
+    distance_m: float
+    pair: tuple[str, str]
+    t_s: float
+
+
+@dataclass(frozen=True)
+class ShowLog:
+    path: Path
+    info: dict[str, str]  # the 'showc' metadata record
+    compiled: CompiledShow  # meta and report as compiled; trajectory = the plan at the log's ticks
+    start_epoch_ns: int  # Unix time of show time 0
+    first_ns: int  # log time of the first and last message
+    last_ns: int
+    topics: tuple[TopicInfo, ...]
+    planned_minimum: PlannedMinimum | None
+    telemetry: FlownTelemetry | None  # flight logs only
+
+    @property
+    def planned(self) -> ShowTrajectory:
+        """Exact when the log's ticks are the trajectory's samples (flight logs, 1/step rates)."""
+        return self.compiled.trajectory
+
+    @property
+    def n_drones(self) -> int:
+        return self.planned.n_drones
+
+    @property
+    def duration_s(self) -> float:
+        return (self.last_ns - self.first_ns) / _NS
+
+
+def _numbers(
+    payload: dict[str, Any], key: str, shape: tuple[int | None, ...], where: str
+) -> np.ndarray:
+    """payload[key] as floats of the given shape (None: any length); else a LogError naming it."""
+    try:
+        values = np.asarray(payload[key], dtype=float)
+    except KeyError:
+        raise LogError(f"{where}: field '{key}' is missing") from None
+    except (TypeError, ValueError):
+        raise LogError(f"{where}: field '{key}' is not a list of numbers") from None
+    if values.ndim != len(shape) or any(
+        want is not None and got != want for got, want in zip(values.shape, shape, strict=True)
+    ):
+        expected = "(" + ", ".join("n" if w is None else str(w) for w in shape) + ")"
+        raise LogError(f"{where}: field '{key}' has shape {values.shape}, expected {expected}")
+    return values
+
+
+def _planned(rows: list[tuple[int, dict[str, Any]]], start_ns: int, file: Path) -> ShowTrajectory:
+    if not rows:
+        raise LogError(f"{file}: no {TOPIC_STATE} messages; the log holds no planned state")
+    times = np.array([(log_time - start_ns) / _NS for log_time, _ in rows])
+    if np.any(np.diff(times) <= 0):
+        raise LogError(f"{file}: {TOPIC_STATE} messages are not in increasing time order")
+    first = _numbers(rows[0][1], "position_m", (None, 3), f"{file}: {TOPIC_STATE}")
+    n = first.shape[0]
+    stacks: dict[str, list[np.ndarray]] = {
+        k: [] for k in ("position_m", "velocity_mps", "acceleration_mps2", "color_rgb")
+    }
+    for index, (_, payload) in enumerate(rows):
+        for key, stack in stacks.items():
+            stack.append(_numbers(payload, key, (n, 3), f"{file}: {TOPIC_STATE} message {index}"))
+    arrays = {key: np.stack(stack, axis=1) for key, stack in stacks.items()}  # (n, T, 3)
+    return ShowTrajectory(
+        times_s=times,
+        positions_m=arrays["position_m"],
+        velocities_mps=arrays["velocity_mps"],
+        accelerations_mps2=arrays["acceleration_mps2"][:, :-1],
+        colors_rgb=arrays["color_rgb"],
+        segments=(),
+    )
+
+
+def _sample(payload: dict[str, Any], drone: int, where: str) -> TelemetrySample:
+    def vector(key: str) -> np.ndarray:
+        return _numbers(payload, key, (3,), where)
+
+    try:
+        return TelemetrySample(
+            drone=drone,
+            t_s=float(payload["t_s"]),
+            position_m=vector("position_m"),
+            velocity_mps=vector("velocity_mps"),
+            attitude_rpy_rad=vector("attitude_rpy_rad"),
+            mode=str(payload.get("mode", "")),
+            armed=bool(payload.get("armed", False)),
+            link_quality=float(payload.get("link_quality", float("nan"))),
+        )
+    except KeyError as exc:
+        raise LogError(f"{where}: field {exc} is missing") from None
+    except (TypeError, ValueError) as exc:
+        raise LogError(f"{where}: {exc}") from None
+
+
+def read_log(path: Path | str) -> ShowLog:
+    """Read a showc MCAP log (show.mcap or a flight log); raises LogError for anything else."""
+    file = Path(path)
+    try:
+        with open(file, "rb") as stream:
+            _check_ends(stream, file)
+            return _read(stream, file)
+    except FileNotFoundError:
+        raise LogError(f"{file}: no such file") from None
+    except IsADirectoryError:
+        raise LogError(f"{file}: is a folder, not an MCAP log") from None
+    except LogError:
+        raise
+    except _READ_ERRORS as exc:
+        detail = str(exc) or type(exc).__name__
+        raise LogError(f"{file}: corrupt MCAP log: {detail}") from exc
+
+
+def _check_ends(stream: Any, file: Path) -> None:
+    """Tell 'not MCAP at all' and 'cut short' apart before the reader sees the file."""
+    head = stream.read(len(MCAP_MAGIC))
+    if head != MCAP_MAGIC:
+        raise LogError(f"{file}: not an MCAP file (it does not start with the MCAP magic bytes)")
+    stream.seek(0, 2)
+    size = stream.tell()
+    stream.seek(size - len(MCAP_MAGIC) if size >= 2 * len(MCAP_MAGIC) else 0)
+    if size < 2 * len(MCAP_MAGIC) or stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+        raise LogError(
+            f"{file}: truncated MCAP log ({size} bytes, no closing magic bytes)",
+            hint="a log whose recorder stopped while writing it is not finished; "
+            "record again, or recover its messages with 'mcap recover'",
+        )
+    stream.seek(0)
+
+
+def _read(stream: Any, file: Path) -> ShowLog:
+    reader = make_reader(stream, validate_crcs=True)
+    summary = reader.get_summary()
+    if summary is None:
+        raise LogError(f"{file}: the MCAP file has no summary section (truncated, or not finished)")
+    info: dict[str, str] | None = None
+    for record in reader.iter_metadata():
+        if record.name == METADATA_NAME:
+            info = dict(record.metadata)
+    if info is None:
+        raise LogError(
+            f"{file}: an MCAP file, but not a showc log (no '{METADATA_NAME}' metadata record)"
+        )
+    if info.get("log_format_version") != str(LOG_FORMAT_VERSION):
+        raise LogError(
+            f"{file}: log_format_version is {info.get('log_format_version')!r}; this showc reads "
+            f"version {LOG_FORMAT_VERSION}"
+        )
+    try:
+        meta = orjson.loads(info["show_json"])
+        start_ns = int(info["start_epoch_ns"])
+    except (KeyError, ValueError, orjson.JSONDecodeError) as exc:
+        raise LogError(
+            f"{file}: the '{METADATA_NAME}' metadata record is incomplete: {exc}"
+        ) from exc
+    if not isinstance(meta, dict):
+        raise LogError(
+            f"{file}: the '{METADATA_NAME}' metadata record's show_json is not an object"
+        )
+    missing = [key for key in _REQUIRED_META if key not in meta]
+    if missing:
+        raise LogError(f"{file}: the show metadata lacks {', '.join(missing)}")
+
+    counts = dict(summary.statistics.channel_message_counts) if summary.statistics else {}
+    topics = tuple(
+        sorted(
+            (
+                TopicInfo(
+                    ch.topic,
+                    summary.schemas[ch.schema_id].name if ch.schema_id in summary.schemas else "",
+                    ch.message_encoding,
+                    int(counts.get(ch.id, 0)),
+                )
+                for ch in summary.channels.values()
+            ),
+            key=lambda t: t.topic,
+        )
+    )
+    first_ns = summary.statistics.message_start_time if summary.statistics else start_ns
+    last_ns = summary.statistics.message_end_time if summary.statistics else start_ns
+
+    telemetry_topics = {
+        t.topic: int(m.group(1)) - 1 for t in topics if (m := _TELEMETRY_TOPIC.match(t.topic))
+    }
+    wanted = [TOPIC_STATE, TOPIC_VERIFY, *telemetry_topics]
+    states: list[tuple[int, dict[str, Any]]] = []
+    minimum: PlannedMinimum | None = None
+    samples: list[TelemetrySample] = []
+    for _, channel, message in reader.iter_messages(topics=wanted, log_time_order=True):
+        topic = channel.topic
+        if channel.message_encoding != "json":
+            raise LogError(f"{file}: topic {topic} is {channel.message_encoding}, expected json")
+        try:
+            payload = orjson.loads(message.data)
+        except orjson.JSONDecodeError as exc:
+            raise LogError(
+                f"{file}: {topic} at log time {message.log_time}: invalid JSON: {exc}"
+            ) from None
+        if not isinstance(payload, dict):
+            raise LogError(
+                f"{file}: {topic} at log time {message.log_time}: expected a JSON object"
+            )
+        if topic == TOPIC_STATE:
+            states.append((message.log_time, payload))
+        elif topic == TOPIC_VERIFY:
+            distance = payload.get("min_separation_m")
+            if isinstance(distance, int | float) and (
+                minimum is None or distance < minimum.distance_m
+            ):
+                pair = payload.get("closest_pair") or ["", ""]
+                minimum = PlannedMinimum(
+                    float(distance),
+                    (str(pair[0]), str(pair[-1])),
+                    (message.log_time - start_ns) / _NS,
+                )
+        else:
+            where = f"{file}: {topic} at log time {message.log_time}"
+            samples.append(_sample(payload, telemetry_topics[topic], where))
+
+    planned = _planned(states, start_ns, file)
+    telemetry = None
+    if telemetry_topics:
+        drones = max(planned.n_drones, max(telemetry_topics.values()) + 1)
+        telemetry = FlownTelemetry(start_epoch_s=start_ns / _NS, drones=drones, samples=samples)
+    report: dict[str, Any] = {}
+    for attachment in reader.iter_attachments():
+        if attachment.name == "report.json":
+            loaded = orjson.loads(attachment.data)
+            report = loaded if isinstance(loaded, dict) else {}
+    compiled = CompiledShow(file.parent, meta, report, planned)
+    return ShowLog(
+        file, info, compiled, start_ns, int(first_ns), int(last_ns), topics, minimum, telemetry
+    )
