@@ -67,6 +67,15 @@ class InfeasibleError(ShowcError):
 
     exit_code = 3
 
+    def located(self, file: Path | str | None, field: str, line: int | None) -> InfeasibleError:
+        """The same error, naming the script file, line and field it comes from."""
+        where = (
+            Problem(field, self.message, line).render(file)
+            if file is not None
+            else f"{field}: {self.message}"
+        )
+        return InfeasibleError(where, hint=self.hint)
+
 
 class SolverError(ShowcError):
     """The interior-point solver did not return a solution we can use."""

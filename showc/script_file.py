@@ -6,6 +6,7 @@ naming the file, the line, the field and what was expected.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -42,7 +43,7 @@ def _line_map(node: yaml.Node, loc: Loc, out: dict[Loc, int], problems: list[Pro
             _line_map(item, child, out, problems)
 
 
-def _locator(lines: dict[Loc, int]):
+def _locator(lines: dict[Loc, int]) -> Callable[[Loc], int | None]:
     def locate(loc: Loc) -> int | None:
         probe = tuple(loc)
         while probe:
@@ -173,4 +174,6 @@ def load_show(path: Path | str) -> Show:
             loc: Loc = ("formations", i, "shape", "csv")
             csv_path = (file.parent / formation.shape.csv).resolve()
             csv_points[i] = _read_csv_points(csv_path, file, loc, locate(loc))
-    return resolve(script, file=file, locate=locate, csv_points=csv_points, script_text=text)
+    return resolve(
+        script, file=file, locate=locate, csv_points=csv_points, script_text=text, lines=lines
+    )

@@ -15,7 +15,9 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import min_weight_full_bipartite_matching
 from scipy.spatial import cKDTree
 
-SPARSE_FROM_DRONES = 1500  # below this the dense solver is fast enough and exact by construction
+SPARSE_FROM_DRONES = (
+    4000  # dense below this (exact); the sparse graph is fast but not always optimal
+)
 SPARSE_NEIGHBOURS = 32
 
 

@@ -9,7 +9,8 @@ whole transition is clean.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -23,7 +24,7 @@ from showc.plan.conflicts import close_pairs, close_zones, clusters, nearby
 from showc.plan.profile import choose_profile, min_duration_s, straight_lines
 from showc.plan.qp import SolverSettings
 from showc.plan.scp import Cluster, ClusterResult, Iterate, Margins, solve_cluster
-from showc.show.model import Show, fence_clearance
+from showc.show.model import Loc, Show, fence_clearance, field_path
 from showc.trajectory import Segment, ShowTrajectory
 
 MAX_REPAIR_ROUNDS = 8
@@ -243,6 +244,15 @@ def plan_transition(
     return Iterate(positions, velocities, accel)
 
 
+@contextmanager
+def _located(show: Show, loc: Loc) -> Iterator[None]:
+    """Name the script field (and line) that an infeasibility comes from."""
+    try:
+        yield
+    except InfeasibleError as exc:
+        raise exc.located(show.script_path, field_path(loc), show.locate(loc)) from exc
+
+
 @dataclass
 class _Piece:
     positions_m: np.ndarray  # (n, M+1, 3)
@@ -335,7 +345,8 @@ def plan_show(show: Show, progress: ProgressFn | None = None) -> PlanResult:
             pieces.append(_hold(current, colours, first.hold_s, timeline.step_s, current_name))
         remaining = timeline.keyframes[1:]
 
-    for key in remaining:
+    first_index = len(timeline.keyframes) - len(remaining)
+    for index, key in enumerate(remaining, start=first_index):
         target = show.formations[key.formation]
         dt = key.step_s or timeline.step_s
         steps = round(key.transition_s / dt)
@@ -346,7 +357,8 @@ def plan_show(show: Show, progress: ProgressFn | None = None) -> PlanResult:
         stats = TransitionStats(
             current_name, key.formation, key.transition_s, steps, dt, assign_s=elapsed
         )
-        leg = plan_transition(show, current, goals, steps, dt, stats, progress)
+        with _located(show, ("timeline", "keyframes", index, "transition_s")):
+            leg = plan_transition(show, current, goals, steps, dt, stats, progress)
         transitions.append(stats)
         new_colours = np.where(in_slot[:, None], target.color_rgb[None, :], 0.0)
         pieces.append(
@@ -372,7 +384,8 @@ def plan_show(show: Show, progress: ProgressFn | None = None) -> PlanResult:
         steps = round(landing.transition_s / timeline.step_s)
         # Every drone returns to its own home: a fixed assignment, so paths may cross.
         stats = TransitionStats(current_name, "homes", landing.transition_s, steps, timeline.step_s)
-        leg = plan_transition(show, current, above, steps, timeline.step_s, stats, progress)
+        with _located(show, ("timeline", "landing", "transition_s")):
+            leg = plan_transition(show, current, above, steps, timeline.step_s, stats, progress)
         transitions.append(stats)
         pieces.append(
             _Piece(

@@ -82,6 +82,17 @@ class Show:
     script_path: Path | None = None
     script_text: str = ""
     groups: dict[str, list[int]] = field(default_factory=dict)
+    lines: dict[Loc, int] = field(
+        default_factory=dict
+    )  # script line of each field path, for errors
+
+    def locate(self, loc: Loc) -> int | None:
+        probe = tuple(loc)
+        while probe:
+            if probe in self.lines:
+                return self.lines[probe]
+            probe = probe[:-1]
+        return None
 
     @property
     def n_drones(self) -> int:
@@ -155,6 +166,7 @@ def resolve(
     locate: Locate = lambda loc: None,
     csv_points: dict[int, np.ndarray] | None = None,
     script_text: str = "",
+    lines: dict[Loc, int] | None = None,
 ) -> Show:
     """Check the script as a whole and build the `Show`; raises ShowScriptError listing every problem."""
     problems: list[Problem] = []
@@ -386,4 +398,5 @@ def resolve(
         script_path=Path(file),
         script_text=script_text,
         groups=groups,
+        lines=dict(lines or {}),
     )
