@@ -108,20 +108,17 @@ def straight_trajectory(
 
 
 def fake_report(transitions: int = 1) -> dict[str, Any]:
-    """A planner report of the shape the compile writes (several keys deliberately absent)."""
+    """A planner report shaped like the compile's: cost has the initial guess first, one status
+    for the whole transition, a trust-radius list shorter than the iterations."""
     return {
         "schema_version": 1,
         "transitions": [
-            {
-                "cost": [12.5, 8.25, 8.0],
-                "solve_s": [0.02, 0.015, 0.011],
-                "scp_iterations": 3,
-                "solver_status": ["Solved", "Solved", "Solved"],
-                "trust_radius_m": [2.0, 1.0, 1.0],
-            }
+            {"from": "grid", "to": "circle", "scp_iterations": 3, "cost": [20.0, 12.5, 8.25, 8.0],
+             "solve_s": [0.02, 0.015, 0.011], "trust_radius_m": [2.0], "solver_status": "Solved"}
             for _ in range(transitions)
         ],
-        "verification": {"min_separation_m": 3.2, "passed": True},
+        "verification": {"min_separation_m": 3.2, "passed": True,
+                         "min_separation_at": {"drones": ["drone_001", "drone_002"], "t_s": 0.0}},
     }
 
 

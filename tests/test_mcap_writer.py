@@ -198,10 +198,12 @@ def test_the_script_is_attached_and_the_metadata_explains_the_log(paper_log):
 def test_planner_stats_follow_the_report_and_verify_flags_close_pairs(paper_log):
     *_, back = paper_log
     stats = [m for _, _, m in back.messages["/planner/stats"]]
-    assert [s["iteration"] for s in stats] == [0, 1, 2]
-    assert [s["cost"] for s in stats] == [12.5, 8.25, 8.0]
-    assert [s["trust_radius_m"] for s in stats] == [2.0, 1.0, 1.0]
-    assert {s["status"] for s in stats} == {"Solved"}
+    assert [s["iteration"] for s in stats] == [0, 1, 2, 3]  # 0: the initial guess
+    assert [s["cost"] for s in stats] == [20.0, 12.5, 8.25, 8.0]
+    assert [s["solve_s"] for s in stats] == [None, 0.02, 0.015, 0.011]
+    assert [s["trust_radius_m"] for s in stats] == [None, 2.0, None, None]
+    assert [s["status"] for s in stats] == [None, "Solved", "Solved", "Solved"]
+    assert {s["label"] for s in stats} == {"grid -> circle"}
     verify = [m for _, _, m in back.messages["/verify"]]
     # The start is the 3.2 m grid; the straight lines (not planned) bring drones closer.
     assert verify[0]["min_separation_m"] == pytest.approx(3.2)

@@ -119,7 +119,15 @@ def _numbers(
 def _planned(rows: list[tuple[int, dict[str, Any]]], start_ns: int, file: Path) -> ShowTrajectory:
     if not rows:
         raise LogError(f"{file}: no {TOPIC_STATE} messages; the log holds no planned state")
-    times = np.array([(log_time - start_ns) / _NS for log_time, _ in rows])
+    # t_s as written (exact); the log time in whole nanoseconds would round it.
+    times = np.array(
+        [
+            float(p["t_s"])
+            if isinstance(p.get("t_s"), int | float)
+            else (log_time - start_ns) / _NS
+            for log_time, p in rows
+        ]
+    )
     if np.any(np.diff(times) <= 0):
         raise LogError(f"{file}: {TOPIC_STATE} messages are not in increasing time order")
     first = _numbers(rows[0][1], "position_m", (None, 3), f"{file}: {TOPIC_STATE}")

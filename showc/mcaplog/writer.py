@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 import os
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -109,7 +109,8 @@ STATE_SCHEMA: dict[str, Any] = {
 }
 PLANNER_SCHEMA: dict[str, Any] = {
     "title": "showc.PlannerIteration",
-    "description": "One SCP iteration of one transition, logged at the transition's start.",
+    "description": "One SCP iteration of one transition (iteration 0: the initial guess), "
+    "logged at the transition's start.",
     "type": "object",
     "properties": {
         "timestamp": _TIMESTAMP_SCHEMA,
@@ -119,7 +120,10 @@ PLANNER_SCHEMA: dict[str, Any] = {
         "iterations": {"type": "integer"},
         "cost": {"type": ["number", "null"]},
         "trust_radius_m": {"type": ["number", "null"]},
+        "objective": {"type": ["number", "null"]},
         "solve_s": {"type": ["number", "null"]},
+        "build_s": {"type": ["number", "null"]},
+        "ip_iterations": {"type": ["number", "null"]},
         "status": {"type": ["string", "null"]},
     },
     "required": ["timestamp", "transition", "iteration"],
@@ -372,59 +376,69 @@ def _segment_labels(meta: dict[str, Any], ticks_s: np.ndarray) -> list[str]:
     return [labels[i] for i in index]
 
 
-def _as_list(value: Any, length: int) -> list[Any]:
-    if isinstance(value, list | tuple):
-        return list(value) + [None] * (length - len(value))
-    return [value] * length
+# Per-iteration figures of a transition in report.json, and what they are called in the log.
+_ITERATION_FIGURES = {
+    "cost": "cost",
+    "objective": "objective",
+    "trust_radius_m": "trust_radius_m",
+    "solve_s": "solve_s",
+    "build_s": "build_s",
+    "ip_iterations": "ip_iterations",
+    "solver_status": "status",
+}
+
+
+def _iteration_rows(transition: dict[str, Any]) -> list[dict[str, Any]]:
+    """One row per SCP iteration; row 0 is the initial guess when a figure has one more entry.
+
+    The report may be partial: a list shorter than the iterations leaves the rest null, a
+    scalar (e.g. one solver_status for the whole transition) applies to every iteration.
+    """
+    counted = transition.get("scp_iterations")
+    lists = {
+        key: list(v)
+        for key in _ITERATION_FIGURES
+        if isinstance(v := transition.get(key), list | tuple)
+    }
+    if isinstance(counted, int) and not isinstance(counted, bool):
+        iterations = counted
+    else:
+        iterations = max((len(v) for v in lists.values()), default=0)
+    with_guess = any(len(v) == iterations + 1 for v in lists.values())
+    rows = []
+    for j in range(0 if with_guess else 1, iterations + 1):
+        row: dict[str, Any] = {"iteration": j, "iterations": iterations}
+        for key, name in _ITERATION_FIGURES.items():
+            value = transition.get(key)
+            if key in lists:
+                index = j if len(lists[key]) == iterations + 1 else j - 1
+                value = lists[key][index] if 0 <= index < len(lists[key]) else None
+            elif j == 0:
+                value = None  # a scalar describes the iterations, not the initial guess
+            row[name] = None if value is None else (str(value) if name == "status" else value)
+        rows.append(row)
+    return rows
 
 
 def _planner_messages(
     meta: dict[str, Any], report: dict[str, Any], ticks_s: np.ndarray
 ) -> dict[int, list[dict[str, Any]]]:
-    """Per tick index, the SCP iterations of the transitions starting there (report may be partial)."""
+    """Per tick index, the SCP iterations of the transitions starting there."""
     transitions = report.get("transitions") or []
-    starts = [
-        float(s["t_start_s"]) for s in meta.get("segments") or [] if s.get("kind") == "transition"
-    ]
-    labels = [
-        f"{s['source']} -> {s['target']}"
-        for s in meta.get("segments") or []
-        if s.get("kind") == "transition"
-    ]
+    segments = [s for s in meta.get("segments") or [] if s.get("kind") == "transition"]
     out: dict[int, list[dict[str, Any]]] = {}
     for number, transition in enumerate(transitions):
         if not isinstance(transition, dict):
             continue
-        per_iteration = {
-            key: transition.get(key)
-            for key in ("cost", "trust_radius_m", "solve_s", "solver_status")
-        }
-        counted = transition.get("scp_iterations")
-        lengths = [len(v) for v in per_iteration.values() if isinstance(v, list | tuple)]
-        if isinstance(counted, int):
-            lengths.append(counted)
-        elif isinstance(counted, list | tuple):
-            lengths.append(len(counted))
-        iterations = max(lengths, default=0)
-        columns = {key: _as_list(value, iterations) for key, value in per_iteration.items()}
-        start_s = starts[number] if number < len(starts) else 0.0
+        segment = segments[number] if number < len(segments) else None
+        start_s = float(segment["t_start_s"]) if segment else 0.0
         tick = min(int(np.searchsorted(ticks_s, start_s - 1e-9)), len(ticks_s) - 1)
-        label = str(transition.get("name") or (labels[number] if number < len(labels) else number))
-        for j in range(iterations):
-            out.setdefault(tick, []).append(
-                {
-                    "transition": number,
-                    "label": label,
-                    "iteration": j,
-                    "iterations": iterations,
-                    "cost": columns["cost"][j],
-                    "trust_radius_m": columns["trust_radius_m"][j],
-                    "solve_s": columns["solve_s"][j],
-                    "status": None
-                    if columns["solver_status"][j] is None
-                    else str(columns["solver_status"][j]),
-                }
-            )
+        if "from" in transition and "to" in transition:
+            label = f"{transition['from']} -> {transition['to']}"
+        else:
+            label = f"{segment['source']} -> {segment['target']}" if segment else str(number)
+        for row in _iteration_rows(transition):
+            out.setdefault(tick, []).append({"transition": number, "label": label, **row})
     return out
 
 
@@ -691,3 +705,16 @@ def write_show_mcap(
             "start_time": datetime.fromtimestamp(epoch_ns / NS_PER_S, tz=UTC).isoformat(),
         }
     }
+
+
+def show_mcap_emitter(log_rate_hz: float = 10.0) -> Callable[..., dict[str, Any]]:
+    """An emitter for `showc.compile` (show, trajectory, report, stage) that writes stage/show.mcap."""
+
+    def emit(
+        show: Show, trajectory: ShowTrajectory, report: dict[str, Any], stage: Path
+    ) -> dict[str, Any]:
+        return write_show_mcap(
+            show, trajectory, report, Path(stage) / "show.mcap", log_rate_hz=log_rate_hz
+        )
+
+    return emit

@@ -1,0 +1,111 @@
+"""Deviation from plan and flown separation: by construction and against brute force."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from test_mcap_support import paper_show, straight_trajectory
+
+from showc.flown import (
+    deviation_from_plan,
+    min_flown_separation,
+    min_separation,
+    planned_positions,
+    resample_tracks,
+)
+from showc.telemetry import FlownTelemetry, TelemetrySample
+
+
+def _sample(drone: int, t_s: float, position) -> TelemetrySample:
+    return TelemetrySample(drone, t_s, np.asarray(position, dtype=float), np.zeros(3), np.zeros(3),
+                           "GUIDED", True, 1.0)
+
+
+def _brute(points: np.ndarray) -> tuple[float, tuple[int, int]]:
+    d = np.linalg.norm(points[:, None] - points[None], axis=2)
+    np.fill_diagonal(d, np.inf)
+    i, j = np.unravel_index(np.argmin(d), d.shape)
+    return float(d[i, j]), (min(i, j), max(i, j))
+
+
+def test_planned_positions_are_the_exact_zoh_state():
+    trajectory = straight_trajectory(paper_show())
+    times = np.array([-1.0, 0.0, 0.05, 1.234, 2.5, 4.99, 6.0, 9.0])
+    for drone in (0, 7, 15):
+        expected = np.array([trajectory.state_at(t)[0][drone] for t in times])
+        assert np.allclose(planned_positions(trajectory, drone, times), expected, atol=1e-12, rtol=0)
+
+
+def test_deviation_finds_the_planted_offset():
+    trajectory = straight_trajectory(paper_show())
+    telemetry = FlownTelemetry(start_epoch_s=0.0, drones=16)
+    rng = np.random.default_rng(3)
+    for t in np.arange(0.0, 6.0, 0.2):
+        p, _ = trajectory.state_at(t)
+        for i in range(16):
+            telemetry.add(_sample(i, float(t), p[i] + rng.uniform(-0.05, 0.05, 3)))
+    p, _ = trajectory.state_at(3.3)
+    telemetry.add(_sample(11, 3.3, p[11] + [0.3, -0.4, 0.0]))  # 0.5 m off, between reports
+    worst, drone, t_s = deviation_from_plan(trajectory, telemetry)
+    assert (drone, t_s) == (11, 3.3)
+    assert worst == pytest.approx(0.5, abs=1e-12)
+
+
+def test_deviation_without_telemetry_is_nan():
+    trajectory = straight_trajectory(paper_show())
+    worst, drone, t_s = deviation_from_plan(trajectory, FlownTelemetry(0.0, 16))
+    assert math.isnan(worst) and drone == -1 and math.isnan(t_s)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_min_separation_equals_brute_force(seed):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(2, 60))
+    if seed % 2:  # grid rows and columns share coordinates: the sweep axis must cope
+        side = int(math.ceil(math.sqrt(n)))
+        grid = np.stack(np.meshgrid(np.arange(side), np.arange(side)), -1).reshape(-1, 2)[:n] * 3.0
+        points = np.concatenate([grid, np.full((n, 1), 10.0)], axis=1)[None].repeat(8, axis=0)
+        points += rng.normal(scale=1e-3, size=points.shape) * (np.arange(8) > 3)[:, None, None]
+    else:
+        points = rng.uniform(-30, 30, size=(8, n, 3))
+    distances, pairs = min_separation(points)
+    for t in range(len(points)):
+        expected, pair = _brute(points[t])
+        assert distances[t] == pytest.approx(expected, abs=1e-12)
+        assert np.linalg.norm(points[t, pairs[t, 0]] - points[t, pairs[t, 1]]) == pytest.approx(expected)
+        if seed % 2 == 0:
+            assert tuple(pairs[t]) == pair
+
+
+def test_min_separation_with_one_drone_is_infinite():
+    distances, pairs = min_separation(np.zeros((3, 1, 3)))
+    assert np.all(np.isinf(distances)) and np.all(pairs == -1)
+
+
+def test_flown_separation_interpolates_asynchronous_reports():
+    telemetry = FlownTelemetry(start_epoch_s=0.0, drones=3)
+    # Drones 0 and 1 pass each other 1 m apart at t = 5 (closing at 4 m/s); drone 1 reports
+    # 0.05 s after drone 0. Drone 2 stays far away.
+    for t in np.arange(0.0, 10.01, 0.1):
+        telemetry.add(_sample(0, float(t), [2.0 * (t - 5.0), 0.0, 10.0]))
+        t1 = float(t + 0.05)
+        telemetry.add(_sample(1, t1, [-2.0 * (t1 - 5.0), 1.0, 10.0]))
+        telemetry.add(_sample(2, float(t), [100.0, 100.0, 10.0]))
+    distance, a, b, t_s = min_flown_separation(telemetry)
+    assert (a, b) == (0, 1)
+    # Exact at the grid's instants (0.1 s apart): at most 0.05 s from the closest approach.
+    assert 1.0 <= distance <= math.hypot(1.0, 4.0 * 0.05) + 1e-9
+    assert t_s == pytest.approx(5.0, abs=0.1)
+    grid, positions, drones = resample_tracks(telemetry)
+    assert list(drones) == [0, 1, 2]
+    assert grid[0] == pytest.approx(0.05) and grid[-1] == pytest.approx(10.0)
+    assert positions.shape == (3, len(grid), 3)
+
+
+def test_flown_separation_needs_two_reporting_drones():
+    telemetry = FlownTelemetry(start_epoch_s=0.0, drones=2)
+    telemetry.add(_sample(0, 0.0, [0.0, 0.0, 0.0]))
+    distance, a, b, _ = min_flown_separation(telemetry)
+    assert math.isinf(distance) and (a, b) == (-1, -1)

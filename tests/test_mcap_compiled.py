@@ -1,0 +1,56 @@
+"""show.mcap of a really compiled show: positions equal the trajectory files, figures agree."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from test_mcap_support import PAPER, read_back
+from typer.testing import CliRunner
+
+from showc.cli import app
+from showc.emit.compiled import read_compiled
+from showc.mcaplog.writer import show_mcap_emitter, write_show_mcap
+from showc.script_file import load_show
+
+
+@pytest.fixture(scope="module")
+def compiled(tmp_path_factory):
+    out = tmp_path_factory.mktemp("paper") / "out"
+    result = CliRunner().invoke(app, ["compile", str(PAPER), "-o", str(out), "--quiet"])
+    assert result.exit_code == 0, result.output
+    return read_compiled(out)
+
+
+def test_positions_equal_the_trajectory_files(compiled, tmp_path):
+    show = load_show(PAPER)
+    path = tmp_path / "show.mcap"
+    write_show_mcap(show, compiled.trajectory, compiled.report, path, start_epoch_s=1.8e9)
+    back = read_back(path)
+    drones = compiled.folder / "drones"
+    tables = [np.loadtxt(drones / f"drone_{i + 1:03d}.csv", delimiter=",", skiprows=1)
+              for i in range(show.n_drones)]
+    assert len(back.messages["/scene"]) == len(tables[0])
+    for k, (_, _, scene) in enumerate(back.messages["/scene"]):
+        spheres = {e.id: e.spheres[0] for e in scene.entities if e.id.startswith("drone_")}
+        for i, table in enumerate(tables):
+            p = spheres[f"drone_{i + 1:03d}"].pose.position
+            assert np.allclose((p.x, p.y, p.z), table[k, 1:4], atol=1e-8, rtol=0)
+    for k, (_, _, state) in enumerate(back.messages["/drones/state"]):
+        assert np.allclose(state["velocity_mps"], [t[k, 4:7] for t in tables], atol=1e-8, rtol=0)
+
+
+def test_sampled_figures_never_beat_the_continuous_verifier(compiled, tmp_path):
+    show = load_show(PAPER)
+    path = tmp_path / "show.mcap"
+    entry = show_mcap_emitter(log_rate_hz=20.0)(show, compiled.trajectory, compiled.report, tmp_path)
+    assert entry["mcap"]["file"] == "show.mcap" and path.exists()
+    back = read_back(path)
+    verify = [m for _, _, m in back.messages["/verify"]]
+    continuous = compiled.report["verification"]["min_separation_m"]
+    sampled = min(v["min_separation_m"] for v in verify)
+    assert continuous - 1e-9 <= sampled <= continuous + 0.05
+    assert all(v["violations"] == [] for v in verify)
+    stats = [m for _, _, m in back.messages["/planner/stats"]]
+    iterations = compiled.report["transitions"][0]["scp_iterations"]
+    assert [s["iteration"] for s in stats] == list(range(iterations + 1))
+    assert all(isinstance(s["cost"], float) for s in stats)

@@ -1,0 +1,119 @@
+"""Flight logs: telemetry beside the plan, read back independently and by showc's own reader."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_mcap_support import fake_report, paper_show, read_back, straight_trajectory
+
+from showc import __version__
+from showc.emit.compiled import CompiledShow, show_metadata
+from showc.errors import OutputError
+from showc.flown import deviation_from_plan, min_flown_separation
+from showc.mcaplog.flight import write_flight_log
+from showc.mcaplog.reader import read_log
+from showc.telemetry import FlownTelemetry, TelemetrySample
+
+START_EPOCH_S = 1_790_000_000.25
+NS = 1_000_000_000
+
+
+def make_compiled(folder: Path) -> CompiledShow:
+    show = paper_show()
+    trajectory = straight_trajectory(show)
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "show.yaml").write_text(show.script_text, encoding="utf-8")
+    return CompiledShow(folder, show_metadata(show, trajectory, __version__), fake_report(), trajectory)
+
+
+def fly(compiled: CompiledShow, *, drones: int = 16, rate_hz: float = 4.0, seed: int = 0) -> FlownTelemetry:
+    """Telemetry that follows the plan with noise, each drone on its own clock phase, starting
+    before the show (on the pad) and ending after it."""
+    rng = np.random.default_rng(seed)
+    telemetry = FlownTelemetry(start_epoch_s=START_EPOCH_S, drones=compiled.trajectory.n_drones)
+    for t in np.arange(-0.5, compiled.trajectory.duration_s + 0.75, 1.0 / rate_hz):
+        for i in range(drones):
+            t_i = float(t + 0.013 * i)
+            p, v = compiled.trajectory.state_at(t_i)
+            telemetry.add(TelemetrySample(i, t_i, p[i] + rng.normal(scale=0.05, size=3), v[i],
+                                          np.array([0.01, -0.02, 1.5]), "GUIDED" if t_i >= 0 else "STANDBY",
+                                          t_i >= 0, 0.97))
+    return telemetry
+
+
+@pytest.fixture()
+def flight(tmp_path):
+    compiled = make_compiled(tmp_path / "out")
+    telemetry = fly(compiled)
+    path = tmp_path / "flight.mcap"
+    write_flight_log(path, compiled, telemetry)
+    return compiled, telemetry, path
+
+
+def test_telemetry_topics_hold_every_report(flight):
+    compiled, telemetry, path = flight
+    back = read_back(path)
+    assert np.all(np.diff(back.log_times) >= 0)
+    for i in range(16):
+        topic = f"/telemetry/drone_{i + 1:03d}"
+        assert back.schemas[topic] == "showc.Telemetry" and back.encodings[topic] == "json"
+        rows = back.messages[topic]
+        expected = sorted((s for s in telemetry.samples if s.drone == i), key=lambda s: s.t_s)
+        assert len(rows) == len(expected)
+        for (log_time, publish_time, payload), sample in zip(rows, expected, strict=True):
+            assert log_time == publish_time == round(START_EPOCH_S * NS) + round(sample.t_s * NS)
+            assert payload["t_s"] == sample.t_s and payload["drone"] == i
+            assert payload["position_m"] == sample.position_m.tolist()
+            assert payload["mode"] == sample.mode and payload["armed"] == sample.armed
+            assert payload["link_quality"] == pytest.approx(0.97)
+    # The plan is logged at the trajectory's samples, on the flight clock.
+    assert len(back.messages["/scene"]) == len(compiled.trajectory.times_s)
+    assert back.messages["/scene"][0][0] == round(START_EPOCH_S * NS)
+    assert back.schemas["/flown/scene"] == "foxglove.SceneUpdate"
+    assert back.attachments["show.yaml"][1] == (compiled.folder / "show.yaml").read_bytes()
+
+
+def test_flown_scene_puts_a_sphere_where_each_drone_was(flight):
+    compiled, telemetry, path = flight
+    back = read_back(path)
+    k = 20  # t = 2.0 s
+    t = compiled.trajectory.times_s[k]
+    scene = back.messages["/flown/scene"][k][2]
+    assert len(scene.entities) == 16
+    for entity in scene.entities:
+        drone = int(entity.id.removeprefix("flown_")) - 1
+        times, flown = telemetry.track(drone)
+        expected = [np.interp(t, times, flown[:, axis]) for axis in range(3)]
+        p = entity.spheres[0].pose.position
+        assert np.allclose((p.x, p.y, p.z), expected, atol=1e-12)
+
+
+def test_reader_rebuilds_plan_and_telemetry_so_deviation_agrees_exactly(flight):
+    compiled, telemetry, path = flight
+    log = read_log(path)
+    assert log.telemetry is not None
+    assert log.start_epoch_ns == round(START_EPOCH_S * NS)
+    assert np.array_equal(log.planned.positions_m, compiled.trajectory.positions_m)
+    assert np.array_equal(log.planned.accelerations_mps2, compiled.trajectory.accelerations_mps2)
+    assert len(log.telemetry.samples) == len(telemetry.samples)
+    assert deviation_from_plan(log.planned, log.telemetry) == deviation_from_plan(compiled.trajectory, telemetry)
+    assert min_flown_separation(log.telemetry) == min_flown_separation(telemetry)
+    assert log.compiled.name == compiled.name and log.compiled.report["verification"]["passed"] is True
+
+
+def test_drones_that_never_reported_get_no_topic(tmp_path):
+    compiled = make_compiled(tmp_path / "out")
+    path = tmp_path / "flight.mcap"
+    write_flight_log(path, compiled, fly(compiled, drones=5))
+    log = read_log(path)
+    telemetry_topics = [t.topic for t in log.topics if t.topic.startswith("/telemetry/")]
+    assert telemetry_topics == [f"/telemetry/drone_{i:03d}" for i in range(1, 6)]
+    assert log.telemetry is not None and log.telemetry.drones == 16
+
+
+def test_unwritable_flight_log_is_an_output_error(tmp_path):
+    compiled = make_compiled(tmp_path / "out")
+    with pytest.raises(OutputError, match="flight.mcap"):
+        write_flight_log(tmp_path / "missing" / "flight.mcap", compiled, fly(compiled, drones=2))
