@@ -19,8 +19,9 @@ from showc.telemetry import FlownTelemetry, TelemetrySample
 
 
 def _sample(drone: int, t_s: float, position) -> TelemetrySample:
-    return TelemetrySample(drone, t_s, np.asarray(position, dtype=float), np.zeros(3), np.zeros(3),
-                           "GUIDED", True, 1.0)
+    return TelemetrySample(
+        drone, t_s, np.asarray(position, dtype=float), np.zeros(3), np.zeros(3), "GUIDED", True, 1.0
+    )
 
 
 def _brute(points: np.ndarray) -> tuple[float, tuple[int, int]]:
@@ -35,7 +36,9 @@ def test_planned_positions_are_the_exact_zoh_state():
     times = np.array([-1.0, 0.0, 0.05, 1.234, 2.5, 4.99, 6.0, 9.0])
     for drone in (0, 7, 15):
         expected = np.array([trajectory.state_at(t)[0][drone] for t in times])
-        assert np.allclose(planned_positions(trajectory, drone, times), expected, atol=1e-12, rtol=0)
+        assert np.allclose(
+            planned_positions(trajectory, drone, times), expected, atol=1e-12, rtol=0
+        )
 
 
 def test_deviation_finds_the_planted_offset():
@@ -64,7 +67,7 @@ def test_min_separation_equals_brute_force(seed):
     rng = np.random.default_rng(seed)
     n = int(rng.integers(2, 60))
     if seed % 2:  # grid rows and columns share coordinates: the sweep axis must cope
-        side = int(math.ceil(math.sqrt(n)))
+        side = math.ceil(math.sqrt(n))
         grid = np.stack(np.meshgrid(np.arange(side), np.arange(side)), -1).reshape(-1, 2)[:n] * 3.0
         points = np.concatenate([grid, np.full((n, 1), 10.0)], axis=1)[None].repeat(8, axis=0)
         points += rng.normal(scale=1e-3, size=points.shape) * (np.arange(8) > 3)[:, None, None]
@@ -74,7 +77,9 @@ def test_min_separation_equals_brute_force(seed):
     for t in range(len(points)):
         expected, pair = _brute(points[t])
         assert distances[t] == pytest.approx(expected, abs=1e-12)
-        assert np.linalg.norm(points[t, pairs[t, 0]] - points[t, pairs[t, 1]]) == pytest.approx(expected)
+        assert np.linalg.norm(points[t, pairs[t, 0]] - points[t, pairs[t, 1]]) == pytest.approx(
+            expected
+        )
         if seed % 2 == 0:
             assert tuple(pairs[t]) == pair
 

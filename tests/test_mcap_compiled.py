@@ -27,8 +27,10 @@ def test_positions_equal_the_trajectory_files(compiled, tmp_path):
     write_show_mcap(show, compiled.trajectory, compiled.report, path, start_epoch_s=1.8e9)
     back = read_back(path)
     drones = compiled.folder / "drones"
-    tables = [np.loadtxt(drones / f"drone_{i + 1:03d}.csv", delimiter=",", skiprows=1)
-              for i in range(show.n_drones)]
+    tables = [
+        np.loadtxt(drones / f"drone_{i + 1:03d}.csv", delimiter=",", skiprows=1)
+        for i in range(show.n_drones)
+    ]
     assert len(back.messages["/scene"]) == len(tables[0])
     for k, (_, _, scene) in enumerate(back.messages["/scene"]):
         spheres = {e.id: e.spheres[0] for e in scene.entities if e.id.startswith("drone_")}
@@ -42,7 +44,9 @@ def test_positions_equal_the_trajectory_files(compiled, tmp_path):
 def test_sampled_figures_never_beat_the_continuous_verifier(compiled, tmp_path):
     show = load_show(PAPER)
     path = tmp_path / "show.mcap"
-    entry = show_mcap_emitter(log_rate_hz=20.0)(show, compiled.trajectory, compiled.report, tmp_path)
+    entry = show_mcap_emitter(log_rate_hz=20.0)(
+        show, compiled.trajectory, compiled.report, tmp_path
+    )
     assert entry["mcap"]["file"] == "show.mcap" and path.exists()
     back = read_back(path)
     verify = [m for _, _, m in back.messages["/verify"]]

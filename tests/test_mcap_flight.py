@@ -25,10 +25,14 @@ def make_compiled(folder: Path) -> CompiledShow:
     trajectory = straight_trajectory(show)
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "show.yaml").write_text(show.script_text, encoding="utf-8")
-    return CompiledShow(folder, show_metadata(show, trajectory, __version__), fake_report(), trajectory)
+    return CompiledShow(
+        folder, show_metadata(show, trajectory, __version__), fake_report(), trajectory
+    )
 
 
-def fly(compiled: CompiledShow, *, drones: int = 16, rate_hz: float = 4.0, seed: int = 0) -> FlownTelemetry:
+def fly(
+    compiled: CompiledShow, *, drones: int = 16, rate_hz: float = 4.0, seed: int = 0
+) -> FlownTelemetry:
     """Telemetry that follows the plan with noise, each drone on its own clock phase, starting
     before the show (on the pad) and ending after it."""
     rng = np.random.default_rng(seed)
@@ -37,9 +41,18 @@ def fly(compiled: CompiledShow, *, drones: int = 16, rate_hz: float = 4.0, seed:
         for i in range(drones):
             t_i = float(t + 0.013 * i)
             p, v = compiled.trajectory.state_at(t_i)
-            telemetry.add(TelemetrySample(i, t_i, p[i] + rng.normal(scale=0.05, size=3), v[i],
-                                          np.array([0.01, -0.02, 1.5]), "GUIDED" if t_i >= 0 else "STANDBY",
-                                          t_i >= 0, 0.97))
+            telemetry.add(
+                TelemetrySample(
+                    i,
+                    t_i,
+                    p[i] + rng.normal(scale=0.05, size=3),
+                    v[i],
+                    np.array([0.01, -0.02, 1.5]),
+                    "GUIDED" if t_i >= 0 else "STANDBY",
+                    t_i >= 0,
+                    0.97,
+                )
+            )
     return telemetry
 
 
@@ -98,9 +111,13 @@ def test_reader_rebuilds_plan_and_telemetry_so_deviation_agrees_exactly(flight):
     assert np.array_equal(log.planned.positions_m, compiled.trajectory.positions_m)
     assert np.array_equal(log.planned.accelerations_mps2, compiled.trajectory.accelerations_mps2)
     assert len(log.telemetry.samples) == len(telemetry.samples)
-    assert deviation_from_plan(log.planned, log.telemetry) == deviation_from_plan(compiled.trajectory, telemetry)
+    assert deviation_from_plan(log.planned, log.telemetry) == deviation_from_plan(
+        compiled.trajectory, telemetry
+    )
     assert min_flown_separation(log.telemetry) == min_flown_separation(telemetry)
-    assert log.compiled.name == compiled.name and log.compiled.report["verification"]["passed"] is True
+    assert (
+        log.compiled.name == compiled.name and log.compiled.report["verification"]["passed"] is True
+    )
 
 
 def test_drones_that_never_reported_get_no_topic(tmp_path):
@@ -115,5 +132,5 @@ def test_drones_that_never_reported_get_no_topic(tmp_path):
 
 def test_unwritable_flight_log_is_an_output_error(tmp_path):
     compiled = make_compiled(tmp_path / "out")
-    with pytest.raises(OutputError, match="flight.mcap"):
+    with pytest.raises(OutputError, match=r"flight\.mcap"):
         write_flight_log(tmp_path / "missing" / "flight.mcap", compiled, fly(compiled, drones=2))

@@ -113,12 +113,22 @@ def fake_report(transitions: int = 1) -> dict[str, Any]:
     return {
         "schema_version": 1,
         "transitions": [
-            {"from": "grid", "to": "circle", "scp_iterations": 3, "cost": [20.0, 12.5, 8.25, 8.0],
-             "solve_s": [0.02, 0.015, 0.011], "trust_radius_m": [2.0], "solver_status": "Solved"}
+            {
+                "from": "grid",
+                "to": "circle",
+                "scp_iterations": 3,
+                "cost": [20.0, 12.5, 8.25, 8.0],
+                "solve_s": [0.02, 0.015, 0.011],
+                "trust_radius_m": [2.0],
+                "solver_status": "Solved",
+            }
             for _ in range(transitions)
         ],
-        "verification": {"min_separation_m": 3.2, "passed": True,
-                         "min_separation_at": {"drones": ["drone_001", "drone_002"], "t_s": 0.0}},
+        "verification": {
+            "min_separation_m": 3.2,
+            "passed": True,
+            "min_separation_at": {"drones": ["drone_001", "drone_002"], "t_s": 0.0},
+        },
     }
 
 
