@@ -201,6 +201,21 @@ def _eval(a: np.ndarray, b: np.ndarray, c: np.ndarray, s: np.ndarray) -> np.ndar
     return a[:, None, :] + s * (b[:, None, :] + s * c[:, None, :])
 
 
+def _dots(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Row-wise a.a, a.b, a.c, b.b, b.c, c.c, each (m,)."""
+    return tuple(
+        np.einsum("ij,ij->i", x, y) for x, y in ((a, a), (a, b), (a, c), (b, b), (b, c), (c, c))
+    )
+
+
+def _horner(coefficients: tuple[np.ndarray, ...], s: np.ndarray) -> np.ndarray:
+    """sum_k coefficients[k] s^k for rows (m,) of coefficients and points s (m, p)."""
+    value = np.broadcast_to(coefficients[-1][:, None], s.shape)
+    for coefficient in coefficients[-2::-1]:
+        value = value * s + coefficient[:, None]
+    return value
+
+
 def _squared_norm_minima(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
     """Points of [0, 1] that include every local minimum of f(s) = |a + b s + c s^2|^2.
 
@@ -210,41 +225,27 @@ def _squared_norm_minima(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndar
     piece roots, NaN where absent.
     """
     m = a.shape[0]
-    cc = np.einsum("ij,ij->i", c, c)
-    cuts = _in_unit(
-        _quadratic_roots(
-            6.0 * cc,
-            6.0 * np.einsum("ij,ij->i", b, c),
-            np.einsum("ij,ij->i", b, b) + 2.0 * np.einsum("ij,ij->i", a, c),
-        )
-    )
+    _, ab, ac, bb, bc, cc = _dots(a, b, c)
+    g = (ab, bb + 2.0 * ac, 3.0 * bc, 2.0 * cc)  # g(s) = g0 + g1 s + g2 s^2 + g3 s^3
+    cuts = _in_unit(_quadratic_roots(3.0 * g[3], 2.0 * g[2], g[1]))
     edges = np.sort(
         np.concatenate(
             [np.zeros((m, 1)), np.where(np.isnan(cuts), 1.0, cuts), np.ones((m, 1))], axis=1
         ),
         axis=1,
     )
-    lo, hi = edges[:, :3].copy(), edges[:, 1:].copy()
-
-    def g(rows: np.ndarray, s: np.ndarray) -> np.ndarray:
-        ar, br, cr = a[rows], b[rows], c[rows]
-        r = ar + s[:, None] * (br + s[:, None] * cr)
-        return np.einsum("ij,ij->i", r, br + 2.0 * s[:, None] * cr)
-
+    g_edges = _horner(g, edges)  # (m, 4)
     roots = np.full((m, 3), np.nan)
-    rows_all = np.repeat(np.arange(m), 3)
-    g_lo = g(rows_all, lo.ravel())
-    g_hi = g(rows_all, hi.ravel())
-    rising = np.flatnonzero((g_lo < 0.0) & (g_hi > 0.0))
-    if len(rising):
-        rows = rows_all[rising]
-        left, right = lo.ravel()[rising], hi.ravel()[rising]
+    rising_row, piece = np.nonzero((g_edges[:, :3] < 0.0) & (g_edges[:, 1:] > 0.0))
+    if len(rising_row):
+        coefficients = tuple(x[rising_row] for x in g)
+        left, right = edges[rising_row, piece], edges[rising_row, piece + 1]
         for _ in range(_BISECTIONS):
             mid = 0.5 * (left + right)
-            below = g(rows, mid) < 0.0
+            below = _horner(coefficients, mid[:, None])[:, 0] < 0.0
             left = np.where(below, mid, left)
             right = np.where(below, right, mid)
-        roots.ravel()[rising] = 0.5 * (left + right)
+        roots[rising_row, piece] = 0.5 * (left + right)
     return np.concatenate([cuts, roots], axis=1)
 
 
@@ -252,15 +253,17 @@ def squared_distance_min(
     a: np.ndarray, b: np.ndarray, c: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Exact minimum over s in [0, 1] of |a + b s + c s^2|^2 and where it is: (m,), (m,)."""
+    m = len(a)
     points = np.concatenate(
-        [np.zeros((len(a), 1)), np.ones((len(a), 1)), _squared_norm_minima(a, b, c)], axis=1
+        [np.zeros((m, 1)), np.ones((m, 1)), _squared_norm_minima(a, b, c)], axis=1
     )
     points = np.where(np.isnan(points), 0.0, points)
-    r = _eval(a, b, c, points)
-    values = np.einsum("ijk,ijk->ij", r, r)
-    best = np.argmin(values, axis=1)
-    rows = np.arange(len(a))
-    return values[rows, best], points[rows, best]
+    aa, ab, ac, bb, bc, cc = _dots(a, b, c)
+    values = _horner((aa, 2.0 * ab, bb + 2.0 * ac, 2.0 * bc, cc), points)
+    s = points[np.arange(m), np.argmin(values, axis=1)]
+    # the value itself from the vector form: no cancellation when the pair nearly touches
+    r = a + s[:, None] * (b + s[:, None] * c)
+    return np.einsum("ij,ij->i", r, r), s
 
 
 # ---------------------------------------------------------------------------------------------
@@ -411,24 +414,18 @@ def _check_separation(ctx: _Context) -> _Separation:
     }
     best = min(_nearest_pair(traj.positions_m[:, k]) for k in probes)
     worst_pairs: dict[tuple[int, int], tuple[float, float]] = {}
-    pending: list[tuple[np.ndarray, np.ndarray, int]] = []
+    # candidates waiting to be solved: drone i, drone j, interval k, and the relative motion
+    # r(s) = d0 + d1 s + d2 s^2 over s in [0, 1], (m, 3) each
+    pending: list[tuple[np.ndarray, ...]] = []
     pending_count = 0
 
     def solve() -> None:
         nonlocal best, pending_count
         if not pending:
             return
-        i = np.concatenate([p[0] for p in pending])
-        j = np.concatenate([p[1] for p in pending])
-        k = np.concatenate([np.full(len(p[0]), p[2]) for p in pending])
+        i, j, k, d0, d1, d2 = (np.concatenate(column) for column in zip(*pending, strict=True))
         pending.clear()
         pending_count = 0
-        h = ctx.h_s[k][:, None]
-        acc = traj.accelerations_mps2
-        a_rel = acc[j, k] - acc[i, k]
-        d0 = traj.positions_m[j, k] - traj.positions_m[i, k]
-        d1 = (traj.velocities_mps[j, k] - traj.velocities_mps[i, k]) * h
-        d2 = 0.5 * a_rel * h * h
         squared, s = squared_distance_min(d0, d1, d2)
         result.pairs_checked += len(i)
         distance = np.sqrt(squared)
@@ -446,11 +443,18 @@ def _check_separation(ctx: _Context) -> _Separation:
                 worst_pairs[key] = (float(distance[b]), float(t[b]))
 
     previous_still: np.ndarray | None = None
+    block = max(1, CHUNK_ELEMENTS // (8 * n))
     for k in range(intervals):
-        h = ctx.h_s[k]
-        p = traj.positions_m[:, k]
-        v = traj.velocities_mps[:, k]
-        a = traj.accelerations_mps2[:, k]
+        if k % block == 0:
+            # interval-major copies of the next block (c, n, 3): one strided read per drone,
+            # and the gathers below read from a small contiguous array
+            part = slice(k, min(intervals, k + block))
+            p_block, v_block, a_block = (
+                np.ascontiguousarray(x[:, part].transpose(1, 0, 2))
+                for x in (traj.positions_m, traj.velocities_mps, traj.accelerations_mps2)
+            )
+        h = float(ctx.h_s[k])
+        p, v, a = p_block[k % block], v_block[k % block], a_block[k % block]
         reach = np.linalg.norm(v, axis=1) * h + 0.5 * np.linalg.norm(a, axis=1) * h * h  # (n,)
         still = not reach.any()
         if still and previous_still is not None and np.array_equal(previous_still, p):
@@ -458,16 +462,22 @@ def _check_separation(ctx: _Context) -> _Separation:
         previous_still = p if still else None
         radius = max(safety, best) + 2.0 * float(reach.max())
         radius *= 1.0 + 1e-9  # never lose a pair exactly at the radius to rounding
-        pairs = cKDTree(p).query_pairs(radius, output_type="ndarray")
+        tree = cKDTree(p, balanced_tree=False, compact_nodes=False)  # faster to build, same answer
+        pairs = tree.query_pairs(radius, output_type="ndarray")
         if len(pairs) == 0:
             continue
         i, j = pairs[:, 0], pairs[:, 1]
+        d0 = p[j] - p[i]
         # the per-pair bound is tighter than the tree's radius when one drone is much faster
-        gap = np.linalg.norm(p[j] - p[i], axis=1) - reach[i] - reach[j]
-        keep = gap <= max(safety, best) * (1.0 + 1e-9)
-        if keep.any():
-            pending.append((i[keep], j[keep], k))
-            pending_count += int(keep.sum())
+        gap = np.sqrt(np.einsum("ij,ij->i", d0, d0)) - reach[i] - reach[j]
+        keep = np.flatnonzero(gap <= max(safety, best) * (1.0 + 1e-9))
+        if len(keep) == 0:
+            continue
+        i, j, d0 = i[keep], j[keep], d0[keep]
+        pending.append(
+            (i, j, np.full(len(i), k), d0, (v[j] - v[i]) * h, (0.5 * h * h) * (a[j] - a[i]))
+        )
+        pending_count += len(i)
         if pending_count >= CHUNK_ELEMENTS // 8:
             solve()
     solve()
