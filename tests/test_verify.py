@@ -699,3 +699,70 @@ def test_thousand_drone_show_with_two_drones_swapped(tmp_path: Path) -> None:
     assert [v.drones for v in separation] == [(500, 501)]
     assert separation[0].value < 1.0
     assert result.min_separation_drones == (500, 501)
+
+
+# --- edges of the API ---------------------------------------------------------------------------
+
+
+def test_obstacle_clearance_is_exact_between_samples_when_clear(tmp_path: Path) -> None:
+    show, traj = past_the_pylon(tmp_path, {})
+    narrow = dataclasses.replace(show.zones[0], radius_m=0.5)
+    result = verify(dataclasses.replace(show, zones=(narrow,)), traj)
+    assert result.passed, result.failure_message()
+    assert result.min_obstacle_clearance_m == pytest.approx(0.3, abs=1e-12)
+
+
+def test_start_is_checked_against_the_first_formation(tmp_path: Path) -> None:
+    end = GRID_2X2 + np.array([0.0, 0.0, 5.0])
+    show, traj = straight_show(tmp_path, GRID_2X2, end, 40, 0.1)
+    moved = dataclasses.replace(
+        show.formations["a"], slots_m=show.formations["a"].slots_m + np.array([0.1, 0.0, 0.0])
+    )
+    result = verify(dataclasses.replace(show, formations={**show.formations, "a": moved}), traj)
+    assert kinds(result) == ["terminal"] * 4
+    assert all(v.t_s == 0.0 for v in result.violations)
+    assert result.keyframes[0]["segment"] == "start a"
+    assert result.keyframes[0]["terminal_error_max_m"] == pytest.approx(0.1)
+
+
+def test_non_finite_states_fail_without_crashing(tmp_path: Path) -> None:
+    end = GRID_2X2 + np.array([0.0, 0.0, 5.0])
+    show, traj = straight_show(tmp_path, GRID_2X2, end, 40, 0.1)
+    positions = traj.positions_m.copy()
+    positions[2, 10, 1] = np.nan
+    result = verify(show, dataclasses.replace(traj, positions_m=positions))
+    assert not result.passed
+    assert [(v.kind, v.drones) for v in result.violations] == [("dynamics", (2,))]
+    json.dumps(result.to_report(), allow_nan=False)
+
+
+def test_a_single_sample_show(tmp_path: Path) -> None:
+    show = make_show(tmp_path, GRID_2X2, GRID_2X2, step_s=0.1, duration_s=1.0)
+    n = len(GRID_2X2)
+    traj = ShowTrajectory(
+        np.zeros(1),
+        GRID_2X2[:, None, :].copy(),
+        np.zeros((n, 1, 3)),
+        np.zeros((n, 0, 3)),
+        np.ones((n, 1, 3)),
+        (),
+    )
+    result = verify(show, traj)
+    assert result.passed, result.failure_message()
+    assert result.min_separation_m == pytest.approx(4.0)
+
+
+def test_violations_are_capped_but_all_counted(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr("showc.verify.MAX_VIOLATIONS", 3)
+    show, traj = grid_show(tmp_path, 4, 4)
+    fast = dataclasses.replace(
+        show, limits=show.limits.model_copy(update={"max_speed_xy_mps": 0.5})
+    )
+    result = verify(fast, traj)
+    assert len(result.violations) == 3
+    assert result.violation_count == result.violation_counts["speed_xy"] > 3
+    message = result.failure_message()
+    assert f"{result.violation_count} violation(s)" in message
+    assert "more like it" in message and "max_speed_xy_mps" in message
