@@ -69,6 +69,9 @@ def solve(problem: ConicProblem, settings: SolverSettings) -> Solution:
     opts.max_iter = settings.max_iterations
     opts.time_limit = settings.time_limit_s
     opts.input_sparse_dropzeros = True
+    # Measured on the paper's subproblems: refinement costs a third of the solve time and the
+    # accuracy it buys is below the planner's solver buffer; the verifier checks the result.
+    opts.iterative_refinement_enable = False
     nnz = problem.A.nnz + problem.P.nnz
     opts.direct_solve_method = "faer" if nnz >= FAER_FROM_NONZEROS else "qdldl"
     cones: list[object] = []

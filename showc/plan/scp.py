@@ -132,6 +132,57 @@ class Rows:
         return Rows(*pair, *fixed, *zone)
 
 
+NEAR_LIMIT_SHARE = 0.8  # limit rows join a subproblem once a value reaches this share of its limit
+MAX_ACTIVE_SET_ROUNDS = 8
+
+
+@dataclass(frozen=True)
+class LimitMask:
+    """Which limit rows a subproblem carries. Limits far from active are left out (an active
+    set): positions cannot leave the trust region, so far altitude and fence rows cannot bind,
+    and speed or acceleration rows are added when a solution comes near them."""
+
+    speed_xy: np.ndarray  # (c, N+1) bool: horizontal-speed cone at sample k
+    climb: np.ndarray  # (c, N+1) climb and descent rows
+    altitude: np.ndarray  # (c, N+1) floor and ceiling rows
+    fence: np.ndarray  # (c, N+1) geofence edge rows
+    accel: np.ndarray  # (c, N) acceleration cone of step k
+
+    def __or__(self, other: LimitMask) -> LimitMask:
+        return LimitMask(*(a | b for a, b in zip(self.parts(), other.parts(), strict=True)))
+
+    def parts(self) -> tuple[np.ndarray, ...]:
+        return (self.speed_xy, self.climb, self.altitude, self.fence, self.accel)
+
+    def count(self) -> int:
+        return int(sum(int(part.sum()) for part in self.parts()))
+
+
+def limits_reached(cluster: Cluster, it: Iterate, share: float, reach_m: float) -> LimitMask:
+    """Rows whose limit `it` comes within `share` of (speeds, acceleration), or within
+    reach_m of (altitude, fence: how far the next subproblem may move a position)."""
+    lim = cluster.limits
+    v, a, p = it.velocities_mps, it.accelerations_mps2, it.positions_m
+    speed = np.linalg.norm(v[..., :2], axis=-1) >= share * lim.max_speed_xy_mps
+    climb = (v[..., 2] >= share * lim.max_speed_up_mps) | (
+        -v[..., 2] >= share * lim.max_speed_down_mps
+    )
+    accel = np.linalg.norm(a, axis=-1) >= share * lim.max_accel_mps2
+    ceiling = (
+        lim.max_altitude_m
+        if cluster.fence is None
+        else min(lim.max_altitude_m, cluster.fence.ceiling_m)
+    )
+    slack = reach_m + cluster.margins.altitude_m
+    altitude = (p[..., 2] - slack <= lim.min_altitude_m) | (p[..., 2] + slack >= ceiling)
+    if cluster.fence is not None and len(cluster.fence.offsets_m):
+        inside = cluster.fence.offsets_m[None, None, :] - p[..., :2] @ cluster.fence.normals_xy.T
+        fence = inside.min(axis=-1) <= slack
+    else:
+        fence = np.zeros(p.shape[:2], dtype=bool)
+    return LimitMask(speed, climb, altitude, fence, accel)
+
+
 @dataclass
 class ClusterResult:
     drones: np.ndarray
@@ -308,7 +359,12 @@ class _Block:
 
 
 def build_subproblem(
-    cluster: Cluster, iterate: Iterate, rows: Rows, trust_radius_m: float, slack_penalty: float
+    cluster: Cluster,
+    iterate: Iterate,
+    rows: Rows,
+    trust_radius_m: float,
+    slack_penalty: float,
+    active: LimitMask | None = None,
 ) -> tuple[ConicProblem, Layout]:
     """The convex subproblem around `iterate`: pure, inspectable without a solver."""
     c, n_steps, dt = len(cluster.drones), cluster.steps, cluster.dt_s
@@ -358,12 +414,18 @@ def build_subproblem(
         np.zeros(len(ad)),
     )
 
-    # Inequalities A x <= b.
+    # Inequalities A x <= b. Limit rows only where `active` says (all of them by default).
+    if active is None:
+        full = np.ones((c, n_steps + 1), dtype=bool)
+        active = LimitMask(full, full, full, full, np.ones((c, n_steps), dtype=bool))
+    inner = np.zeros((c, n_steps + 1), dtype=bool)
+    inner[:, 1:-1] = True  # the ends are fixed by equalities
     le = _Block()
-    ia, ik = (g.ravel() for g in np.meshgrid(drones, interior, indexing="ij"))
+    ia, ik = np.nonzero(active.climb & inner)
     vz = lay.v(ia, ik, 2)[:, None]
     le.add(vz, 1.0, np.full(len(ia), lim.max_speed_up_mps))
     le.add(vz, -1.0, np.full(len(ia), lim.max_speed_down_mps))
+    ia, ik = np.nonzero(active.altitude & inner)
     z_id = lay.p(ia, ik, 2)[:, None]
     lowest = np.minimum(cluster.start_m[:, 2], cluster.goal_m[:, 2])
     highest = np.maximum(cluster.start_m[:, 2], cluster.goal_m[:, 2])
@@ -385,12 +447,12 @@ def build_subproblem(
     # Geofence edges (convex, exact as linear rows), with the between-sample margin.
     if cluster.fence is not None and len(cluster.fence.offsets_m):
         fence = cluster.fence
+        ia, ik = np.nonzero(active.fence & inner)
+        cols = np.stack([lay.p(ia, ik, 0), lay.p(ia, ik, 1)], axis=1)
         for e in range(len(fence.offsets_m)):
-            nrm = fence.normals_xy[e]
-            cols = np.stack([lay.p(ia, ik, 0), lay.p(ia, ik, 1)], axis=1)
             le.add(
                 cols,
-                nrm[None, :],
+                fence.normals_xy[e][None, :],
                 np.full(len(ia), fence.offsets_m[e] - cluster.margins.altitude_m),
             )
 
@@ -492,8 +554,8 @@ def build_subproblem(
 
     # Second-order cones: per drone and interior sample (v_max; v_x, v_y), then per step
     # (a_max; a_x, a_y, a_z). Rows are [0; -v_x; -v_y] so that s = b - A x = (v_max, v_x, v_y).
-    sa, sk = (g.ravel() for g in np.meshgrid(drones, interior, indexing="ij"))
-    ga, gk = (g.ravel() for g in np.meshgrid(drones, np.arange(n_steps), indexing="ij"))
+    sa, sk = np.nonzero(active.speed_xy & inner)
+    ga, gk = np.nonzero(active.accel)
     speed_base = np.arange(len(sa)) * 3
     accel_base = 3 * len(sa) + np.arange(len(ga)) * 4
     soc_rows = [speed_base + 1, speed_base + 2] + [accel_base + j for j in (1, 2, 3)]
@@ -564,14 +626,19 @@ def solve_cluster(
     radius = trust_radius_m
     radius_rows = cluster.margins.separation_m + cluster.margins.neighbour_m
     last_error: SolverError | None = None
+    empty = np.zeros(it.positions_m.shape[:2], dtype=bool)
+    active = LimitMask(
+        empty, empty, empty, empty, np.zeros(it.accelerations_mps2.shape[:2], dtype=bool)
+    )
     for _ in range(max_iterations):
         rows = find_rows(cluster, it.positions_m, radius_rows)
         t0 = time.perf_counter()
         solved = None
         build_s = solve_s = 0.0
         ip_iters = 0
-        for _active in range(6):
-            problem, lay = build_subproblem(cluster, it, rows, radius, slack_penalty)
+        active = active | limits_reached(cluster, it, NEAR_LIMIT_SHARE, radius)
+        for _active in range(MAX_ACTIVE_SET_ROUNDS):
+            problem, lay = build_subproblem(cluster, it, rows, radius, slack_penalty, active)
             build_s += time.perf_counter() - t0
             try:
                 sol = solve(problem, solver)
@@ -586,23 +653,19 @@ def solve_cluster(
             candidate = exact_from_accelerations(
                 cluster.start_m, cluster.goal_m, candidate.accelerations_mps2, cluster.dt_s
             )
-            # Pairs that were not in the subproblem may have come close: add them and solve again.
-            missing = find_rows(cluster, candidate.positions_m, cluster.margins.separation_m)
-            grown = rows.merged(
-                Rows(
-                    missing.pair_a,
-                    missing.pair_b,
-                    missing.pair_k,
-                    missing.fixed_a,
-                    missing.fixed_o,
-                    missing.fixed_k,
-                    missing.zone_a,
-                    missing.zone_z,
-                    missing.zone_k,
-                )
-            )
             solved = (candidate, slacks, sol)
-            if grown.slack_count == rows.slack_count:
+            # Pairs or limits that were not in the subproblem may have come close: add them,
+            # and solve again if any is actually broken.
+            grown = rows.merged(
+                find_rows(cluster, candidate.positions_m, cluster.margins.separation_m)
+            )
+            broken = limits_reached(cluster, candidate, 1.0 + 1e-9, 0.0)
+            near = limits_reached(cluster, candidate, NEAR_LIMIT_SHARE, 0.0)
+            missing_limit = any(
+                (b & ~a).any() for b, a in zip(broken.parts(), active.parts(), strict=True)
+            )
+            active = active | near | broken
+            if grown.slack_count == rows.slack_count and not missing_limit:
                 break
             rows = grown
             t0 = time.perf_counter()
