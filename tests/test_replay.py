@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import collections
+import itertools
 import threading
 import time
 
@@ -39,8 +40,15 @@ class Listener:
         while not self._stop.is_set():
             message = self.link.recv_match(blocking=True, timeout=0.1)
             if message is not None and message.get_type() != "BAD_DATA":
-                self.received.append((message.get_srcSystem(), message.get_srcComponent(), message.get_type(),
-                                      time.monotonic(), message))
+                self.received.append(
+                    (
+                        message.get_srcSystem(),
+                        message.get_srcComponent(),
+                        message.get_type(),
+                        time.monotonic(),
+                        message,
+                    )
+                )
 
     def close(self, settle_s: float = 0.3) -> None:
         time.sleep(settle_s)  # the last datagrams are still in the socket
@@ -68,7 +76,9 @@ def test_every_drone_streams_under_its_own_system_id_in_time(show_log):
     show, trajectory, path = show_log
     listener = Listener(15101)
     try:
-        result = runner.invoke(app, ["replay", str(path), "--to", "udpout:127.0.0.1:15101", "--rate", "10"])
+        result = runner.invoke(
+            app, ["replay", str(path), "--to", "udpout:127.0.0.1:15101", "--rate", "10"]
+        )
     finally:
         listener.close()
     assert result.exit_code == 0, result.output
@@ -78,7 +88,11 @@ def test_every_drone_streams_under_its_own_system_id_in_time(show_log):
     assert {comp for _, comp, _, _, _ in listener.received} == {1}
     for sysid in range(1, show.n_drones + 1):
         for kind in STATE_TYPES:
-            assert abs(counts[(sysid, kind)] - samples) <= 0.02 * samples, (sysid, kind, counts[(sysid, kind)])
+            assert abs(counts[(sysid, kind)] - samples) <= 0.02 * samples, (
+                sysid,
+                kind,
+                counts[(sysid, kind)],
+            )
         assert counts[(sysid, "HEARTBEAT")] >= 1
     arrivals = [t for _, _, kind, t, _ in listener.received if kind == "GLOBAL_POSITION_INT"]
     span = arrivals[-1] - arrivals[0]
@@ -90,8 +104,19 @@ def test_replayed_values_are_the_plan_in_global_and_home_ned_frames(show_log):
     show, trajectory, path = show_log
     listener = Listener(15102)
     try:
-        result = runner.invoke(app, ["replay", str(path), "--to", "udpout:127.0.0.1:15102", "--rate", "20",
-                                     "--drones", "3"])
+        result = runner.invoke(
+            app,
+            [
+                "replay",
+                str(path),
+                "--to",
+                "udpout:127.0.0.1:15102",
+                "--rate",
+                "20",
+                "--drones",
+                "3",
+            ],
+        )
     finally:
         listener.close()
     assert result.exit_code == 0, result.output
@@ -101,15 +126,17 @@ def test_replayed_values_are_the_plan_in_global_and_home_ned_frames(show_log):
     assert len(globals_) == len(locals_) == len(trajectory.times_s)
     k = 30
     p = trajectory.positions_m[2, k]  # heading 90: show frame = ENU
-    lat, lon, alt = pymap3d.enu2geodetic(p[0], p[1], p[2], show.latitude_deg, show.longitude_deg,
-                                         show.altitude_amsl_m)
+    lat, lon, alt = pymap3d.enu2geodetic(
+        p[0], p[1], p[2], show.latitude_deg, show.longitude_deg, show.altitude_amsl_m
+    )
     g = globals_[k]
     assert abs(g.lat - lat * 1e7) <= 1 and abs(g.lon - lon * 1e7) <= 1
     assert abs(g.alt - alt * 1000) <= 1
     assert g.time_boot_ms == round(trajectory.times_s[k] * 1000)
     home = show.homes_m[2]
-    hlat, hlon, halt = pymap3d.enu2geodetic(home[0], home[1], home[2], show.latitude_deg,
-                                            show.longitude_deg, show.altitude_amsl_m)
+    hlat, hlon, halt = pymap3d.enu2geodetic(
+        home[0], home[1], home[2], show.latitude_deg, show.longitude_deg, show.altitude_amsl_m
+    )
     north, east, down = pymap3d.geodetic2ned(lat, lon, alt, hlat, hlon, halt)
     q = locals_[k]
     assert np.allclose((q.x, q.y, q.z), (north, east, down), atol=1e-3)
@@ -125,8 +152,23 @@ def test_flight_log_replays_telemetry_for_chosen_drones_and_window(tmp_path):
     write_flight_log(path, compiled, telemetry)
     listener = Listener(15103)
     try:
-        result = runner.invoke(app, ["replay", str(path), "--to", "udpout:127.0.0.1:15103", "--rate", "10",
-                                     "--drones", "2,5-6", "--start", "1", "--end", "3"])
+        result = runner.invoke(
+            app,
+            [
+                "replay",
+                str(path),
+                "--to",
+                "udpout:127.0.0.1:15103",
+                "--rate",
+                "10",
+                "--drones",
+                "2,5-6",
+                "--start",
+                "1",
+                "--end",
+                "3",
+            ],
+        )
     finally:
         listener.close()
     assert result.exit_code == 0, result.output
@@ -136,21 +178,24 @@ def test_flight_log_replays_telemetry_for_chosen_drones_and_window(tmp_path):
         expected = sum(1 for s in telemetry.samples if s.drone == sysid - 1 and 1 <= s.t_s <= 3)
         assert counts[(sysid, "ATTITUDE")] == expected
         attitude = listener.messages(sysid, "ATTITUDE")[0]
-        assert (attitude.roll, attitude.pitch, attitude.yaw) == pytest.approx((0.01, -0.02, 1.5), abs=1e-6)
+        assert (attitude.roll, attitude.pitch, attitude.yaw) == pytest.approx(
+            (0.01, -0.02, 1.5), abs=1e-6
+        )
         heartbeat = listener.messages(sysid, "HEARTBEAT")[0]
         assert heartbeat.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 
 
 def test_loop_starts_over_until_stopped(show_log):
-    _, trajectory, path = show_log
+    *_, path = show_log
     log = read_log(path)
     chosen = streams(log, drones=[0], start_s=0.0, end_s=1.0)
     listener = Listener(15104)
     link = open_link("udpout:127.0.0.1:15104")
     stop = threading.Event()
     outcome = {}
-    worker = threading.Thread(target=lambda: outcome.update(stats=replay(chosen, link, rate=10.0, loop=True,
-                                                                         stop=stop)))
+    worker = threading.Thread(
+        target=lambda: outcome.update(stats=replay(chosen, link, rate=10.0, loop=True, stop=stop))
+    )
     worker.start()
     time.sleep(0.45)  # a pass is 0.1 s of wall time
     stop.set()
@@ -162,7 +207,7 @@ def test_loop_starts_over_until_stopped(show_log):
     assert stats.loops >= 3
     boot_times = [m.time_boot_ms for m in listener.messages(1, "ATTITUDE")]
     assert len(boot_times) >= 3 * 11
-    assert all(b > a for a, b in zip(boot_times, boot_times[1:], strict=False))
+    assert all(b > a for a, b in itertools.pairwise(boot_times))
 
 
 def test_replay_refuses_bad_logs_and_sends_nothing(show_log, tmp_path):
@@ -178,15 +223,18 @@ def test_replay_refuses_bad_logs_and_sends_nothing(show_log, tmp_path):
     assert listener.received == []
 
 
-@pytest.mark.parametrize(("args", "message"), [
-    (["--source", "telemetry"], "holds no telemetry"),
-    (["--drones", "17"], "outside the log's drones 1 to 16"),
-    (["--drones", "x"], "not a drone number"),
-    (["--start", "3", "--end", "2"], "before --start"),
-    (["--start", "20"], "nothing to replay"),
-    (["--rate", "0"], "positive"),
-    (["--source", "both"], "auto, telemetry or plan"),
-])
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--source", "telemetry"], "holds no telemetry"),
+        (["--drones", "17"], "outside the log's drones 1 to 16"),
+        (["--drones", "x"], "not a drone number"),
+        (["--start", "3", "--end", "2"], "before --start"),
+        (["--start", "20"], "nothing to replay"),
+        (["--rate", "0"], "positive"),
+        (["--source", "both"], "auto, telemetry or plan"),
+    ],
+)
 def test_replay_options_are_checked(show_log, args, message):
     _, _, path = show_log
     result = runner.invoke(app, ["replay", str(path), "--to", "udpout:127.0.0.1:15106", *args])
