@@ -391,6 +391,31 @@ def _nearest_pair(positions_m: np.ndarray) -> float:
     return float(distances[:, 1].min())
 
 
+def _candidate_pairs(p: np.ndarray, reach: np.ndarray, distance_m: float) -> np.ndarray:
+    """Pairs (m, 2), i < j, that may come within distance_m: |p_i - p_j| <= d + reach_i + reach_j.
+
+    One fast drone must not widen the search for all: drones that can move much farther than
+    the typical one get a ball query of their own, the rest share one radius.
+    """
+    slack = 1.0 + 1e-9  # never lose a pair exactly at the radius to rounding
+    fast = reach > max(2.0 * float(np.median(reach)), 0.25 * distance_m)
+    slow_reach = float(reach[~fast].max(initial=0.0))
+    tree = cKDTree(p, balanced_tree=False, compact_nodes=False)  # faster to build, same answer
+    pairs = tree.query_pairs((distance_m + 2.0 * slow_reach) * slack, output_type="ndarray")
+    if not fast.any():
+        return pairs
+    fast_index = np.flatnonzero(fast)
+    balls = tree.query_ball_point(
+        p[fast_index], (distance_m + reach[fast_index] + reach.max()) * slack
+    )
+    sizes = np.fromiter((len(ball) for ball in balls), dtype=np.intp, count=len(balls))
+    others = np.concatenate([np.asarray(ball, dtype=np.intp) for ball in balls])
+    centres = np.repeat(fast_index, sizes)
+    extra = np.stack([np.minimum(centres, others), np.maximum(centres, others)], axis=1)
+    extra = extra[extra[:, 0] != extra[:, 1]]
+    return np.unique(np.concatenate([pairs.reshape(-1, 2), extra]), axis=0)
+
+
 def _check_separation(ctx: _Context) -> _Separation:
     """Exact continuous-time minimum distance over every pair-interval that can matter.
 
@@ -460,10 +485,7 @@ def _check_separation(ctx: _Context) -> _Separation:
         if still and previous_still is not None and np.array_equal(previous_still, p):
             continue  # a hold repeats the interval just checked
         previous_still = p if still else None
-        radius = max(safety, best) + 2.0 * float(reach.max())
-        radius *= 1.0 + 1e-9  # never lose a pair exactly at the radius to rounding
-        tree = cKDTree(p, balanced_tree=False, compact_nodes=False)  # faster to build, same answer
-        pairs = tree.query_pairs(radius, output_type="ndarray")
+        pairs = _candidate_pairs(p, reach, max(safety, best))
         if len(pairs) == 0:
             continue
         i, j = pairs[:, 0], pairs[:, 1]
@@ -481,14 +503,14 @@ def _check_separation(ctx: _Context) -> _Separation:
         if pending_count >= CHUNK_ELEMENTS // 8:
             solve()
     solve()
-    for (i, j), (distance, t) in worst_pairs.items():
+    for (first, second), (distance, t) in worst_pairs.items():
         ctx.add(
             "separation",
-            (i, j),
+            (first, second),
             t,
             distance,
             safety,
-            f"{_drone(i)} and {_drone(j)} come within {distance:.3f} m of each other at "
+            f"{_drone(first)} and {_drone(second)} come within {distance:.3f} m of each other at "
             f"t = {t:.2f} s{ctx.where(t)}; the safety distance is {safety:g} m: lengthen the "
             "transition or increase the formation spacing",
         )

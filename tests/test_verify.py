@@ -766,3 +766,28 @@ def test_violations_are_capped_but_all_counted(
     message = result.failure_message()
     assert f"{result.violation_count} violation(s)" in message
     assert "more like it" in message and "max_speed_xy_mps" in message
+
+
+def test_one_fast_drone_through_a_hovering_grid(tmp_path: Path) -> None:
+    """A drone at 100 m/s crosses a 10 x 10 grid at 5 m spacing between its first two rows:
+    the search around it must widen, not for everyone."""
+    dt, steps = 0.1, 10
+    xy = np.stack(np.meshgrid(np.arange(10), np.arange(10), indexing="ij"), axis=-1).reshape(-1, 2)
+    grid = np.hstack([xy * 5.0, np.full((100, 1), 10.0)])
+    start = np.vstack([grid, [[-50.0, 2.4, 10.0]]])
+    v0 = np.zeros_like(start)
+    v0[-1] = [100.0, 0.0, 0.0]
+    traj = trajectory(start, v0, np.zeros((101, steps, 3)), dt)
+    fast_limits = {"max_speed_xy_mps": 200.0}
+    show = make_show(
+        tmp_path, start, traj.positions_m[:, -1], step_s=dt, duration_s=1.0, limits=fast_limits
+    )
+
+    result = verify(show, traj)
+
+    dense = _dense_pair_minima(traj, per_interval=20)
+    expected = {(int(a), int(b)) for a, b in zip(*np.nonzero(dense < 3.0), strict=True) if a < b}
+    assert len(expected) == 20  # rows y = 0 (2.4 m) and y = 5 (2.6 m)
+    assert {v.drones for v in result.violations} == expected
+    assert result.min_separation_m == pytest.approx(2.4, abs=1e-9)
+    assert result.pairs_checked < 101 * steps * 4
