@@ -35,7 +35,7 @@ def bad_files(folder, good):
         "magic only": data[:8],
         "truncated half": data[: len(data) // 2],
         "truncated tail": data[:-1],
-        "corrupt middle": data[: len(data) // 2] + bytes(64) + data[len(data) // 2 + 64:],
+        "corrupt middle": data[: len(data) // 2] + bytes(64) + data[len(data) // 2 + 64 :],
         "corrupt footer": data[:-40] + bytes(32) + data[-8:],
     }
     foreign = folder / "foreign.mcap"
@@ -62,8 +62,12 @@ def test_inspect_summarizes_a_planned_show(show_log):
     assert "drones      16" in out
     assert "6.0 s planned" in out
     assert "2027-01-15T08:00:00+00:00" in out  # 1.8e9 s
-    for topic, schema in [("/scene", "foxglove.SceneUpdate"), ("/tf", "foxglove.FrameTransform"),
-                          ("/drones/poses", "foxglove.PosesInFrame"), ("/verify", "showc.VerifyTick")]:
+    for topic, schema in [
+        ("/scene", "foxglove.SceneUpdate"),
+        ("/tf", "foxglove.FrameTransform"),
+        ("/drones/poses", "foxglove.PosesInFrame"),
+        ("/verify", "showc.VerifyTick"),
+    ]:
         assert any(line.split()[:2] == [topic, schema] for line in out.splitlines()), topic
     assert "deviation" not in out
 
@@ -77,9 +81,14 @@ def test_inspect_of_a_flight_log_prints_the_fly_commands_figures(tmp_path):
     distance, a, b, t_sep = min_flown_separation(telemetry)
     result = runner.invoke(app, ["inspect", str(path)])
     assert result.exit_code == 0, result.output
-    assert f"worst {worst:.3f} m from the plan (drone_{drone + 1:03d} at t = {t_s:.2f} s)" in result.output
-    assert (f"smallest separation {distance:.3f} m (drone_{a + 1:03d}, drone_{b + 1:03d}) "
-            f"at t = {t_sep:.2f} s") in result.output
+    assert (
+        f"worst {worst:.3f} m from the plan (drone_{drone + 1:03d} at t = {t_s:.2f} s)"
+        in result.output
+    )
+    assert (
+        f"smallest separation {distance:.3f} m (drone_{a + 1:03d}, drone_{b + 1:03d}) "
+        f"at t = {t_sep:.2f} s"
+    ) in result.output
     assert "/telemetry/drone_016" in result.output
 
 
@@ -95,7 +104,9 @@ def test_inspect_refuses_bad_files_with_a_clear_message(show_log, tmp_path):
 
 def test_inspect_names_what_is_wrong(show_log, tmp_path):
     files = dict(bad_files(tmp_path, show_log))
-    messages = {name: runner.invoke(app, ["inspect", str(path)]).output for name, path in files.items()}
+    messages = {
+        name: runner.invoke(app, ["inspect", str(path)]).output for name, path in files.items()
+    }
     assert "not an MCAP file" in messages["text"]
     assert "not an MCAP file" in messages["empty"]
     assert "truncated" in messages["truncated half"] and "truncated" in messages["magic only"]
