@@ -1,11 +1,11 @@
 """`show.mcap`: the compiled show as an MCAP log that Foxglove renders without set-up.
 
-Writer: foxglove-sdk (its Rust MCAP writer and native message types). Measured on this
-project's 2-core machine for 1,000 drones, 60 s at 10 Hz (scene, poses, frames): 4.0 s with
-foxglove-sdk against 4.3 s with mcap + mcap-protobuf-support + foxglove-schemas-protobuf
-without any JSON topic, and its chunks compress in background threads; it writes a file
-with no server, under Foxglove's exact schema names. JSON payloads go through orjson, which
-serializes numpy arrays directly (0.34 ms against 2.9 ms per 1,000-drone tick for `json`).
+Writer: foxglove-sdk (its Rust MCAP writer and native message types): it writes a file with
+no server, under Foxglove's exact schema names. Measured on this project's 2-core machine
+(shared, load ~2.6), 1,000 drones x 601 ticks of scene, poses, frames and a JSON state
+topic, same content both ways: foxglove-sdk 2.6-4.1 s, mcap + mcap-protobuf-support +
+foxglove-schemas-protobuf 5.5-8.1 s. JSON payloads go through orjson, which serializes
+numpy arrays directly (0.34 ms against 2.9 ms per 1,000-drone tick for the `json` module).
 
 Timestamps: log time = publish time = every message's own timestamp, in nanoseconds since
 the Unix epoch: show time 0 is the script's `show.start_time` (a time without a zone is
@@ -206,7 +206,12 @@ class LogWriter:
         self._writer: foxglove.mcap.MCAPWriter | None = None
 
     def __enter__(self) -> LogWriter:
-        options = MCAPWriteOptions(compression=MCAPCompression.Zstd, profile="")
+        # zstd level 1 in the writing thread: on the shared 2-core machine (load ~2.8) the bench
+        # took 4.2 s this way, 5.0 s at level 3, 5.2-6.5 s with the SDK's compression threads,
+        # for a file 6 % larger than level 3's.
+        options = MCAPWriteOptions(
+            compression=MCAPCompression.Zstd, profile="", compression_level=1, compression_threads=0
+        )
         try:
             self._writer = foxglove.open_mcap(
                 self._partial, allow_overwrite=True, context=self._context, writer_options=options
