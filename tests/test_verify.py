@@ -15,9 +15,9 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from showc.script_file import load_show
-from showc.show.model import Show, zone_clearance
+from showc.show.model import CylinderZone, Show, zone_clearance
 from showc.trajectory import Segment, ShowTrajectory, integrate_zoh
-from showc.verify import TERMINAL_TOL_M, squared_distance_min, verify
+from showc.verify import TERMINAL_TOL_M, _zone_clearance_exact, squared_distance_min, verify
 
 LIMITS = {
     "max_speed_xy_mps": 8.0,
@@ -791,3 +791,55 @@ def test_one_fast_drone_through_a_hovering_grid(tmp_path: Path) -> None:
     assert {v.drones for v in result.violations} == expected
     assert result.min_separation_m == pytest.approx(2.4, abs=1e-9)
     assert result.pairs_checked < 101 * steps * 4
+
+
+def test_dip_into_a_zone_from_above_between_samples(tmp_path: Path) -> None:
+    """A drone hovering over a 10 m tall zone sags to 9.999 m at t = 0.95 s; samples stay above."""
+    dt, steps = 0.1, 10
+    start = np.array([[0.0, 0.0, 10.9015], [20.0, 0.0, 10.0]])
+    v0 = np.array([[0.0, 0.0, -1.9], [0.0, 0.0, 0.0]])
+    accel = np.zeros((2, steps, 3))
+    accel[0, :, 2] = 2.0
+    traj = trajectory(start, v0, accel, dt)
+    zone = {"name": "roof", "center_m": [0.0, 0.0], "radius_m": 2.0, "z_max_m": 10.0}
+    show = make_show(
+        tmp_path,
+        start,
+        traj.positions_m[:, -1],
+        step_s=dt,
+        duration_s=steps * dt,
+        obstacles={"no_fly_zones": [zone]},
+    )
+    assert traj.positions_m[0, :, 2].min() > 10.0
+
+    result = verify(show, traj)
+
+    assert kinds(result) == ["no_fly_zone"]
+    violation = result.violations[0]
+    assert violation.value == pytest.approx(-2.0)
+    assert 0.9 < violation.t_s < 1.0
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    p=arrays(np.float64, (3,), elements=st.floats(-4.0, 4.0)),
+    v=arrays(np.float64, (3,), elements=st.floats(-6.0, 6.0)),
+    a=arrays(np.float64, (3,), elements=st.floats(-10.0, 10.0)),
+    band=st.tuples(st.floats(-3.0, 3.0), st.floats(0.1, 4.0)),
+)
+def test_zone_clearance_matches_dense_sampling(p, v, a, band) -> None:
+    z_min, height = band
+    zone = CylinderZone("z", np.array([0.5, -0.5]), 1.5, z_min, z_min + height)
+    h = np.array([[0.5]])
+    exact, s = _zone_clearance_exact(zone, p[None], v[None], a[None], h)
+    tau = np.linspace(0.0, 0.5, 20001)[:, None]
+    dense_points = p + v * tau + 0.5 * a * tau * tau
+    dense = zone_clearance(zone, dense_points)
+    assert exact[0] <= dense.min() + 1e-9  # exact is never above any sample
+    if np.isfinite(exact[0]):  # and it is the clearance where it says it is
+        at = p + v * s[0] * 0.5 + 0.5 * a * (s[0] * 0.5) ** 2
+        assert np.hypot(*(at[:2] - zone.center_xy_m)) - 1.5 == pytest.approx(exact[0], abs=1e-9)
+    finite = np.isfinite(dense)
+    if finite.all():  # no band edge inside: the sampling bound holds
+        variation = np.abs(np.diff(dense)).max()
+        assert exact[0] >= dense.min() - variation - 1e-9
