@@ -89,6 +89,18 @@ def trajectory(
     )
 
 
+def flown_show(tmp_path: Path, traj: ShowTrajectory, **show_options: Any) -> Show:
+    """The show whose formations 'a' and 'b' are where the trajectory starts and ends."""
+    return make_show(
+        tmp_path,
+        traj.positions_m[:, 0],
+        traj.positions_m[:, -1],
+        step_s=float(traj.times_s[1] - traj.times_s[0]),
+        duration_s=traj.duration_s,
+        **show_options,
+    )
+
+
 def rest_to_rest(start_m: np.ndarray, end_m: np.ndarray, steps: int, dt_s: float) -> np.ndarray:
     """Accelerations (n, steps, 3) of a straight, synchronized bang-bang move (steps even)."""
     duration = steps * dt_s
@@ -173,7 +185,7 @@ def crossing(tmp_path: Path, lateral_m: float) -> tuple[Show, ShowTrajectory]:
     start = np.array([[-9.0, -lateral_m / 2, 10.0], [9.0, lateral_m / 2, 10.0]])
     v0 = np.array([[speed, 0.0, 0.0], [-speed, 0.0, 0.0]])
     traj = trajectory(start, v0, np.zeros((2, steps, 3)), dt)
-    show = make_show(tmp_path, start, traj.positions_m[:, -1], step_s=dt, duration_s=steps * dt)
+    show = flown_show(tmp_path, traj)
     return show, traj
 
 
@@ -261,7 +273,7 @@ def test_limit_violation_names_drone_time_and_value(tmp_path: Path, kind: str) -
     start = np.array([[-30.0, 0.0, 10.0], p1])
     accel = np.stack([np.zeros_like(a1), a1])
     traj = trajectory(start, np.stack([np.zeros(3), v1]), accel, dt)
-    show = make_show(tmp_path, start, traj.positions_m[:, -1], step_s=dt, duration_s=len(a1) * dt)
+    show = flown_show(tmp_path, traj)
 
     result = verify(show, traj)
 
@@ -279,7 +291,7 @@ def test_exact_altitude_extreme_lies_between_samples(tmp_path: Path) -> None:
     p1, v1, a1, _, bottom = _one_drone_case("altitude_min")
     start = np.array([[-30.0, 0.0, 10.0], p1])
     traj = trajectory(start, np.stack([np.zeros(3), v1]), np.stack([np.zeros_like(a1), a1]), dt)
-    show = make_show(tmp_path, start, traj.positions_m[:, -1], step_s=dt, duration_s=2.0)
+    show = flown_show(tmp_path, traj)
     assert traj.positions_m[1, :, 2].min() > bottom + 1e-3
     assert verify(show, traj).min_altitude_m == pytest.approx(bottom, abs=1e-12)
 
@@ -399,14 +411,7 @@ def past_the_pylon(tmp_path: Path, zone: dict[str, Any]) -> tuple[Show, ShowTraj
     obstacles = {
         "no_fly_zones": [{"name": "pylon", "center_m": [0.0, 0.0], "radius_m": 1.0, **zone}]
     }
-    show = make_show(
-        tmp_path,
-        start,
-        traj.positions_m[:, -1],
-        step_s=dt,
-        duration_s=steps * dt,
-        obstacles=obstacles,
-    )
+    show = flown_show(tmp_path, traj, obstacles=obstacles)
     return show, traj
 
 
@@ -443,20 +448,13 @@ def test_obstacle_height_band(tmp_path: Path, zone: dict[str, float], violated: 
 
 
 def test_obstacle_band_crossed_between_samples(tmp_path: Path) -> None:
-    """A drone climbs over a 10 m tall pylon while passing it: inside only while still below 10 m."""
+    """A drone climbs past a 7 m tall mast: it reaches the mast's wall just as it clears the top."""
     dt, steps = 0.5, 10
     start = np.array([[-9.0, 0.0, 5.0], [-9.0, 20.0, 5.0]])
     v0 = np.array([[4.0, 0.0, 1.0], [4.0, 0.0, 1.0]])
     traj = trajectory(start, v0, np.zeros((2, steps, 3)), dt)
     zone = {"name": "mast", "center_m": [0.0, 0.0], "radius_m": 1.0, "z_max_m": 7.0}
-    show = make_show(
-        tmp_path,
-        start,
-        traj.positions_m[:, -1],
-        step_s=dt,
-        duration_s=steps * dt,
-        obstacles={"no_fly_zones": [zone]},
-    )
+    show = flown_show(tmp_path, traj, obstacles={"no_fly_zones": [zone]})
     # x(t) = -9 + 4 t, z(t) = 5 + t: z = 7 m at t = 2 s (x = -1, on the wall); inside would need
     # x in (-1, 1), i.e. t in (2, 2.5), where z > 7: the drone just clears the top
     result = verify(show, traj)
@@ -475,9 +473,7 @@ def test_geofence_overshoot_between_samples(tmp_path: Path) -> None:
     fence = {
         "geofence": {"box_m": {"min_m": [-20.0, -20.0], "max_m": [9.901, 20.0]}, "ceiling_m": 50.0}
     }
-    show = make_show(
-        tmp_path, start, traj.positions_m[:, -1], step_s=dt, duration_s=2.0, obstacles=fence
-    )
+    show = flown_show(tmp_path, traj, obstacles=fence)
     assert traj.positions_m[1, :, 0].max() < 9.901
 
     result = verify(show, traj)
@@ -498,9 +494,7 @@ def test_geofence_ceiling(tmp_path: Path) -> None:
     v0 = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 1.9]])
     traj = trajectory(start, v0, accel, dt)
     fence = {"geofence": {"polygon_m": [[-20, -20], [20, -20], [0, 20]], "ceiling_m": 30.0}}
-    show = make_show(
-        tmp_path, start, traj.positions_m[:, -1], step_s=dt, duration_s=2.0, obstacles=fence
-    )
+    show = flown_show(tmp_path, traj, obstacles=fence)
     result = verify(show, traj)
     assert kinds(result) == ["geofence"]
     assert result.violations[0].value == pytest.approx(30.0 - 30.4025, abs=1e-9)
@@ -779,9 +773,7 @@ def test_one_fast_drone_through_a_hovering_grid(tmp_path: Path) -> None:
     v0[-1] = [100.0, 0.0, 0.0]
     traj = trajectory(start, v0, np.zeros((101, steps, 3)), dt)
     fast_limits = {"max_speed_xy_mps": 200.0}
-    show = make_show(
-        tmp_path, start, traj.positions_m[:, -1], step_s=dt, duration_s=1.0, limits=fast_limits
-    )
+    show = flown_show(tmp_path, traj, limits=fast_limits)
 
     result = verify(show, traj)
 
@@ -802,14 +794,7 @@ def test_dip_into_a_zone_from_above_between_samples(tmp_path: Path) -> None:
     accel[0, :, 2] = 2.0
     traj = trajectory(start, v0, accel, dt)
     zone = {"name": "roof", "center_m": [0.0, 0.0], "radius_m": 2.0, "z_max_m": 10.0}
-    show = make_show(
-        tmp_path,
-        start,
-        traj.positions_m[:, -1],
-        step_s=dt,
-        duration_s=steps * dt,
-        obstacles={"no_fly_zones": [zone]},
-    )
+    show = flown_show(tmp_path, traj, obstacles={"no_fly_zones": [zone]})
     assert traj.positions_m[0, :, 2].min() > 10.0
 
     result = verify(show, traj)
