@@ -391,14 +391,16 @@ def _nearest_pair(positions_m: np.ndarray) -> float:
     return float(distances[:, 1].min())
 
 
-def _candidate_pairs(p: np.ndarray, reach: np.ndarray, distance_m: float) -> np.ndarray:
+def _candidate_pairs(
+    p: np.ndarray, reach: np.ndarray, typical_reach_m: float, distance_m: float
+) -> np.ndarray:
     """Pairs (m, 2), i < j, that may come within distance_m: |p_i - p_j| <= d + reach_i + reach_j.
 
     One fast drone must not widen the search for all: drones that can move much farther than
     the typical one get a ball query of their own, the rest share one radius.
     """
     slack = 1.0 + 1e-9  # never lose a pair exactly at the radius to rounding
-    fast = reach > max(2.0 * float(np.median(reach)), 0.25 * distance_m)
+    fast = reach > max(2.0 * typical_reach_m, 0.25 * distance_m)
     slow_reach = float(reach[~fast].max(initial=0.0))
     tree = cKDTree(p, balanced_tree=False, compact_nodes=False)  # faster to build, same answer
     pairs = tree.query_pairs((distance_m + 2.0 * slow_reach) * slack, output_type="ndarray")
@@ -462,7 +464,10 @@ def _check_separation(ctx: _Context) -> _Separation:
             result.t_s = float(t[at])
         best = min(best, result.min_m)
         bad = np.flatnonzero(distance < safety * (1.0 - LIMIT_REL_TOL))
-        for b in bad[np.argsort(distance[bad])]:
+        bad = bad[np.argsort(distance[bad], kind="stable")]
+        # the worst pair-interval of each pair in this chunk, then merged across chunks
+        _, first = np.unique(i[bad] * n + j[bad], return_index=True)
+        for b in bad[first]:
             key = (int(i[b]), int(j[b]))
             if key not in worst_pairs or distance[b] < worst_pairs[key][0]:
                 worst_pairs[key] = (float(distance[b]), float(t[b]))
@@ -478,14 +483,21 @@ def _check_separation(ctx: _Context) -> _Separation:
                 np.ascontiguousarray(x[:, part].transpose(1, 0, 2))
                 for x in (traj.positions_m, traj.velocities_mps, traj.accelerations_mps2)
             )
+            h_block = ctx.h_s[part][:, None]
+            # how far each drone can get from its sample within the interval (c, n)
+            reach_block = (
+                np.linalg.norm(v_block, axis=2) * h_block
+                + 0.5 * np.linalg.norm(a_block, axis=2) * h_block**2
+            )
+            median_block = np.median(reach_block, axis=1)
         h = float(ctx.h_s[k])
         p, v, a = p_block[k % block], v_block[k % block], a_block[k % block]
-        reach = np.linalg.norm(v, axis=1) * h + 0.5 * np.linalg.norm(a, axis=1) * h * h  # (n,)
+        reach = reach_block[k % block]
         still = not reach.any()
         if still and previous_still is not None and np.array_equal(previous_still, p):
             continue  # a hold repeats the interval just checked
         previous_still = p if still else None
-        pairs = _candidate_pairs(p, reach, max(safety, best))
+        pairs = _candidate_pairs(p, reach, float(median_block[k % block]), max(safety, best))
         if len(pairs) == 0:
             continue
         i, j = pairs[:, 0], pairs[:, 1]
