@@ -815,8 +815,9 @@ def _check_fence(ctx: _Context) -> float | None:
 
 def _formation_errors(
     ctx: _Context, name: str, positions_m: np.ndarray, t_s: float, label: str
-) -> np.ndarray:
-    """Distance of every drone (n,) to its slot, matched by nearest neighbour, or to parking."""
+) -> tuple[np.ndarray, np.ndarray]:
+    """Distance of every drone (n,) to its slot, matched by nearest neighbour, or to parking;
+    and which drones (n,) were measured against parking (no slot has them as nearest)."""
     formation = ctx.show.formations[name]
     n, slots = len(positions_m), formation.slots_m
     errors = np.full(n, np.inf)
@@ -840,7 +841,9 @@ def _formation_errors(
     if len(unmatched):
         spots = formation.parking_m if len(formation.parking_m) else slots
         errors[unmatched] = cKDTree(spots).query(positions_m[unmatched], k=1)[0]
-    return errors
+    parked = np.zeros(n, dtype=bool)
+    parked[unmatched] = True
+    return errors, parked
 
 
 def _keyframe_targets(ctx: _Context) -> list[tuple[str, int, str, np.ndarray | None]]:
@@ -884,8 +887,9 @@ def _check_terminal(ctx: _Context) -> tuple[list[dict[str, Any]], float, float]:
         t = float(traj.times_s[sample])
         if fixed is not None:
             errors = np.linalg.norm(positions - fixed, axis=1)
+            parked = np.zeros(len(errors), dtype=bool)
         else:
-            errors = _formation_errors(ctx, name, positions, t, label)
+            errors, parked = _formation_errors(ctx, name, positions, t, label)
         all_errors.append(errors)
         frames.append(
             {
@@ -895,7 +899,14 @@ def _check_terminal(ctx: _Context) -> tuple[list[dict[str, Any]], float, float]:
                 "terminal_error_mean_m": float(errors.mean()),
             }
         )
-        where = "its home" if fixed is not None else f"its slot in formation '{name}'"
+        if fixed is not None:
+            where = ["its home"] * len(errors)
+        else:
+            slot, parking = (
+                f"its slot in formation '{name}'",
+                f"the nearest parking position of '{name}'",
+            )
+            where = [parking if p else slot for p in parked]
         for i in np.flatnonzero(errors > TERMINAL_TOL_M):
             ctx.add(
                 "terminal",
@@ -903,7 +914,7 @@ def _check_terminal(ctx: _Context) -> tuple[list[dict[str, Any]], float, float]:
                 t,
                 float(errors[i]),
                 TERMINAL_TOL_M,
-                f"{_drone(i)} ends '{label}' at t = {t:.2f} s {errors[i]:.3f} m from {where} "
+                f"{_drone(i)} ends '{label}' at t = {t:.2f} s {errors[i]:.3f} m from {where[i]} "
                 f"(tolerance {TERMINAL_TOL_M:g} m): lengthen the transition or raise the "
                 "planner's iteration limit",
             )

@@ -352,6 +352,7 @@ def test_drones_without_a_slot_must_park(
     assert result.terminal_error_max_m == pytest.approx(parking_offset_m, abs=1e-9)
     if not passes:
         assert [v.drones for v in result.violations] == [(2,)]
+        assert "parking position" in result.violations[0].message
 
 
 # --- a clean show -----------------------------------------------------------------------------
