@@ -216,16 +216,18 @@ def _horner(coefficients: tuple[np.ndarray, ...], s: np.ndarray) -> np.ndarray:
     return value
 
 
-def _squared_norm_minima(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+def _squared_norm_minima(
+    a: np.ndarray, b: np.ndarray, c: np.ndarray, dots: tuple[np.ndarray, ...] | None = None
+) -> np.ndarray:
     """Points of [0, 1] that include every local minimum of f(s) = |a + b s + c s^2|^2.
 
     f' / 2 = g(s) = r(s) . r'(s) is a cubic; its critical points (roots of the quadratic g')
     cut [0, 1] into at most three monotone pieces, and a piece where g rises through zero holds
     one local minimum of f, found by bisection. Returns (m, 5): the two cut points and the three
-    piece roots, NaN where absent.
+    piece roots, NaN where absent. `dots`: _dots(a, b, c) when already computed.
     """
     m = a.shape[0]
-    _, ab, ac, bb, bc, cc = _dots(a, b, c)
+    _, ab, ac, bb, bc, cc = dots if dots is not None else _dots(a, b, c)
     g = (ab, bb + 2.0 * ac, 3.0 * bc, 2.0 * cc)  # g(s) = g0 + g1 s + g2 s^2 + g3 s^3
     cuts = _in_unit(_quadratic_roots(3.0 * g[3], 2.0 * g[2], g[1]))
     edges = np.sort(
@@ -254,11 +256,12 @@ def squared_distance_min(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Exact minimum over s in [0, 1] of |a + b s + c s^2|^2 and where it is: (m,), (m,)."""
     m = len(a)
+    dots = _dots(a, b, c)
     points = np.concatenate(
-        [np.zeros((m, 1)), np.ones((m, 1)), _squared_norm_minima(a, b, c)], axis=1
+        [np.zeros((m, 1)), np.ones((m, 1)), _squared_norm_minima(a, b, c, dots)], axis=1
     )
     points = np.where(np.isnan(points), 0.0, points)
-    aa, ab, ac, bb, bc, cc = _dots(a, b, c)
+    aa, ab, ac, bb, bc, cc = dots
     values = _horner((aa, 2.0 * ab, bb + 2.0 * ac, 2.0 * bc, cc), points)
     s = points[np.arange(m), np.argmin(values, axis=1)]
     # the value itself from the vector form: no cancellation when the pair nearly touches
