@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import collections
 import itertools
+import socket
 import threading
 import time
 
@@ -31,6 +32,8 @@ class Listener:
 
     def __init__(self, port: int) -> None:
         self.link = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}")
+        # Room for a whole replay, so that a busy machine delays messages rather than drops them.
+        self.link.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 * 1024 * 1024)
         self.received: list[tuple[int, int, str, float, object]] = []
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
@@ -94,10 +97,18 @@ def test_every_drone_streams_under_its_own_system_id_in_time(show_log):
                 counts[(sysid, kind)],
             )
         assert counts[(sysid, "HEARTBEAT")] >= 1
-    arrivals = [t for _, _, kind, t, _ in listener.received if kind == "GLOBAL_POSITION_INT"]
-    span = arrivals[-1] - arrivals[0]
-    expected = trajectory.duration_s / 10
-    assert abs(span - expected) <= 0.05 * expected, span
+    # Timing: wall-clock arrival against log time must have slope 1 / rate. A least-squares fit
+    # over every message does not hang on one late datagram, as first-to-last would.
+    rows = [
+        (m.time_boot_ms / 1000, t)
+        for _, _, kind, t, m in listener.received
+        if kind == "GLOBAL_POSITION_INT"
+    ]
+    log_s, arrival_s = np.array(rows).T
+    slope = np.polyfit(log_s, arrival_s, 1)[0]
+    assert abs(slope - 0.1) <= 0.05 * 0.1, slope
+    span = arrival_s.max() - arrival_s.min()
+    assert abs(span - trajectory.duration_s / 10) <= 0.05 * trajectory.duration_s / 10 + 0.02, span
 
 
 def test_replayed_values_are_the_plan_in_global_and_home_ned_frames(show_log):

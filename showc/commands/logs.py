@@ -30,13 +30,13 @@ def inspect(
     start = datetime.fromtimestamp(log.start_epoch_ns / NS_PER_S, tz=UTC)
     kind = "flight log" if log.telemetry is not None else "planned show"
     stdout.print(
-        f"{log_file}: {kind} of '{log.compiled.name}' (showc {log.info.get('showc_version', '?')})",
+        f"{log_file}: {kind} of '{log.name}' (showc {log.info.get('showc_version', '?')})",
         highlight=False,
         soft_wrap=True,
     )
     stdout.print(f"  show start  {start.isoformat()}", highlight=False, soft_wrap=True)
     stdout.print(
-        f"  duration    {log.duration_s:.1f} s of log time, {log.planned.duration_s:.1f} s planned",
+        f"  duration    {log.duration_s:.1f} s of log time, {log.planned_duration_s:.1f} s planned",
         highlight=False,
         soft_wrap=True,
     )

@@ -10,7 +10,10 @@ from __future__ import annotations
 
 import re
 import struct
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +35,15 @@ from showc.telemetry import FlownTelemetry, TelemetrySample
 from showc.trajectory import ShowTrajectory
 
 _NS = 1_000_000_000
-_REQUIRED_META = ("name", "origin", "heading_deg", "homes_m", "limits", "safety_distance_m")
+_REQUIRED_META = (
+    "name",
+    "drones",
+    "origin",
+    "heading_deg",
+    "homes_m",
+    "limits",
+    "safety_distance_m",
+)
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 _TELEMETRY_TOPIC = re.compile(re.escape(TELEMETRY_PREFIX) + r"drone_(\d{3,})$")
 # Decompression errors from zstandard / lz4 and malformed records surface as these.
@@ -72,11 +83,14 @@ class PlannedMinimum:
     t_s: float
 
 
-@dataclass(frozen=True)
+@dataclass
 class ShowLog:
+    """A showc log read back; the planned states (large) are read on first use of `planned`."""
+
     path: Path
     info: dict[str, str]  # the 'showc' metadata record
-    compiled: CompiledShow  # meta and report as compiled; trajectory = the plan at the log's ticks
+    meta: dict[str, Any]  # the compiled show (show.json layout)
+    report: dict[str, Any]  # report.json as attached ({} when absent)
     start_epoch_ns: int  # Unix time of show time 0
     first_ns: int  # log time of the first and last message
     last_ns: int
@@ -84,14 +98,34 @@ class ShowLog:
     planned_minimum: PlannedMinimum | None
     telemetry: FlownTelemetry | None  # flight logs only
 
-    @property
+    @cached_property
     def planned(self) -> ShowTrajectory:
-        """Exact when the log's ticks are the trajectory's samples (flight logs, 1/step rates)."""
-        return self.compiled.trajectory
+        """The plan at the log's ticks: exact when they are the trajectory's samples (flight
+        logs, and show.mcap at 1 / step Hz)."""
+        with _reading(self.path) as stream:
+            reader = make_reader(stream, validate_crcs=True)
+            rows = []
+            for _, channel, message in reader.iter_messages(
+                topics=[TOPIC_STATE], log_time_order=True
+            ):
+                rows.append((message.log_time, _payload(channel, message, self.path)))
+        return _planned(rows, self.start_epoch_ns, self.path)
+
+    @property
+    def compiled(self) -> CompiledShow:
+        return CompiledShow(self.path.parent, self.meta, self.report, self.planned)
+
+    @property
+    def name(self) -> str:
+        return str(self.meta["name"])
 
     @property
     def n_drones(self) -> int:
-        return self.planned.n_drones
+        return int(self.meta["drones"])
+
+    @property
+    def planned_duration_s(self) -> float:
+        return float(self.meta.get("duration_s", (self.last_ns - self.first_ns) / _NS))
 
     @property
     def duration_s(self) -> float:
@@ -170,13 +204,13 @@ def _sample(payload: dict[str, Any], drone: int, where: str) -> TelemetrySample:
         raise LogError(f"{where}: {exc}") from None
 
 
-def read_log(path: Path | str) -> ShowLog:
-    """Read a showc MCAP log (show.mcap or a flight log); raises LogError for anything else."""
-    file = Path(path)
+@contextmanager
+def _reading(file: Path) -> Iterator[Any]:
+    """Open a log for reading; every failure inside becomes a LogError naming the file."""
     try:
         with open(file, "rb") as stream:
             _check_ends(stream, file)
-            return _read(stream, file)
+            yield stream
     except FileNotFoundError:
         raise LogError(f"{file}: no such file") from None
     except IsADirectoryError:
@@ -186,6 +220,28 @@ def read_log(path: Path | str) -> ShowLog:
     except _READ_ERRORS as exc:
         detail = str(exc) or type(exc).__name__
         raise LogError(f"{file}: corrupt MCAP log: {detail}") from exc
+
+
+def read_log(path: Path | str) -> ShowLog:
+    """Read a showc MCAP log (show.mcap or a flight log); raises LogError for anything else."""
+    file = Path(path)
+    with _reading(file) as stream:
+        return _read(stream, file)
+
+
+def _payload(channel: Any, message: Any, file: Path) -> dict[str, Any]:
+    topic = channel.topic
+    if channel.message_encoding != "json":
+        raise LogError(f"{file}: topic {topic} is {channel.message_encoding}, expected json")
+    try:
+        payload = orjson.loads(message.data)
+    except orjson.JSONDecodeError as exc:
+        raise LogError(
+            f"{file}: {topic} at log time {message.log_time}: invalid JSON: {exc}"
+        ) from None
+    if not isinstance(payload, dict):
+        raise LogError(f"{file}: {topic} at log time {message.log_time}: expected a JSON object")
+    return payload
 
 
 def _check_ends(stream: Any, file: Path) -> None:
@@ -259,27 +315,13 @@ def _read(stream: Any, file: Path) -> ShowLog:
     telemetry_topics = {
         t.topic: int(m.group(1)) - 1 for t in topics if (m := _TELEMETRY_TOPIC.match(t.topic))
     }
-    wanted = [TOPIC_STATE, TOPIC_VERIFY, *telemetry_topics]
-    states: list[tuple[int, dict[str, Any]]] = []
+    wanted = [TOPIC_VERIFY, *telemetry_topics]
     minimum: PlannedMinimum | None = None
     samples: list[TelemetrySample] = []
     for _, channel, message in reader.iter_messages(topics=wanted, log_time_order=True):
         topic = channel.topic
-        if channel.message_encoding != "json":
-            raise LogError(f"{file}: topic {topic} is {channel.message_encoding}, expected json")
-        try:
-            payload = orjson.loads(message.data)
-        except orjson.JSONDecodeError as exc:
-            raise LogError(
-                f"{file}: {topic} at log time {message.log_time}: invalid JSON: {exc}"
-            ) from None
-        if not isinstance(payload, dict):
-            raise LogError(
-                f"{file}: {topic} at log time {message.log_time}: expected a JSON object"
-            )
-        if topic == TOPIC_STATE:
-            states.append((message.log_time, payload))
-        elif topic == TOPIC_VERIFY:
+        payload = _payload(channel, message, file)
+        if topic == TOPIC_VERIFY:
             distance = payload.get("min_separation_m")
             if isinstance(distance, int | float) and (
                 minimum is None or distance < minimum.distance_m
@@ -294,17 +336,15 @@ def _read(stream: Any, file: Path) -> ShowLog:
             where = f"{file}: {topic} at log time {message.log_time}"
             samples.append(_sample(payload, telemetry_topics[topic], where))
 
-    planned = _planned(states, start_ns, file)
     telemetry = None
     if telemetry_topics:
-        drones = max(planned.n_drones, max(telemetry_topics.values()) + 1)
+        drones = max(int(meta["drones"]), max(telemetry_topics.values()) + 1)
         telemetry = FlownTelemetry(start_epoch_s=start_ns / _NS, drones=drones, samples=samples)
     report: dict[str, Any] = {}
     for attachment in reader.iter_attachments():
         if attachment.name == "report.json":
             loaded = orjson.loads(attachment.data)
             report = loaded if isinstance(loaded, dict) else {}
-    compiled = CompiledShow(file.parent, meta, report, planned)
     return ShowLog(
-        file, info, compiled, start_ns, int(first_ns), int(last_ns), topics, minimum, telemetry
+        file, info, meta, report, start_ns, int(first_ns), int(last_ns), topics, minimum, telemetry
     )

@@ -88,13 +88,19 @@ def streams(
             f"{log.path}: --source telemetry, but the log holds no telemetry (it is a plan)"
         )
     chosen = list(range(log.n_drones)) if drones is None else drones
-    homes = log.compiled.homes_m
+    meta = log.meta  # show.json layout
+    homes = np.asarray(meta["homes_m"], dtype=float).reshape(-1, 3)
     if len(homes) < log.n_drones:
         raise LogError(
             f"{log.path}: the show metadata lists {len(homes)} homes for {log.n_drones} drones"
         )
-    origin, heading = log.compiled.origin, log.compiled.heading_deg
-    planned = log.planned
+    o = meta["origin"]
+    origin: geo.Origin = (
+        float(o["latitude_deg"]),
+        float(o["longitude_deg"]),
+        float(o["altitude_amsl_m"]),
+    )
+    heading = float(meta["heading_deg"])
     out = []
     for drone in chosen:
         if use_telemetry:
@@ -108,6 +114,7 @@ def streams(
             attitude = np.array([s.attitude_rpy_rad for s in rows]).reshape(-1, 3)
             armed = np.array([s.armed for s in rows], dtype=bool)
         else:
+            planned = log.planned
             times = planned.times_s
             positions, velocities = planned.positions_m[drone], planned.velocities_mps[drone]
             # The plan has no attitude: level, facing the show's +x.
@@ -149,7 +156,8 @@ def streams(
         )
         raise LogError(
             f"{log.path}: nothing to replay{window}; the log spans "
-            f"{log.planned.times_s[0]:.1f} s to {log.planned.times_s[-1]:.1f} s of show time"
+            f"{(log.first_ns - log.start_epoch_ns) / 1e9:.1f} s to "
+            f"{(log.last_ns - log.start_epoch_ns) / 1e9:.1f} s of show time"
         )
     return out
 
