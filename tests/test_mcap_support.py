@@ -37,6 +37,7 @@ def script_show(
 ) -> Show:
     """A small show written to tmp_path: a line of drones moving to a wider line, one zone."""
     start = f"  start_time: '{start_time}'\n" if start_time else ""
+    reach = max(50.0, 4.0 * drones)  # the geofence's half-width holds every home and slot
     text = f"""showc: 1
 show:
   name: "log test"
@@ -52,7 +53,7 @@ show:
 obstacles:
   no_fly_zones:
     - {{name: pylon, center_m: [-20.0, 20.0], radius_m: 2.0, z_max_m: 30.0}}
-  geofence: {{box_m: {{min_m: [-50.0, -50.0], max_m: [80.0, 50.0]}}, ceiling_m: 55.0}}
+  geofence: {{box_m: {{min_m: [{-reach}, -50.0], max_m: [{reach + 30.0}, 50.0]}}, ceiling_m: 55.0}}
 formations:
   - name: narrow
     shape: {{line: {{count: {drones}, spacing_m: 4.0}}}}

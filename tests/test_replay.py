@@ -13,10 +13,11 @@ import pymap3d
 import pytest
 from test_inspect import bad_files
 from test_mcap_flight import fly, make_compiled
-from test_mcap_support import fake_report, paper_show, straight_trajectory
+from test_mcap_support import fake_report, paper_show, script_show, straight_trajectory
 from typer.testing import CliRunner
 
 from showc.cli import app
+from showc.errors import LogError
 from showc.mavlink import mavutil
 from showc.mcaplog.flight import write_flight_log
 from showc.mcaplog.reader import read_log
@@ -251,3 +252,14 @@ def test_replay_options_are_checked(show_log, args, message):
     result = runner.invoke(app, ["replay", str(path), "--to", "udpout:127.0.0.1:15106", *args])
     assert result.exit_code == 8, result.output
     assert message in result.output.replace("\n", " ")
+
+
+def test_more_drones_than_system_ids_is_refused_with_a_hint(tmp_path):
+    show = script_show(tmp_path, drones=255)
+    path = tmp_path / "show.mcap"
+    write_show_mcap(show, straight_trajectory(show, transition_s=2.0, hold_s=0.0), {}, path)
+    log = read_log(path)
+    with pytest.raises(LogError, match="system ids end at 254") as refused:
+        streams(log)
+    assert "--drones 1-254" in refused.value.format_message()
+    assert len(streams(log, drones=list(range(200, 254)))) == 54

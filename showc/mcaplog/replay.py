@@ -26,6 +26,7 @@ from showc.mavlink import mavlink, mavutil
 from showc.mcaplog.reader import ShowLog
 
 Source = Literal["auto", "telemetry", "plan"]
+MAX_SYSTEM_ID = 254  # MAVLink system ids are one byte; 255 is by convention the ground station
 HEARTBEAT_PERIOD_S = 1.0  # wall clock, as vehicles send it
 _MAX_SLEEP_S = 0.05  # sleep in short steps so that a stop request is honoured quickly
 
@@ -88,6 +89,12 @@ def streams(
             f"{log.path}: --source telemetry, but the log holds no telemetry (it is a plan)"
         )
     chosen = list(range(log.n_drones)) if drones is None else drones
+    if chosen and max(chosen) + 1 > MAX_SYSTEM_ID:
+        raise LogError(
+            f"{log.path}: drone_{max(chosen) + 1:03d} would need system id {max(chosen) + 1}; MAVLink "
+            f"system ids end at {MAX_SYSTEM_ID} (255 is the ground station's)",
+            hint=f"replay at most {MAX_SYSTEM_ID} drones at a time, e.g. --drones 1-{min(log.n_drones, MAX_SYSTEM_ID)}",
+        )
     meta = log.meta  # show.json layout
     homes = np.asarray(meta["homes_m"], dtype=float).reshape(-1, 3)
     if len(homes) < log.n_drones:
