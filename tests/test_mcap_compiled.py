@@ -8,6 +8,7 @@ from test_mcap_support import PAPER, read_back
 from typer.testing import CliRunner
 
 from showc.cli import app
+from showc.compile import CompileOptions, compile_show
 from showc.emit.compiled import read_compiled
 from showc.mcaplog.writer import show_mcap_emitter, write_show_mcap
 from showc.script_file import load_show
@@ -15,10 +16,24 @@ from showc.script_file import load_show
 
 @pytest.fixture(scope="module")
 def compiled(tmp_path_factory):
+    """The paper show compiled with show.mcap written by the compile, as the lead wires it."""
     out = tmp_path_factory.mktemp("paper") / "out"
-    result = CliRunner().invoke(app, ["compile", str(PAPER), "-o", str(out), "--quiet"])
-    assert result.exit_code == 0, result.output
+    compile_show(
+        PAPER, out, CompileOptions(log_rate_hz=10.0, extra_emitters=[show_mcap_emitter(10.0)])
+    )
     return read_compiled(out)
+
+
+def test_the_compile_writes_show_mcap_and_reports_it(compiled):
+    entry = compiled.report["outputs"]["mcap"]
+    path = compiled.folder / entry["file"]
+    assert entry["bytes"] == path.stat().st_size
+    back = read_back(path)
+    assert entry["messages"] == sum(len(rows) for rows in back.messages.values())
+    assert back.attachments["show.yaml"][1] == (compiled.folder / "show.yaml").read_bytes()
+    result = CliRunner().invoke(app, ["inspect", str(path)])
+    assert result.exit_code == 0, result.output
+    assert "planned show of 'Paper scenario: grid to circle'" in result.output
 
 
 def test_positions_equal_the_trajectory_files(compiled, tmp_path):
