@@ -782,10 +782,13 @@ def _check_fence(ctx: _Context) -> float | None:
     traj, fence = ctx.traj, ctx.show.fence
     if fence is None:
         return None
+    # a repeated vertex (a polygon closed by repeating its first point) is an edge of length 0
+    # with a zero normal: it bounds nothing, so it is left out
+    real = np.linalg.norm(fence.normals_xy, axis=1) > 0.5
     normals = np.vstack(
-        [np.hstack([fence.normals_xy, np.zeros((len(fence.normals_xy), 1))]), [[0.0, 0.0, 1.0]]]
+        [np.hstack([fence.normals_xy[real], np.zeros((int(real.sum()), 1))]), [[0.0, 0.0, 1.0]]]
     )  # (e, 3): the edges, then the ceiling
-    offsets = np.append(fence.offsets_m, fence.ceiling_m)
+    offsets = np.append(fence.offsets_m[real], fence.ceiling_m)
     n, intervals = traj.n_drones, len(ctx.h_s)
     worst = _WorstPerDrone(n)
     overall = math.inf

@@ -829,3 +829,14 @@ def test_zone_clearance_matches_dense_sampling(p, v, a, band) -> None:
     if finite.all():  # no band edge inside: the sampling bound holds
         variation = np.abs(np.diff(dense)).max()
         assert exact[0] >= dense.min() - variation - 1e-9
+
+
+def test_fence_polygon_closed_by_repeating_its_first_vertex(tmp_path: Path) -> None:
+    end = GRID_2X2 + np.array([0.0, 0.0, 5.0])
+    polygon = [[-10.0, -10.0], [20.0, -10.0], [20.0, 20.0], [-10.0, 20.0], [-10.0, -10.0]]
+    show, traj = straight_show(
+        tmp_path, GRID_2X2, end, 40, 0.1, obstacles={"geofence": {"polygon_m": polygon}}
+    )
+    result = verify(show, traj)
+    assert result.passed, result.failure_message()
+    assert result.min_fence_clearance_m == pytest.approx(10.0)
