@@ -254,3 +254,72 @@ def test_bad_rate_and_unwritable_path_are_output_errors_and_leave_nothing(tmp_pa
     with pytest.raises(OutputError, match="missing"):
         write_show_mcap(show, trajectory, {}, tmp_path / "missing" / "show.mcap")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_planner_stats_land_at_the_start_of_the_segment_they_planned():
+    from showc.mcaplog.writer import _planner_messages, log_ticks
+
+    segments = [
+        {"kind": "takeoff", "source": "homes", "target": "takeoff", "t_start_s": 0.0},
+        {"kind": "transition", "source": "takeoff", "target": "a", "t_start_s": 6.0},
+        {"kind": "hold", "source": "a", "target": "a", "t_start_s": 14.0},
+        {"kind": "transition", "source": "a", "target": "b", "t_start_s": 17.0},
+        {"kind": "landing", "source": "b", "target": "above homes", "t_start_s": 27.0},
+        {"kind": "descent", "source": "above homes", "target": "homes", "t_start_s": 40.0},
+    ]
+    report = {
+        "transitions": [
+            {"from": "takeoff", "to": "a", "scp_iterations": 0, "cost": [5.0]},
+            {
+                "from": "a",
+                "to": "b",
+                "scp_iterations": 2,
+                "cost": [3.0, 2.0, 1.0],
+                "solver_status": "Solved",
+            },
+            {"from": "b", "to": "homes", "scp_iterations": 1, "cost": [4.0, 3.5]},
+            "not a transition",
+        ]
+    }
+    ticks = log_ticks(45.0, 10.0)
+    messages = _planner_messages({"segments": segments}, report, ticks)
+    by_time = {
+        round(float(ticks[k]), 6): [(m["label"], m["iteration"]) for m in rows]
+        for k, rows in messages.items()
+    }
+    assert by_time == {
+        6.0: [("takeoff -> a", 0)],
+        17.0: [("a -> b", 0), ("a -> b", 1), ("a -> b", 2)],
+        27.0: [("b -> homes", 0), ("b -> homes", 1)],
+    }
+    assert _planner_messages({"segments": segments}, {}, ticks) == {}
+    assert _planner_messages({}, {"transitions": [{"cost": [1.0, 2.0]}]}, ticks) == {
+        0: [
+            {
+                "transition": 0,
+                "label": "0",
+                "iteration": 1,
+                "iterations": 2,
+                "cost": 1.0,
+                "objective": None,
+                "trust_radius_m": None,
+                "solve_s": None,
+                "build_s": None,
+                "ip_iterations": None,
+                "status": None,
+            },
+            {
+                "transition": 0,
+                "label": "0",
+                "iteration": 2,
+                "iterations": 2,
+                "cost": 2.0,
+                "objective": None,
+                "trust_radius_m": None,
+                "solve_s": None,
+                "build_s": None,
+                "ip_iterations": None,
+                "status": None,
+            },
+        ]
+    }

@@ -425,17 +425,36 @@ def _iteration_rows(transition: dict[str, Any]) -> list[dict[str, Any]]:
     return rows
 
 
+def _planned_segment(
+    segments: list[dict[str, Any]], cursor: int, transition: dict[str, Any]
+) -> int | None:
+    """Index of the segment a report transition planned: the next planned segment (a transition,
+    or the landing that a 'wall -> homes' transition becomes) from `cursor` leaving its source."""
+    planned = [
+        k
+        for k in range(cursor, len(segments))
+        if segments[k].get("kind") in ("transition", "landing")
+    ]
+    source = transition.get("from")
+    for k in planned:
+        if source is None or segments[k].get("source") == source:
+            return k
+    return planned[0] if planned else None
+
+
 def _planner_messages(
     meta: dict[str, Any], report: dict[str, Any], ticks_s: np.ndarray
 ) -> dict[int, list[dict[str, Any]]]:
     """Per tick index, the SCP iterations of the transitions starting there."""
-    transitions = report.get("transitions") or []
-    segments = [s for s in meta.get("segments") or [] if s.get("kind") == "transition"]
+    segments = list(meta.get("segments") or [])
     out: dict[int, list[dict[str, Any]]] = {}
-    for number, transition in enumerate(transitions):
+    cursor = 0
+    for number, transition in enumerate(report.get("transitions") or []):
         if not isinstance(transition, dict):
             continue
-        segment = segments[number] if number < len(segments) else None
+        k = _planned_segment(segments, cursor, transition)
+        segment = segments[k] if k is not None else None
+        cursor = k + 1 if k is not None else cursor
         start_s = float(segment["t_start_s"]) if segment else 0.0
         tick = min(int(np.searchsorted(ticks_s, start_s - 1e-9)), len(ticks_s) - 1)
         if "from" in transition and "to" in transition:
