@@ -293,33 +293,19 @@ def test_planner_stats_land_at_the_start_of_the_segment_they_planned():
         27.0: [("b -> homes", 0), ("b -> homes", 1)],
     }
     assert _planner_messages({"segments": segments}, {}, ticks) == {}
-    assert _planner_messages({}, {"transitions": [{"cost": [1.0, 2.0]}]}, ticks) == {
-        0: [
-            {
-                "transition": 0,
-                "label": "0",
-                "iteration": 1,
-                "iterations": 2,
-                "cost": 1.0,
-                "objective": None,
-                "trust_radius_m": None,
-                "solve_s": None,
-                "build_s": None,
-                "ip_iterations": None,
-                "status": None,
-            },
-            {
-                "transition": 0,
-                "label": "0",
-                "iteration": 2,
-                "iterations": 2,
-                "cost": 2.0,
-                "objective": None,
-                "trust_radius_m": None,
-                "solve_s": None,
-                "build_s": None,
-                "ip_iterations": None,
-                "status": None,
-            },
-        ]
-    }
+    # Without segments or a count: one row per cost entry, the other figures null.
+    unknown = dict.fromkeys(
+        ("objective", "trust_radius_m", "solve_s", "build_s", "ip_iterations", "status")
+    )
+    rows = [
+        {
+            "transition": 0,
+            "label": "0",
+            "iteration": j,
+            "iterations": 2,
+            "cost": float(j),
+            **unknown,
+        }
+        for j in (1, 2)
+    ]
+    assert _planner_messages({}, {"transitions": [{"cost": [1.0, 2.0]}]}, ticks) == {0: rows}
