@@ -31,9 +31,10 @@ def test_the_compile_writes_show_mcap_and_reports_it(compiled):
     back = read_back(path)
     assert entry["messages"] == sum(len(rows) for rows in back.messages.values())
     assert back.attachments["show.yaml"][1] == (compiled.folder / "show.yaml").read_bytes()
-    result = CliRunner().invoke(app, ["inspect", str(path)])
-    assert result.exit_code == 0, result.output
-    assert "planned show of 'Paper scenario: grid to circle'" in result.output
+    for target in (path, compiled.folder):  # the folder stands for its show.mcap
+        result = CliRunner().invoke(app, ["inspect", str(target)])
+        assert result.exit_code == 0, result.output
+        assert "planned show of 'Paper scenario: grid to circle'" in result.output
 
 
 def test_positions_equal_the_trajectory_files(compiled, tmp_path):

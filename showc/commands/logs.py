@@ -17,16 +17,26 @@ from showc.emit.compiled import drone_name
 NS_PER_S = 1_000_000_000
 
 
+def _log_path(path: Path) -> Path:
+    """A compiled folder stands for its show.mcap."""
+    return path / "show.mcap" if path.is_dir() and (path / "show.mcap").is_file() else path
+
+
 @app.command()
 def inspect(
-    log_file: Annotated[Path, typer.Argument(metavar="LOG.mcap", help="show.mcap or a flight log")],
+    log_file: Annotated[
+        Path,
+        typer.Argument(
+            metavar="LOG.mcap", help="show.mcap (or its compiled folder) or a flight log"
+        ),
+    ],
 ) -> None:
     """Summarize a log: duration, drones, topics; for flight logs the worst deviation from the plan
     and the smallest separation flown."""
     from showc.flown import deviation_from_plan, min_flown_separation
     from showc.mcaplog.reader import read_log
 
-    log = read_log(log_file)
+    log = read_log(_log_path(log_file))
     start = datetime.fromtimestamp(log.start_epoch_ns / NS_PER_S, tz=UTC)
     kind = "flight log" if log.telemetry is not None else "planned show"
     stdout.print(
@@ -80,7 +90,12 @@ def inspect(
 
 @app.command()
 def replay(
-    log_file: Annotated[Path, typer.Argument(metavar="LOG.mcap", help="show.mcap or a flight log")],
+    log_file: Annotated[
+        Path,
+        typer.Argument(
+            metavar="LOG.mcap", help="show.mcap (or its compiled folder) or a flight log"
+        ),
+    ],
     to: Annotated[
         str, typer.Option("--to", help="MAVLink link: udpout:HOST:PORT, tcp:HOST:PORT, ...")
     ] = "udpout:127.0.0.1:14550",
@@ -109,7 +124,7 @@ def replay(
         raise LogError(f"--end {end} s is before --start {start} s")
     if not rate > 0:
         raise LogError(f"--rate must be a positive factor, got {rate}")
-    log = read_log(log_file)
+    log = read_log(_log_path(log_file))
     chosen = parse_drones(drones, log.n_drones) if drones else None
     drone_streams = streams(log, source=source, drones=chosen, start_s=start, end_s=end)  # type: ignore[arg-type]
     link = open_link(to)
