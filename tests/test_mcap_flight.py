@@ -120,6 +120,19 @@ def test_reader_rebuilds_plan_and_telemetry_so_deviation_agrees_exactly(flight):
     )
 
 
+def test_unmeasured_link_quality_survives_the_round_trip(tmp_path):
+    compiled = make_compiled(tmp_path / "out")
+    telemetry = FlownTelemetry(start_epoch_s=START_EPOCH_S, drones=16)
+    telemetry.add(
+        TelemetrySample(0, 0.5, np.zeros(3), np.zeros(3), np.zeros(3), "", False, float("nan"))
+    )
+    path = tmp_path / "flight.mcap"
+    write_flight_log(path, compiled, telemetry)
+    assert read_back(path).messages["/telemetry/drone_001"][0][2]["link_quality"] is None
+    log = read_log(path)
+    assert log.telemetry is not None and np.isnan(log.telemetry.samples[0].link_quality)
+
+
 def test_drones_that_never_reported_get_no_topic(tmp_path):
     compiled = make_compiled(tmp_path / "out")
     path = tmp_path / "flight.mcap"

@@ -196,7 +196,10 @@ def _sample(payload: dict[str, Any], drone: int, where: str) -> TelemetrySample:
             attitude_rpy_rad=vector("attitude_rpy_rad"),
             mode=str(payload.get("mode", "")),
             armed=bool(payload.get("armed", False)),
-            link_quality=float(payload.get("link_quality", float("nan"))),
+            # null in JSON: not measured (written from NaN)
+            link_quality=float(quality)
+            if (quality := payload.get("link_quality")) is not None
+            else float("nan"),
         )
     except KeyError as exc:
         raise LogError(f"{where}: field {exc} is missing") from None
