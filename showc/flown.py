@@ -17,6 +17,14 @@ _SWEEP_AXIS = np.array([1.0, 0.5 * (1 + 5**0.5), 2**0.5])
 _SWEEP_AXIS /= np.linalg.norm(_SWEEP_AXIS)
 
 
+def finite_track(telemetry: FlownTelemetry, drone: int) -> tuple[np.ndarray, np.ndarray]:
+    """One drone's reports (times (m,), positions (m, 3)) sorted by time, without the reports
+    whose time or position is not finite (e.g. no position fix yet)."""
+    times, positions = telemetry.track(drone)
+    keep = np.isfinite(times) & np.isfinite(positions).all(axis=1)
+    return times[keep], positions[keep]
+
+
 def planned_positions(trajectory: ShowTrajectory, drone: int, times_s: np.ndarray) -> np.ndarray:
     """Exact ZOH positions (m, 3) of one drone at times_s (m,), clamped to the show's span."""
     t = np.clip(np.asarray(times_s, dtype=float), trajectory.times_s[0], trajectory.times_s[-1])
@@ -44,7 +52,7 @@ def deviation_from_plan(
     """
     worst = (float("nan"), -1, float("nan"))
     for drone in range(min(telemetry.drones, trajectory.n_drones)):
-        times, flown = telemetry.track(drone)
+        times, flown = finite_track(telemetry, drone)
         if len(times) == 0:
             continue
         distance = np.linalg.norm(flown - planned_positions(trajectory, drone, times), axis=1)
@@ -102,7 +110,7 @@ def resample_tracks(telemetry: FlownTelemetry) -> tuple[np.ndarray, np.ndarray, 
     Returns (times_s (T,), positions_m (d, T, 3), drones (d,)): the grid spans the time all
     reporting drones were reporting, at the median interval between their reports.
     """
-    tracks = {drone: telemetry.track(drone) for drone in range(telemetry.drones)}
+    tracks = {drone: finite_track(telemetry, drone) for drone in range(telemetry.drones)}
     tracks = {d: tr for d, tr in tracks.items() if len(tr[0]) > 0}
     if not tracks:
         return np.empty(0), np.empty((0, 0, 3)), np.empty(0, dtype=int)

@@ -56,6 +56,18 @@ def test_deviation_finds_the_planted_offset():
     assert worst == pytest.approx(0.5, abs=1e-12)
 
 
+def test_reports_without_a_position_are_left_out():
+    trajectory = straight_trajectory(paper_show())
+    telemetry = FlownTelemetry(start_epoch_s=0.0, drones=16)
+    p, _ = trajectory.state_at(1.0)
+    telemetry.add(_sample(2, 0.5, [np.nan, np.nan, np.nan]))
+    telemetry.add(_sample(2, 1.0, p[2] + [0.0, 0.0, 0.25]))
+    telemetry.add(_sample(3, 1.0, p[3]))
+    assert deviation_from_plan(trajectory, telemetry) == (pytest.approx(0.25), 2, 1.0)
+    distance, a, b, t_s = min_flown_separation(telemetry)
+    assert (a, b, t_s) == (2, 3, 1.0) and math.isfinite(distance)
+
+
 def test_deviation_without_telemetry_is_nan():
     trajectory = straight_trajectory(paper_show())
     worst, drone, t_s = deviation_from_plan(trajectory, FlownTelemetry(0.0, 16))

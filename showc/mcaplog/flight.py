@@ -28,6 +28,7 @@ from foxglove.messages import (
 
 from showc.emit.compiled import CompiledShow, drone_name
 from showc.errors import OutputError
+from showc.flown import finite_track
 from showc.mcaplog import SHOW_FRAME, TELEMETRY_PREFIX
 from showc.mcaplog.writer import (
     DRONE_DIAMETER_M,
@@ -81,7 +82,7 @@ def _flown_positions(telemetry: FlownTelemetry, ticks_s: np.ndarray) -> dict[int
     """Per reporting drone, its position (T, 3) at the ticks (NaN outside its reports)."""
     out = {}
     for drone in range(telemetry.drones):
-        times, positions = telemetry.track(drone)
+        times, positions = finite_track(telemetry, drone)
         if len(times) == 0:
             continue
         at = np.stack([np.interp(ticks_s, times, positions[:, axis]) for axis in range(3)], axis=-1)
