@@ -103,6 +103,24 @@ def test_flown_scene_puts_a_sphere_where_each_drone_was(flight):
         assert np.allclose((p.x, p.y, p.z), expected, atol=1e-12)
 
 
+def test_flown_deviation_per_tick_is_flown_minus_planned(flight):
+    compiled, telemetry, path = flight
+    back = read_back(path)
+    rows = back.messages["/flown/deviation"]
+    assert back.schemas["/flown/deviation"] == "showc.FlownDeviation"
+    assert len(rows) == len(compiled.trajectory.times_s)
+    k = 20
+    deviation = rows[k][2]["deviation_m"]
+    for drone in range(16):
+        times, flown = telemetry.track(drone)
+        at = [np.interp(compiled.trajectory.times_s[k], times, flown[:, axis]) for axis in range(3)]
+        assert deviation[drone] == pytest.approx(
+            np.linalg.norm(at - compiled.trajectory.positions_m[drone, k])
+        )
+    assert rows[k][2]["max_deviation_m"] == pytest.approx(max(deviation))
+    assert rows[k][2]["worst_drone"] == f"drone_{int(np.argmax(deviation)) + 1:03d}"
+
+
 def test_reader_rebuilds_plan_and_telemetry_so_deviation_agrees_exactly(flight):
     compiled, telemetry, path = flight
     log = read_log(path)

@@ -7,6 +7,7 @@ Show time 0 is the flight clock's `telemetry.start_epoch_s`.
 Topics besides the planned ones (see `showc.mcaplog`):
   /telemetry/drone_NNN  JSON  every report of one drone, show frame
   /flown/scene          foxglove.SceneUpdate  where each drone was at each planned tick
+  /flown/deviation      JSON  distance flown - planned per drone at each planned tick
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ from showc.mcaplog.writer import (
 from showc.telemetry import FlownTelemetry, TelemetrySample
 
 TOPIC_FLOWN_SCENE = "/flown/scene"
+TOPIC_FLOWN_DEVIATION = "/flown/deviation"
 FLOWN_COLOR = (0.85, 0.85, 0.85, 0.6)  # flown spheres: translucent grey beside the lit plan
 
 _VECTOR = {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}
@@ -69,6 +71,35 @@ TELEMETRY_SCHEMA: dict[str, Any] = {
     },
     "required": ["timestamp", "t_s", "drone", "position_m", "velocity_mps", "attitude_rpy_rad"],
 }
+
+
+DEVIATION_SCHEMA: dict[str, Any] = {
+    "title": "showc.FlownDeviation",
+    "description": "Distance between where each drone was (its reports interpolated to this planned "
+    "tick) and its plan; null for a drone not reporting then. `showc inspect` reports the worst "
+    "deviation at the reports themselves.",
+    "type": "object",
+    "properties": {
+        "timestamp": {
+            "type": "object",
+            "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}},
+        },
+        "t_s": {"type": "number"},
+        "max_deviation_m": {"type": ["number", "null"]},
+        "worst_drone": {"type": ["string", "null"]},
+        "deviation_m": {"type": "array", "items": {"type": ["number", "null"]}},
+    },
+    "required": ["timestamp", "t_s", "deviation_m"],
+}
+
+
+def _deviations(flown: dict[int, np.ndarray], planned_m: np.ndarray) -> np.ndarray:
+    """Per tick and drone, |flown - planned| (T, n); NaN where a drone is not reporting."""
+    out = np.full(planned_m.shape[:2], np.nan)
+    for drone, track in flown.items():
+        if drone < planned_m.shape[1]:
+            out[:, drone] = np.linalg.norm(track - planned_m[:, drone], axis=1)
+    return out
 
 
 def _script_text(compiled: CompiledShow) -> str:
@@ -142,6 +173,8 @@ def write_flight_log(path: Path, compiled: CompiledShow, telemetry: FlownTelemet
             for d in sorted({s.drone for s in samples})
         }
         flown_scene = SceneUpdateChannel(TOPIC_FLOWN_SCENE, context=log.context)
+        deviation_channel = log.json_channel(TOPIC_FLOWN_DEVIATION, DEVIATION_SCHEMA)
+        deviations = _deviations(flown, scene.states["position_m"])
         scene.write_records()
         next_sample = 0
         for j in range(len(ticks)):
@@ -176,6 +209,20 @@ def write_flight_log(path: Path, compiled: CompiledShow, telemetry: FlownTelemet
             ]
             flown_scene.log(SceneUpdate(entities=entities), log_time=tick_ns)
             log.messages += 1
+            row = deviations[j]
+            reporting = np.isfinite(row)
+            worst = int(np.nanargmax(row)) if reporting.any() else -1
+            log.log_json(
+                deviation_channel,
+                {
+                    "timestamp": json_stamp(tick_ns),
+                    "t_s": float(ticks[j]),
+                    "max_deviation_m": float(row[worst]) if worst >= 0 else None,
+                    "worst_drone": drone_name(worst) if worst >= 0 else None,
+                    "deviation_m": row,  # NaN is written as null
+                },
+                tick_ns,
+            )
         for index in range(next_sample, len(samples)):
             sample = samples[index]
             log.log_json(
