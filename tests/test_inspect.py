@@ -70,6 +70,8 @@ def test_inspect_summarizes_a_planned_show(show_log):
     ]:
         assert any(line.split()[:2] == [topic, schema] for line in out.splitlines()), topic
     assert "deviation" not in out
+    # The straight lines of the test trajectory are not planned: some ticks break the separation.
+    assert "violations at" in out
 
 
 def test_inspect_of_a_flight_log_prints_the_fly_commands_figures(tmp_path):

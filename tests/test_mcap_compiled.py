@@ -35,6 +35,7 @@ def test_the_compile_writes_show_mcap_and_reports_it(compiled):
         result = CliRunner().invoke(app, ["inspect", str(target)])
         assert result.exit_code == 0, result.output
         assert "planned show of 'Paper scenario: grid to circle'" in result.output
+        assert "violations" not in result.output
 
 
 def test_positions_equal_the_trajectory_files(compiled, tmp_path):

@@ -59,6 +59,13 @@ def inspect(
             highlight=False,
             soft_wrap=True,
         )
+    if log.violation_ticks:
+        stdout.print(
+            f"  [bold red]violations[/bold red] at {log.violation_ticks} ticks of the plan "
+            f"(see /verify)",
+            highlight=False,
+            soft_wrap=True,
+        )
     if log.telemetry is not None:
         reporting = len({s.drone for s in log.telemetry.samples})
         stdout.print(

@@ -97,6 +97,7 @@ class ShowLog:
     topics: tuple[TopicInfo, ...]
     planned_minimum: PlannedMinimum | None
     telemetry: FlownTelemetry | None  # flight logs only
+    violation_ticks: int = 0  # /verify ticks that list a violation
 
     @cached_property
     def planned(self) -> ShowTrajectory:
@@ -320,11 +321,13 @@ def _read(stream: Any, file: Path) -> ShowLog:
     }
     wanted = [TOPIC_VERIFY, *telemetry_topics]
     minimum: PlannedMinimum | None = None
+    violation_ticks = 0
     samples: list[TelemetrySample] = []
     for _, channel, message in reader.iter_messages(topics=wanted, log_time_order=True):
         topic = channel.topic
         payload = _payload(channel, message, file)
         if topic == TOPIC_VERIFY:
+            violation_ticks += bool(payload.get("violations"))
             distance = payload.get("min_separation_m")
             if isinstance(distance, int | float) and (
                 minimum is None or distance < minimum.distance_m
@@ -349,5 +352,15 @@ def _read(stream: Any, file: Path) -> ShowLog:
             loaded = orjson.loads(attachment.data)
             report = loaded if isinstance(loaded, dict) else {}
     return ShowLog(
-        file, info, meta, report, start_ns, int(first_ns), int(last_ns), topics, minimum, telemetry
+        file,
+        info,
+        meta,
+        report,
+        start_ns,
+        int(first_ns),
+        int(last_ns),
+        topics,
+        minimum,
+        telemetry,
+        violation_ticks,
     )
