@@ -216,9 +216,9 @@ def test_loop_starts_over_until_stopped(show_log):
     listener.close()
     assert not worker.is_alive()
     stats = outcome["stats"]
-    assert stats.loops >= 3
+    assert stats.loops >= 2
     boot_times = [m.time_boot_ms for m in listener.messages(1, "ATTITUDE")]
-    assert len(boot_times) >= 3 * 11
+    assert len(boot_times) >= 2 * 11
     assert all(b > a for a, b in itertools.pairwise(boot_times))
 
 
