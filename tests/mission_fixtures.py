@@ -83,3 +83,27 @@ def straight_show(
 
 def paper_show() -> Show:
     return load_show(PAPER)
+
+
+def compile_with_missions(script: Path, out: Path) -> Path:
+    """`showc compile` of a script with the mission files added, as the lead's pipeline does."""
+    from showc.compile import CompileOptions, compile_show
+    from showc.emit.missions import write_missions
+
+    def missions(show, trajectory, report, stage):
+        report.update(write_missions(show, trajectory, stage))
+        return {"missions": "drones/drone_NNN.waypoints, .plan, .setpoints.csv"}
+
+    compile_show(script, out, CompileOptions(extra_emitters=[missions]))
+    return out
+
+
+def endpoints_for(fleet) -> list:
+    """Upload endpoints of a FakeFleet bound to free ports."""
+    from showc.emit.compiled import drone_name
+    from showc.mavlink.upload import Endpoint
+
+    return [
+        Endpoint(i, drone_name(i), f"udpout:127.0.0.1:{port}", i + 1)
+        for i, port in enumerate(fleet.ports)
+    ]

@@ -551,15 +551,19 @@ def parse_waypoints(text: str, file: Path | str) -> Mission:
     return Mission(tuple(items))
 
 
-def read_waypoints(path: Path | str) -> Mission:
-    file = Path(path)
+def read_input_text(file: Path) -> str:
+    """A UTF-8 input file's text; an InputError names the file when it cannot be read."""
     try:
-        text = file.read_text(encoding="utf-8")
+        return file.read_text(encoding="utf-8")
     except FileNotFoundError as exc:
         raise InputError(file, [Problem("", "no such file")]) from exc
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(file, [Problem("", f"cannot read: {exc}")]) from exc
-    return parse_waypoints(text, file)
+
+
+def read_waypoints(path: Path | str) -> Mission:
+    file = Path(path)
+    return parse_waypoints(read_input_text(file), file)
 
 
 def plan_document(

@@ -1,0 +1,208 @@
+"""MAVLink commands: `showc upload`, `showc fake-vehicles`, `showc fly`.
+
+Registered on `showc.cli.app` by the import at the bottom of showc/cli.py; errors are
+ShowcErrors, printed (and turned into exit codes) by the CLI's one handler.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from showc.cli import app, stdout
+from showc.errors import LinkError
+
+DEFAULT_BASE_PORT = 20000
+
+CompiledDir = Annotated[Path, typer.Argument(help="compiled show folder (from 'showc compile')")]
+BasePort = Annotated[
+    int, typer.Option("--base-port", help="drone i is udpout:127.0.0.1:(PORT + i), system id i + 1")
+]
+FleetOption = Annotated[
+    Path | None, typer.Option("--fleet", help="fleet file: a connection and system id per drone")
+]
+KeyOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--signing-key-file", help="MAVLink 2 signing key: 64 hex digits, 32 bytes, or a passphrase"
+    ),
+]
+
+
+def _endpoints(count: int, base_port: int, fleet: Path | None) -> list:
+    from showc.mavlink.fleet_file import load_fleet
+    from showc.mavlink.upload import default_endpoints
+
+    return load_fleet(fleet, count) if fleet is not None else default_endpoints(count, base_port)
+
+
+@app.command()
+def upload(
+    compiled: CompiledDir,
+    base_port: BasePort = DEFAULT_BASE_PORT,
+    fleet: FleetOption = None,
+    signing_key_file: KeyOption = None,
+) -> None:
+    """Upload every drone's mission concurrently, read each back and compare item by item.
+
+    Never arms or moves a drone."""
+    from showc.emit.compiled import drone_name
+    from showc.emit.missions import read_waypoints
+    from showc.mavlink.protocol import read_signing_key
+    from showc.mavlink.upload import upload_fleet
+
+    meta = _read_meta(compiled)
+    count = int(meta["drones"])
+    missions = [
+        read_waypoints(compiled / "drones" / f"{drone_name(i)}.waypoints") for i in range(count)
+    ]
+    endpoints = _endpoints(count, base_port, fleet)
+    key = read_signing_key(signing_key_file) if signing_key_file is not None else None
+    started = time.monotonic()
+    with Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[phase]}"),
+        TimeElapsedColumn(),
+        console=stdout,
+        transient=count > 40,
+    ) as progress:
+        tasks = [
+            progress.add_task(e.name, total=2 * len(m.items), phase="connecting")
+            for e, m in zip(endpoints, missions, strict=True)
+        ]
+
+        def reporter(k: int):
+            total = len(missions[k].items)
+
+            def report(phase: str, done: int, _total: int) -> None:
+                progress.update(
+                    tasks[k], completed=done + (total if phase == "read-back" else 0), phase=phase
+                )
+
+            return report
+
+        results = upload_fleet(endpoints, missions, signing_key=key, per_drone_progress=reporter)
+        for k, result in enumerate(results):
+            progress.update(tasks[k], phase="verified" if result.ok else "FAILED")
+    elapsed = time.monotonic() - started
+    table = Table(title=f"upload to {count} drones ({elapsed:.1f} s)")
+    for column in ("drone", "endpoint", "sysid", "items", "time", "resent", "result"):
+        table.add_column(
+            column, justify="right" if column in ("sysid", "items", "time", "resent") else "left"
+        )
+    for r in results:
+        table.add_row(
+            r.endpoint.name,
+            r.endpoint.connection,
+            str(r.endpoint.system_id),
+            str(r.items),
+            f"{r.seconds:.2f} s",
+            str(r.resent),
+            f"[green]{r.message}[/green]" if r.ok else f"[red]{r.message}[/red]",
+        )
+    stdout.print(table)
+    failed = [r for r in results if not r.ok]
+    if failed:
+        names = "; ".join(f"{r.endpoint.name}: {r.message}" for r in failed)
+        raise LinkError(
+            f"{len(failed)} of {count} drones failed: {names}",
+            hint="the other drones hold verified missions; fix these and upload again",
+        )
+    stdout.print(
+        f"[green]verified[/green]: every mission read back identical on {count} drones",
+        highlight=False,
+    )
+
+
+def _read_meta(compiled: Path) -> dict:
+    from showc.emit.compiled import read_compiled
+
+    return read_compiled(compiled).meta
+
+
+@app.command("fake-vehicles")
+def fake_vehicles(
+    count: Annotated[int, typer.Option("--count", min=1, help="number of vehicles")] = 16,
+    base_port: Annotated[
+        int, typer.Option("--base-port", help="vehicle i listens on udp 127.0.0.1:(PORT + i)")
+    ] = DEFAULT_BASE_PORT,
+    show: Annotated[
+        Path | None, typer.Option("--show", help="compiled show: put the homes and limits there")
+    ] = None,
+    loss: Annotated[
+        float, typer.Option(min=0, max=1, help="datagram loss probability, each way")
+    ] = 0.0,
+    duplicate: Annotated[
+        float, typer.Option(min=0, max=1, help="datagram duplication probability")
+    ] = 0.0,
+    reorder: Annotated[
+        float, typer.Option(min=0, max=1, help="probability a datagram is overtaken")
+    ] = 0.0,
+    latency_ms: Annotated[float, typer.Option(min=0, help="one-way latency")] = 0.0,
+    no_space_after: Annotated[
+        int | None, typer.Option(help="reject uploads with NO_SPACE after K items")
+    ] = None,
+    reboot_after: Annotated[
+        int | None, typer.Option(help="reboot once, K items into an upload")
+    ] = None,
+    legacy_requests: Annotated[
+        bool, typer.Option(help="request items with MISSION_REQUEST (as ArduPilot)")
+    ] = False,
+    signing_key_file: Annotated[
+        Path | None,
+        typer.Option("--signing-key-file", help="require MAVLink 2 signing with this key"),
+    ] = None,
+    seed: int = 0,
+    duration_s: Annotated[
+        float | None, typer.Option("--duration", help="stop after this many seconds")
+    ] = None,
+) -> None:
+    """Run simulated vehicles on loopback UDP until Ctrl-C (or --duration)."""
+    from showc.mavlink.fake_vehicle import FakeFleet, Faults, Limits, homes_for_show
+    from showc.mavlink.protocol import read_signing_key
+
+    homes = None
+    limits = Limits()
+    if show is not None:
+        meta = _read_meta(show)
+        count = int(meta["drones"])
+        o = meta["origin"]
+        homes = homes_for_show(
+            (o["latitude_deg"], o["longitude_deg"], o["altitude_amsl_m"]),
+            meta["heading_deg"],
+            meta["homes_m"],
+        )
+        lim = meta["limits"]
+        limits = Limits(
+            lim["max_speed_xy_mps"],
+            lim["max_speed_up_mps"],
+            lim["max_speed_down_mps"],
+            lim["max_accel_mps2"],
+        )
+    faults = Faults(
+        loss=loss,
+        duplicate=duplicate,
+        reorder=reorder,
+        latency_s=latency_ms / 1000,
+        no_space_after=no_space_after,
+        reboot_after=reboot_after,
+        legacy_requests=legacy_requests,
+        signing_key=read_signing_key(signing_key_file) if signing_key_file else None,
+        seed=seed,
+    )
+    with FakeFleet(count, base_port, homes=homes, limits=limits, faults=faults):
+        stdout.print(
+            f"{count} fake vehicles on udp 127.0.0.1:{base_port}-{base_port + count - 1} "
+            f"(system ids 1-{count}); Ctrl-C stops",
+            highlight=False,
+        )
+        deadline = None if duration_s is None else time.monotonic() + duration_s
+        while deadline is None or time.monotonic() < deadline:
+            time.sleep(0.1 if deadline is None else max(0.0, min(0.1, deadline - time.monotonic())))

@@ -1,0 +1,162 @@
+"""Our uploader against our fake vehicles: clean, lossy, NO_SPACE, reboot, signing, CLI."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from mission_fixtures import PAPER, compile_with_missions, endpoints_for
+from typer.testing import CliRunner
+
+from showc.cli import app
+from showc.emit.missions import read_waypoints
+from showc.errors import InputError
+from showc.mavlink.fake_vehicle import FakeFleet, Faults
+from showc.mavlink.fleet_file import load_fleet
+from showc.mavlink.protocol import read_signing_key
+from showc.mavlink.upload import upload_fleet
+
+pytestmark = pytest.mark.timeout(60)
+
+
+@pytest.fixture(scope="module")
+def compiled(tmp_path_factory) -> Path:
+    return compile_with_missions(PAPER, tmp_path_factory.mktemp("paper") / "out")
+
+
+def missions_of(compiled: Path, count: int) -> list:
+    return [
+        read_waypoints(compiled / "drones" / f"drone_{i + 1:03d}.waypoints") for i in range(count)
+    ]
+
+
+def test_clean_upload_verifies_every_mission(compiled: Path) -> None:
+    missions = missions_of(compiled, 16)
+    with FakeFleet(16, 0) as fleet:
+        results = upload_fleet(endpoints_for(fleet), missions)
+        stored = [fleet.vehicles[i].mission_items() for i in range(16)]
+    assert all(r.ok for r in results), [r.message for r in results if not r.ok]
+    assert [s for s in stored] == [m.items for m in missions]
+    assert all(r.resent == 0 for r in results)
+
+
+def test_lossy_duplicating_reordering_links_still_verify(compiled: Path) -> None:
+    missions = missions_of(compiled, 4)
+    faults = Faults(loss=0.2, duplicate=0.2, reorder=0.2, latency_s=0.002, seed=11)
+    with FakeFleet(4, 0, faults=faults) as fleet:
+        results = upload_fleet(endpoints_for(fleet), missions)
+        stored = [fleet.vehicles[i].mission_items() for i in range(4)]
+    assert all(r.ok for r in results), [r.message for r in results if not r.ok]
+    assert stored == [m.items for m in missions]
+    assert sum(r.resent for r in results) > 0  # the faults really cost retries
+
+
+def test_legacy_mission_request_is_answered(compiled: Path) -> None:
+    missions = missions_of(compiled, 2)
+    with FakeFleet(2, 0, faults=Faults(legacy_requests=True)) as fleet:
+        results = upload_fleet(endpoints_for(fleet), missions)
+    assert all(r.ok for r in results)
+
+
+def test_no_space_and_reboot_are_reported_per_drone(compiled: Path) -> None:
+    missions = missions_of(compiled, 4)
+    faults = [Faults(), Faults(no_space_after=4), Faults(reboot_after=3, reboot_s=0.6), Faults()]
+    with FakeFleet(4, 0, faults=faults) as fleet:
+        # drone 3 already holds a mission: a failed upload must leave it intact
+        old = missions[0].items
+        fleet.vehicles[2].missions[0] = list(old)
+        results = upload_fleet(endpoints_for(fleet), missions)
+        stored = [fleet.vehicles[i].mission_items() for i in range(4)]
+    assert [r.ok for r in results] == [True, False, False, True]
+    assert "NO_SPACE" in results[1].message and "after 5 of" in results[1].message
+    assert "rebooted" in results[2].message
+    assert stored[0] == missions[0].items and stored[3] == missions[3].items
+    assert stored[1] == ()  # nothing was committed
+    assert stored[2] == old  # the partial upload did not replace the old mission
+
+
+def test_signed_upload_and_signing_failures(compiled: Path, tmp_path: Path) -> None:
+    key_file = tmp_path / "key.txt"
+    key_file.write_text("a shared show passphrase\n")
+    key = read_signing_key(key_file)
+    wrong = read_signing_key(_write(tmp_path / "wrong.hex", "ab" * 32))
+    assert len(key) == 32 and len(wrong) == 32 and key != wrong
+    missions = missions_of(compiled, 1)
+    with FakeFleet(1, 0, faults=Faults(signing_key=key)) as fleet:
+        ok = upload_fleet(endpoints_for(fleet), missions, signing_key=key)[0]
+        fleet.vehicles[0].missions[0] = []
+        unsigned = upload_fleet(endpoints_for(fleet), missions)[0]
+        wrongly = upload_fleet(endpoints_for(fleet), missions, signing_key=wrong)[0]
+        assert fleet.vehicles[0].mission_items() == ()
+    assert ok.ok, ok.message
+    assert not unsigned.ok and "signs its messages and ignores unsigned ones" in unsigned.message
+    assert not wrongly.ok and "signing key differs" in wrongly.message
+
+
+def _write(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path
+
+
+def test_cli_upload_table_and_exit_code(compiled: Path) -> None:
+    runner = CliRunner()
+    base = 23100
+    with FakeFleet(16, base, faults=[Faults()] * 15 + [Faults(no_space_after=3)]):
+        result = runner.invoke(app, ["upload", str(compiled), "--base-port", str(base)])
+    assert result.exit_code == 7, result.output
+    assert "drone_016" in result.output and "NO_SPACE" in result.output
+    assert "1 of 16 drones failed" in result.output
+    with FakeFleet(16, base):
+        result = runner.invoke(app, ["upload", str(compiled), "--base-port", str(base)])
+    assert result.exit_code == 0, result.output
+    assert "every mission read back identical on 16 drones" in result.output
+
+
+def test_cli_upload_with_fleet_file(compiled: Path, tmp_path: Path) -> None:
+    with FakeFleet(16, 0) as fleet:
+        lines = ["showc_fleet: 1", "drones:"] + [
+            f"  - {{connection: 'udpout:127.0.0.1:{p}', system_id: {i + 1}}}"
+            for i, p in enumerate(fleet.ports)
+        ]
+        fleet_file = _write(tmp_path / "fleet.yaml", "\n".join(lines) + "\n")
+        result = CliRunner().invoke(app, ["upload", str(compiled), "--fleet", str(fleet_file)])
+    assert result.exit_code == 0, result.output
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        (
+            "showc_fleet: 1\ndrones:\n  - {connection: 'udpout:127.0.0.1:1', system_id: 1, colour: red}\n",
+            r"fleet\.yaml:3: drones\[0\]\.colour: unknown key",
+        ),
+        (
+            "showc_fleet: 1\ndrones:\n  - {connection: 'carrier-pigeon', system_id: 1}\n",
+            r"fleet\.yaml:3: drones\[0\]\.connection: expected udpout",
+        ),
+        (
+            "showc_fleet: 1\ndrones:\n  - {connection: 'udpout:127.0.0.1:1', system_id: 1}\n"
+            "  - {connection: 'udpout:127.0.0.1:2', system_id: 1}\n",
+            r"fleet\.yaml:4: drones\[1\]\.system_id",
+        ),
+        (
+            "showc_fleet: 1\ndrones:\n  - {connection: 'udpout:127.0.0.1:1', system_id: 300}\n",
+            r"fleet\.yaml:3: drones\[0\]\.system_id",
+        ),
+        ("showc_fleet: 2\ndrones: []\n", r"fleet\.yaml:1: showc_fleet"),
+    ],
+)
+def test_fleet_file_errors_name_line_and_field(tmp_path: Path, text: str, match: str) -> None:
+    path = _write(tmp_path / "fleet.yaml", text)
+    with pytest.raises(InputError, match=match):
+        load_fleet(path)
+
+
+def test_fleet_file_must_match_the_show(tmp_path: Path) -> None:
+    path = _write(
+        tmp_path / "fleet.yaml",
+        "showc_fleet: 1\ndrones:\n  - {connection: 'tcp:127.0.0.1:5760', system_id: 1}\n",
+    )
+    with pytest.raises(InputError, match="1 drones listed, the show has 16"):
+        load_fleet(path, 16)
+    assert load_fleet(path)[0].connection == "tcp:127.0.0.1:5760"
