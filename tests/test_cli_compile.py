@@ -47,7 +47,7 @@ def test_compile_paper_show_writes_a_verified_report(tmp_path: Path) -> None:
     assert len(transition["solve_s"]) == transition["scp_iterations"]
     assert all(b <= a for a, b in zip(transition["cost"], transition["cost"][1:], strict=False))
     assert set(report["timing"]) >= {"assign_s", "plan_s", "verify_s", "total_s"}
-    drones = sorted((out / "drones").glob("drone_*.csv"))
+    drones = sorted((out / "drones").glob("drone_[0-9][0-9][0-9].csv"))
     assert len(drones) == 16
     table = np.loadtxt(drones[0], delimiter=",", skiprows=1)
     assert (out / "drones" / "drone_001.csv").read_text().splitlines()[
@@ -59,6 +59,10 @@ def test_compile_paper_show_writes_a_verified_report(tmp_path: Path) -> None:
     predicted = table[:-1, 1:4] + table[:-1, 4:7] * dt + 0.5 * table[:-1, 7:10] * dt**2
     assert np.abs(predicted - table[1:, 1:4]).max() < 1e-6
     assert not list(tmp_path.glob(".paper.staging-*"))
+    for name in ("drone_001.waypoints", "drone_001.plan", "drone_001.setpoints.csv"):
+        assert (out / "drones" / name).is_file()
+    assert (out / "show.mcap").stat().st_size > 0
+    assert report["mcap"]["file"] == "show.mcap" and "missions" in report
 
 
 def test_validate_accepts_the_bundled_shows() -> None:

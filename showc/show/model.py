@@ -119,6 +119,10 @@ def _fence(script: ShowScript) -> Fence | None:
         vertices = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], dtype=float)
     elif spec.polygon_m is not None:
         vertices = np.asarray(spec.polygon_m, dtype=float)
+        # Drop repeated vertices (a polygon closed by repeating its first point): a zero-length
+        # edge has no normal.
+        distinct = np.linalg.norm(vertices - np.roll(vertices, -1, axis=0), axis=1) > 1e-9
+        vertices = vertices[distinct]
         signed_area = 0.5 * np.sum(
             vertices[:, 0] * np.roll(vertices[:, 1], -1)
             - np.roll(vertices[:, 0], -1) * vertices[:, 1]
@@ -203,7 +207,7 @@ def resolve(
         fence is not None
         and script.obstacles.geofence is not None
         and script.obstacles.geofence.polygon_m is not None
-        and not _fence_is_convex(fence)
+        and (len(fence.vertices_xy_m) < 3 or not _fence_is_convex(fence))
     ):
         problem(("obstacles", "geofence", "polygon_m"), "the geofence polygon must be convex")
     if fence is not None and len(homes) == n and np.any(fence_clearance(fence, homes) < 0):
