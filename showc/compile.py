@@ -22,7 +22,7 @@ from showc.emit.compiled import (
 )
 from showc.emit.missions import write_missions
 from showc.errors import VerificationError
-from showc.mcaplog.writer import write_show_mcap
+from showc.mcaplog.writer import show_mcap_emitter
 from showc.plan.show_plan import PlanResult, ProgressFn, plan_show
 from showc.script_file import load_show
 from showc.show.model import Show
@@ -122,19 +122,13 @@ def compile_show(
             "script": "show.yaml",
             "missions": "drones/drone_NNN.waypoints, drones/drone_NNN.plan",
             "setpoints": "drones/drone_NNN.setpoints.csv",
-            "log": "show.mcap",
         }
         report.update(write_missions(show, plan.trajectory, stage))
         # The log carries the report's planner and verification figures: written after them.
-        report.update(
-            write_show_mcap(
-                show, plan.trajectory, report, stage / "show.mcap", log_rate_hz=options.log_rate_hz
-            )
-        )
-        for emitter in options.extra_emitters:
+        for emitter in [show_mcap_emitter(options.log_rate_hz), *options.extra_emitters]:
             extra = emitter(show, plan.trajectory, report, stage)
             if extra:
-                report.update(extra)
+                report["outputs"].update(extra)
         report["timing"]["emit_s"] = time.perf_counter() - t_emit
         report["timing"]["total_s"] = time.perf_counter() - t0
         write_json(stage / "report.json", report)

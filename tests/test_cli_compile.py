@@ -62,7 +62,7 @@ def test_compile_paper_show_writes_a_verified_report(tmp_path: Path) -> None:
     for name in ("drone_001.waypoints", "drone_001.plan", "drone_001.setpoints.csv"):
         assert (out / "drones" / name).is_file()
     assert (out / "show.mcap").stat().st_size > 0
-    assert report["mcap"]["file"] == "show.mcap" and "missions" in report
+    assert report["outputs"]["mcap"]["file"] == "show.mcap" and "missions" in report
 
 
 def test_validate_accepts_the_bundled_shows() -> None:
