@@ -447,6 +447,7 @@ class FakeVehicle:
     def _command(self, msg: Any, now: float) -> None:
         command = int(msg.command)
         result = mavlink.MAV_RESULT_ACCEPTED
+        then: Callable[[], None] | None = None
         p = [msg.param1, msg.param2, msg.param3, msg.param4]
         if command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             if p[0] >= 0.5:
@@ -482,20 +483,22 @@ class FakeVehicle:
             self._set_mode(COPTER_MODES["LAND"], now)
         elif command == mavlink.MAV_CMD_REQUEST_MESSAGE:
             if int(p[0]) == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-                self._autopilot_version()
+                then = self._autopilot_version
             elif int(p[0]) == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
-                self._home_position(now)
+                then = lambda: self._home_position(now)  # noqa: E731
             else:
                 result = mavlink.MAV_RESULT_UNSUPPORTED
         elif command == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            self._autopilot_version()
+            then = self._autopilot_version
         elif command == mavlink.MAV_CMD_GET_HOME_POSITION:
-            self._home_position(now)
+            then = lambda: self._home_position(now)  # noqa: E731
         elif command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             pass
         else:
             result = mavlink.MAV_RESULT_UNSUPPORTED
         self.send(mavlink.MAVLink_command_ack_message(command, result))
+        if then is not None:
+            then()  # the requested message follows its acknowledgement
 
     def _set_mode(self, mode: int, now: float) -> bool:
         if mode not in COPTER_MODES.values():
@@ -598,7 +601,8 @@ class FakeVehicle:
             )
         )
 
-    def tick(self, now: float, dt: float) -> None:
+    def tick(self, now: float, dt: float, sim_now: float) -> None:
+        """now: wall clock (protocol timeouts); dt, sim_now: simulated time (flight)."""
         if self.rebooting(now):
             return
         if self.rebooting_until and now >= self.rebooting_until:
@@ -612,7 +616,7 @@ class FakeVehicle:
             else:
                 self.upload.last_activity = now
                 self._request(len(self.upload.items), self.upload.mission_type)
-        self._physics(now, dt)
+        self._physics(now, dt, sim_now)
         if self.peer is None:
             return
         if now >= self.next_heartbeat:
@@ -695,7 +699,7 @@ class FakeVehicle:
         self.leg = None
         self.hold_point_m = self.position_ned_m.copy()  # mission done: hover (LOITER-like)
 
-    def _physics(self, now: float, dt: float) -> None:
+    def _physics(self, now: float, dt: float, sim_now: float) -> None:
         accel = self.limits.max_accel_mps2
         if not self.armed:
             self.velocity_ned_mps = np.zeros(3)
@@ -724,13 +728,13 @@ class FakeVehicle:
                     if item.command == MAV_CMD_NAV_LAND:
                         self.landing_phase = "descent"
                     elif item.command == MAV_CMD_NAV_WAYPOINT and item.param1 > 0:
-                        self.hold_until = now + item.param1
+                        self.hold_until = sim_now + item.param1
                     else:
                         self._next_auto_item(now)
             return
         if self.hold_until is not None:
             self.velocity_ned_mps = np.zeros(3)
-            if now >= self.hold_until:
+            if sim_now >= self.hold_until:
                 self.hold_until = None
                 self._next_auto_item(now)
             return
@@ -800,6 +804,7 @@ class FakeFleet:
         limits: Limits | None = None,
         faults: Faults | Sequence[Faults] | None = None,
         telemetry_hz: float = 10.0,
+        speedup: float = 1.0,
         host: str = "127.0.0.1",
     ) -> None:
         if count < 1:
@@ -816,6 +821,8 @@ class FakeFleet:
         if len(per_vehicle) != count:
             raise LinkError(f"{len(per_vehicle)} fault settings given for {count} fake vehicles")
         self.telemetry_hz = telemetry_hz
+        self.speedup = speedup  # simulated seconds per wall-clock second (AUTO tests); GUIDED
+        # setpoints age on the wall clock, so `showc fly` needs speedup 1
         self._selector = selectors.DefaultSelector()
         self._queue: list[tuple[float, int, Callable[[], None]]] = []
         self._counter = itertools.count()
@@ -896,6 +903,7 @@ class FakeFleet:
     def _run(self) -> None:
         last = time.monotonic()
         next_tick = last
+        sim_now = last
         while not self._stop.is_set():
             now = time.monotonic()
             wait = max(0.0, min(next_tick, self._queue[0][0] if self._queue else next_tick) - now)
@@ -905,10 +913,11 @@ class FakeFleet:
             while self._queue and self._queue[0][0] <= now:
                 heapq.heappop(self._queue)[2]()
             if now >= next_tick:
-                dt = min(now - last, 0.1)
+                dt = min(now - last, 0.1) * self.speedup
                 last = now
+                sim_now += dt
                 for vehicle in self.vehicles:
-                    vehicle.tick(now, dt)
+                    vehicle.tick(now, dt, sim_now)
                 next_tick = max(next_tick + TICK_S, now)
 
     def start(self) -> FakeFleet:

@@ -1,0 +1,219 @@
+"""The fake vehicles' side of MAVLink, driven by a plain pymavlink ground station."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mission_fixtures import PAPER, compile_with_missions, endpoints_for
+
+from showc.emit.compiled import read_compiled
+from showc.emit.missions import MissionItem, read_waypoints
+from showc.mavlink import mavlink, mavutil
+from showc.mavlink.fake_vehicle import FakeFleet, Limits, homes_for_show
+from showc.mavlink.protocol import COPTER_MODES
+from showc.mavlink.upload import MissionLink, upload_fleet
+
+pytestmark = pytest.mark.timeout(90)
+
+
+@pytest.fixture(scope="module")
+def compiled(tmp_path_factory) -> Path:
+    return compile_with_missions(PAPER, tmp_path_factory.mktemp("paper") / "out")
+
+
+def ground_station(port: int):
+    conn = mavutil.mavlink_connection(
+        f"udpout:127.0.0.1:{port}", source_system=255, source_component=190
+    )
+    conn.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+    return conn
+
+
+def wait_for(conn, kind: str, timeout_s: float = 3.0, condition=lambda m: True):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        msg = conn.recv_match(type=kind, blocking=True, timeout=0.1)
+        if msg is not None and condition(msg):
+            return msg
+    raise AssertionError(f"no {kind} within {timeout_s} s")
+
+
+def command(conn, system: int, cmd: int, *params: float) -> int:
+    p = [*params, 0, 0, 0, 0, 0, 0, 0][:7]
+    conn.mav.command_long_send(system, 1, cmd, 0, *p)
+    return wait_for(conn, "COMMAND_ACK", condition=lambda m: m.command == cmd).result
+
+
+def test_identity_capabilities_home_and_params() -> None:
+    with FakeFleet(2, 0) as fleet:
+        conn = ground_station(fleet.ports[1])
+        beat = wait_for(conn, "HEARTBEAT")
+        assert (beat.get_srcSystem(), beat.get_srcComponent()) == (2, 1)
+        assert (
+            beat.type == mavlink.MAV_TYPE_QUADROTOR
+            and beat.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+        )
+        assert (
+            command(
+                conn, 2, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION
+            )
+            == 0
+        )
+        version = wait_for(conn, "AUTOPILOT_VERSION")
+        assert version.capabilities & mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+        home = wait_for(conn, "HOME_POSITION")
+        assert (home.latitude, home.longitude) == (
+            round(fleet.vehicles[1].home[0] * 1e7),
+            round(fleet.vehicles[1].home[1] * 1e7),
+        )
+        conn.mav.param_request_list_send(2, 1)
+        names = {
+            wait_for(conn, "PARAM_VALUE").param_id for _ in range(len(fleet.vehicles[1].params))
+        }
+        assert "SYSID_THISMAV" in names and "WPNAV_SPEED" in names
+        conn.mav.param_set_send(2, 1, b"WPNAV_SPEED", 250.0, mavlink.MAV_PARAM_TYPE_REAL32)
+        assert (
+            wait_for(
+                conn, "PARAM_VALUE", condition=lambda m: m.param_id == "WPNAV_SPEED"
+            ).param_value
+            == 250.0
+        )
+        for kind in ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "ATTITUDE", "SYS_STATUS"):
+            wait_for(conn, kind)
+        conn.close()
+
+
+def small_mission(n: int, lat0: int = 473977420) -> tuple[MissionItem, ...]:
+    return tuple(
+        MissionItem(16, 3, float(k), x=lat0 + 100 * k, y=85455940, z=10.0) for k in range(n)
+    )
+
+
+def test_partial_and_cancelled_uploads_keep_the_old_mission() -> None:
+    with FakeFleet(1, 0) as fleet:
+        vehicle = fleet.vehicles[0]
+        old = small_mission(4)
+        vehicle.missions[0] = list(old)
+        conn = ground_station(fleet.ports[0])
+        wait_for(conn, "HEARTBEAT")
+        # Partial: two items, then silence; the vehicle gives up after its retries.
+        conn.mav.mission_count_send(1, 1, 6, 0)
+        for seq in range(2):
+            request = wait_for(conn, "MISSION_REQUEST_INT", condition=lambda m, s=seq: m.seq == s)
+            assert request.mission_type == 0
+            conn.mav.send(_item(small_mission(6, 470000000)[seq], seq))
+        ack = wait_for(conn, "MISSION_ACK", timeout_s=4.0)
+        assert ack.type == mavlink.MAV_MISSION_OPERATION_CANCELLED
+        assert vehicle.mission_items() == old
+        # Cancelled by the sender.
+        conn.mav.mission_count_send(1, 1, 6, 0)
+        wait_for(conn, "MISSION_REQUEST_INT")
+        conn.mav.mission_ack_send(1, 1, mavlink.MAV_MISSION_OPERATION_CANCELLED, 0)
+        time.sleep(0.1)
+        assert vehicle.upload is None and vehicle.mission_items() == old
+        conn.close()
+
+
+def _item(item: MissionItem, seq: int, mission_type: int = 0):
+    from showc.mavlink.protocol import item_message
+
+    return item_message(item, seq, 1, 1, mission_type)
+
+
+def test_mission_types_clear_and_download() -> None:
+    from showc.emit.missions import Mission
+
+    with FakeFleet(1, 0) as fleet:
+        link = MissionLink(endpoints_for(fleet)[0])
+        link.open()
+        link.wait_heartbeat()
+        mission = Mission(small_mission(5))
+        fence = Mission(
+            tuple(MissionItem(5003, 0, 4.0, x=473977420 + k, y=85455940) for k in range(4))
+        )
+        link.upload(mission)
+        link.upload(fence, mission_type=mavlink.MAV_MISSION_TYPE_FENCE)
+        assert link.download() == Mission(
+            tuple(
+                MissionItem(**{**it.__dict__, "current": 1 if k == 0 else 0})
+                for k, it in enumerate(mission.items)
+            )
+        )
+        assert link.download(mission_type=mavlink.MAV_MISSION_TYPE_FENCE).items == fence.items
+        link.conn.mav.mission_clear_all_send(1, 1, mavlink.MAV_MISSION_TYPE_MISSION)
+        assert wait_for(link.conn, "MISSION_ACK").type == mavlink.MAV_MISSION_ACCEPTED
+        assert fleet.vehicles[0].mission_items() == ()
+        assert fleet.vehicles[0].mission_items(mavlink.MAV_MISSION_TYPE_FENCE) == fence.items
+        link.close()
+
+
+def test_guided_takeoff_and_setpoint_tracking() -> None:
+    with FakeFleet(1, 0) as fleet:
+        vehicle = fleet.vehicles[0]
+        conn = ground_station(fleet.ports[0])
+        wait_for(conn, "HEARTBEAT")
+        assert command(conn, 1, mavlink.MAV_CMD_DO_SET_MODE, 1, COPTER_MODES["GUIDED"]) == 0
+        assert command(conn, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
+        assert command(conn, 1, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5.0) == 0
+        deadline = time.monotonic() + 10
+        while vehicle.position_ned_m[2] > -4.99 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert vehicle.position_ned_m[2] == pytest.approx(-5.0, abs=0.02)
+        # A target moving north at 2 m/s, streamed at 10 Hz, starting where the vehicle is.
+        errors = []
+        start = time.monotonic()
+        while (t := time.monotonic() - start) < 3.0:
+            conn.mav.set_position_target_local_ned_send(
+                0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 0, 2.0 * t, 0, -5, 2.0, 0, 0, 0, 0, 0, 0, 0
+            )
+            time.sleep(0.1)
+            if t > 1.5:  # after the first second the loop has caught the ramp
+                errors.append(abs(vehicle.position_ned_m[0] - 2.0 * (time.monotonic() - start)))
+        assert max(errors) < 0.3
+        conn.close()
+
+
+def test_auto_flight_lands_every_drone_on_its_own_home(compiled: Path) -> None:
+    show = read_compiled(compiled)
+    homes = homes_for_show(show.origin, show.heading_deg, show.homes_m)
+    limits = Limits(
+        **{
+            k: show.limits[k]
+            for k in (
+                "max_speed_xy_mps",
+                "max_speed_up_mps",
+                "max_speed_down_mps",
+                "max_accel_mps2",
+            )
+        }
+    )
+    missions = [
+        read_waypoints(compiled / "drones" / f"drone_{i + 1:03d}.waypoints") for i in range(16)
+    ]
+    with FakeFleet(16, 0, homes=homes, limits=limits, speedup=8.0, telemetry_hz=2.0) as fleet:
+        assert all(r.ok for r in upload_fleet(endpoints_for(fleet), missions))
+        conns = [ground_station(port) for port in fleet.ports]
+        for i, conn in enumerate(conns):
+            wait_for(conn, "HEARTBEAT")
+            assert command(conn, i + 1, mavlink.MAV_CMD_DO_SET_MODE, 1, COPTER_MODES["GUIDED"]) == 0
+            assert command(conn, i + 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
+        for i, conn in enumerate(conns):
+            assert command(conn, i + 1, mavlink.MAV_CMD_MISSION_START) == 0
+        highest = np.zeros(16)
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline:
+            highest = np.maximum(highest, [-v.position_ned_m[2] for v in fleet.vehicles])
+            if all(not v.armed for v in fleet.vehicles):
+                break
+            time.sleep(0.02)
+        landed = [v.position_ned_m.copy() for v in fleet.vehicles]
+        armed = [v.armed for v in fleet.vehicles]
+        for conn in conns:
+            conn.close()
+    assert not any(armed), "some drones are still flying"
+    assert np.all(highest > 9.5)  # they flew the show at its 10 m altitude
+    for position in landed:
+        assert np.linalg.norm(position) < 0.05  # on its own home (NED origin), on the ground
