@@ -109,7 +109,7 @@ def test_mavsdk_mission_raw_uploads_to_and_downloads_from_our_vehicle(compiled: 
 
 
 def test_our_uploader_against_mavsdk_mission_raw_server(compiled: Path) -> None:
-    ComponentType, Configuration, Mavsdk, _, _, MissionRawServer = mavsdk_modules()
+    _, Configuration, Mavsdk, _, _, MissionRawServer = mavsdk_modules()
     mission = read_waypoints(compiled / "drones" / "drone_007.waypoints")
     port = free_udp_port()
     sdk = Mavsdk(
