@@ -179,17 +179,7 @@ def test_guided_takeoff_and_setpoint_tracking() -> None:
 def test_auto_flight_lands_every_drone_on_its_own_home(compiled: Path) -> None:
     show = read_compiled(compiled)
     homes = homes_for_show(show.origin, show.heading_deg, show.homes_m)
-    limits = Limits(
-        **{
-            k: show.limits[k]
-            for k in (
-                "max_speed_xy_mps",
-                "max_speed_up_mps",
-                "max_speed_down_mps",
-                "max_accel_mps2",
-            )
-        }
-    )
+    limits = Limits.of_show(show.limits)
     missions = [
         read_waypoints(compiled / "drones" / f"drone_{i + 1:03d}.waypoints") for i in range(16)
     ]

@@ -180,12 +180,7 @@ def fake_vehicles(
             meta["homes_m"],
         )
         lim = meta["limits"]
-        limits = Limits(
-            lim["max_speed_xy_mps"],
-            lim["max_speed_up_mps"],
-            lim["max_speed_down_mps"],
-            lim["max_accel_mps2"],
-        )
+        limits = Limits.of_show(lim)
     faults = Faults(
         loss=loss,
         duplicate=duplicate,
@@ -206,3 +201,69 @@ def fake_vehicles(
         deadline = None if duration_s is None else time.monotonic() + duration_s
         while deadline is None or time.monotonic() < deadline:
             time.sleep(0.1 if deadline is None else max(0.0, min(0.1, deadline - time.monotonic())))
+
+
+@app.command()
+def fly(
+    compiled: CompiledDir,
+    base_port: BasePort = DEFAULT_BASE_PORT,
+    fleet: FleetOption = None,
+    signing_key_file: KeyOption = None,
+    rate_hz: Annotated[
+        float, typer.Option("--rate-hz", min=10.0, help="setpoints per second per drone")
+    ] = 20.0,
+    land: Annotated[
+        bool, typer.Option(help="land vertically after the show (when the final formation allows)")
+    ] = True,
+    record: Annotated[
+        Path | None, typer.Option("--record", help="write the flight log (MCAP) here")
+    ] = None,
+) -> None:
+    """Fly the show by streaming position + velocity + acceleration setpoints in GUIDED.
+
+    Arms and takes off every drone. Ctrl-C or a lost link makes every drone hold position."""
+    from showc.emit.compiled import read_compiled
+    from showc.mavlink.fly import FlyOptions, fly_show
+    from showc.mavlink.protocol import read_signing_key
+
+    show = read_compiled(compiled)
+    count = int(show.meta["drones"])
+    endpoints = _endpoints(count, base_port, fleet)
+    key = read_signing_key(signing_key_file) if signing_key_file is not None else None
+    result = fly_show(
+        show,
+        endpoints,
+        signing_key=key,
+        options=FlyOptions(rate_hz=rate_hz, land=land),
+        log=lambda line: stdout.print(line, highlight=False),
+    )
+    if record is not None:
+        from showc.mcaplog.flight import write_flight_log
+
+        write_flight_log(record, show, result.telemetry)
+    deviation, worst_drone, worst_t = result.deviation
+    separation, a, b, sep_t = result.separation
+    safety = float(show.meta.get("safety_distance_m", 0.0))
+    table = Table(title=f"flight of {show.name}: {count} drones")
+    table.add_column("figure")
+    table.add_column("value", justify="right")
+    table.add_column("where")
+    table.add_row(
+        "worst deviation from the plan",
+        f"{deviation:.3f} m",
+        f"drone_{worst_drone + 1:03d} at {worst_t:.2f} s" if worst_drone >= 0 else "no telemetry",
+    )
+    table.add_row(
+        "smallest separation flown",
+        f"{separation:.3f} m",
+        f"drone_{a + 1:03d} & drone_{b + 1:03d} at {sep_t:.2f} s (safety {safety} m)"
+        if a >= 0
+        else "",
+    )
+    table.add_row("setpoint rate", f"{result.setpoint_rate_hz:.1f} Hz", "per drone")
+    table.add_row("telemetry samples", str(len(result.telemetry.samples)), "")
+    stdout.print(table)
+    for note in result.notes:
+        stdout.print(note, highlight=False)
+    if record is not None:
+        stdout.print(f"wrote {record}", highlight=False)

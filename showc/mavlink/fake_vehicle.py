@@ -95,6 +95,16 @@ class Limits:
     max_speed_down_mps: float = 2.0
     max_accel_mps2: float = 6.0
 
+    @classmethod
+    def of_show(cls, limits: dict[str, float]) -> Limits:
+        """From a compiled show's `limits` (show.json)."""
+        return cls(
+            limits["max_speed_xy_mps"],
+            limits["max_speed_up_mps"],
+            limits["max_speed_down_mps"],
+            limits["max_accel_mps2"],
+        )
+
 
 @dataclass
 class _Upload:
@@ -467,7 +477,7 @@ class FakeVehicle:
                 self.guided_target = None
                 self._start_leg(
                     np.array([self.position_ned_m[0], self.position_ned_m[1], -altitude]),
-                    self.speeds["climb"],
+                    self.params["WPNAV_SPEED_UP"] / 100,
                     stop=True,
                 )
         elif command == mavlink.MAV_CMD_DO_SET_MODE:

@@ -1,0 +1,96 @@
+"""`showc fly` of the paper show on 16 fake vehicles, and its hold on a lost link."""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from mission_fixtures import PAPER, compile_with_missions, endpoints_for
+from typer.testing import CliRunner
+
+from showc.cli import app
+from showc.emit.compiled import read_compiled
+from showc.errors import LinkError
+from showc.mavlink.fake_vehicle import FakeFleet, Limits, homes_for_show
+from showc.mavlink.fly import FlyOptions, fly_show
+
+pytestmark = pytest.mark.timeout(120)
+
+TOLERANCE_M = 0.5
+
+
+@pytest.fixture(scope="module")
+def compiled(tmp_path_factory) -> Path:
+    return compile_with_missions(PAPER, tmp_path_factory.mktemp("paper") / "out")
+
+
+def show_fleet(compiled: Path, base_port: int = 0) -> FakeFleet:
+    show = read_compiled(compiled)
+    limits = Limits.of_show(show.limits)
+    fleet = FakeFleet(
+        show.meta["drones"],
+        base_port,
+        homes=homes_for_show(show.origin, show.heading_deg, show.homes_m),
+        limits=limits,
+    )
+    for vehicle in fleet.vehicles:  # a brisk climb and landing keep the test short
+        vehicle.params["WPNAV_SPEED_UP"] = 300.0
+        vehicle.params["LAND_SPEED"] = 200.0
+    return fleet
+
+
+def test_fly_paper_show_on_16_fake_vehicles(compiled: Path) -> None:
+    show = read_compiled(compiled)
+    with show_fleet(compiled) as fleet:
+        result = fly_show(show, endpoints_for(fleet), options=FlyOptions(rate_hz=20.0))
+        landed = [v.position_ned_m.copy() for v in fleet.vehicles]
+    deviation, drone, _t = result.deviation
+    separation, _a, _b, _ts = result.separation
+    assert drone >= 0 and deviation <= TOLERANCE_M
+    assert separation >= show.meta["safety_distance_m"] - TOLERANCE_M
+    assert result.setpoint_rate_hz >= 10.0
+    assert result.landed
+    # every drone reported through the whole show, in the show frame
+    for i in range(16):
+        times, _ = result.telemetry.track(i)
+        assert times[0] < 0.3 and times[-1] > show.trajectory.duration_s - 0.3
+    assert all(abs(p[2]) < 0.05 for p in landed)
+
+
+def test_lost_link_makes_every_drone_hold(compiled: Path) -> None:
+    show = read_compiled(compiled)
+    with show_fleet(compiled) as fleet:
+        silenced = fleet.vehicles[4]
+
+        def cut_link() -> None:
+            # once the show is running, drone_005 goes silent (its reboot window never ends)
+            while silenced.guided_target is None or silenced.position_ned_m[2] > -9.0:
+                time.sleep(0.05)
+            time.sleep(1.0)
+            silenced.rebooting_until = time.monotonic() + 1e6
+
+        threading.Thread(target=cut_link, daemon=True).start()
+        with pytest.raises(
+            LinkError, match=r"lost link at t = .* with drone_005; every drone was told to hold"
+        ):
+            fly_show(show, endpoints_for(fleet), options=FlyOptions(link_timeout_s=0.5, land=False))
+        time.sleep(0.5)
+        speeds = [
+            float((v.velocity_ned_mps**2).sum() ** 0.5)
+            for i, v in enumerate(fleet.vehicles)
+            if i != 4
+        ]
+    assert max(speeds) < 0.5  # the others are braking to a hold, not flying on
+
+
+def test_cli_fly_prints_the_figures(compiled: Path) -> None:
+    base = 24200
+    with show_fleet(compiled, base):
+        result = CliRunner().invoke(
+            app, ["fly", str(compiled), "--base-port", str(base), "--no-land"]
+        )
+    assert result.exit_code == 0, result.output
+    assert "worst deviation from the plan" in result.output
+    assert "smallest separation flown" in result.output
