@@ -160,6 +160,9 @@ def fake_vehicles(
         typer.Option("--signing-key-file", help="require MAVLink 2 signing with this key"),
     ] = None,
     seed: int = 0,
+    telemetry_hz: Annotated[
+        float, typer.Option("--telemetry-hz", min=0.1, help="telemetry rate")
+    ] = 10.0,
     duration_s: Annotated[
         float | None, typer.Option("--duration", help="stop after this many seconds")
     ] = None,
@@ -192,7 +195,9 @@ def fake_vehicles(
         signing_key=read_signing_key(signing_key_file) if signing_key_file else None,
         seed=seed,
     )
-    with FakeFleet(count, base_port, homes=homes, limits=limits, faults=faults):
+    with FakeFleet(
+        count, base_port, homes=homes, limits=limits, faults=faults, telemetry_hz=telemetry_hz
+    ):
         stdout.print(
             f"{count} fake vehicles on udp 127.0.0.1:{base_port}-{base_port + count - 1} "
             f"(system ids 1-{count}); Ctrl-C stops",
