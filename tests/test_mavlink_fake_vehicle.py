@@ -193,9 +193,13 @@ def test_auto_flight_lands_every_drone_on_its_own_home(compiled: Path) -> None:
         for i, conn in enumerate(conns):
             assert command(conn, i + 1, mavlink.MAV_CMD_MISSION_START) == 0
         highest = np.zeros(16)
+        reached: set[int] = set()
         deadline = time.monotonic() + 20
         while time.monotonic() < deadline:
             highest = np.maximum(highest, [-v.position_ned_m[2] for v in fleet.vehicles])
+            msg = conns[0].recv_match(type="MISSION_ITEM_REACHED", blocking=False)
+            if msg is not None:
+                reached.add(int(msg.seq))
             if all(not v.armed for v in fleet.vehicles):
                 break
             time.sleep(0.02)
@@ -204,6 +208,10 @@ def test_auto_flight_lands_every_drone_on_its_own_home(compiled: Path) -> None:
         for conn in conns:
             conn.close()
     assert not any(armed), "some drones are still flying"
+    waypoints = [k for k, it in enumerate(missions[0].items) if k > 0 and it.command == 16]
+    assert reached >= set(
+        waypoints
+    )  # MISSION_ITEM_REACHED for every waypoint, as ArduPilot reports
     assert np.all(highest > 9.5)  # they flew the show at its 10 m altitude
     for position in landed:
         assert np.linalg.norm(position) < 0.05  # on its own home (NED origin), on the ground

@@ -735,6 +735,8 @@ class FakeVehicle:
                 self.hold_point_m = self.position_ned_m.copy()
                 if self.mode == COPTER_MODES["AUTO"]:
                     item = self.missions[0][self.current_seq]
+                    if item.command == MAV_CMD_NAV_WAYPOINT:
+                        self.send(mavlink.MAVLink_mission_item_reached_message(self.current_seq))
                     if item.command == MAV_CMD_NAV_LAND:
                         self.landing_phase = "descent"
                     elif item.command == MAV_CMD_NAV_WAYPOINT and item.param1 > 0:
