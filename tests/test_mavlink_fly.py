@@ -85,12 +85,29 @@ def test_lost_link_makes_every_drone_hold(compiled: Path) -> None:
     assert max(speeds) < 0.5  # the others are braking to a hold, not flying on
 
 
-def test_cli_fly_prints_the_figures(compiled: Path) -> None:
+def test_cli_fly_prints_the_figures_and_records_the_flight(compiled: Path, tmp_path: Path) -> None:
+    from showc.mcaplog.reader import read_log  # the MCAP engineer's reader
+
     base = 24200
+    log = tmp_path / "flight.mcap"
     with show_fleet(compiled, base):
         result = CliRunner().invoke(
-            app, ["fly", str(compiled), "--base-port", str(base), "--no-land"]
+            app, ["fly", str(compiled), "--base-port", str(base), "--no-land", "--record", str(log)]
         )
     assert result.exit_code == 0, result.output
     assert "worst deviation from the plan" in result.output
     assert "smallest separation flown" in result.output
+    flown = read_log(log).telemetry
+    assert flown is not None and flown.drones == 16 and len(flown.samples) > 16 * 30
+
+
+def test_cli_fake_vehicles_runs_for_its_duration(compiled: Path) -> None:
+    base = 24300
+    started = time.monotonic()
+    result = CliRunner().invoke(
+        app,
+        ["fake-vehicles", "--show", str(compiled), "--base-port", str(base), "--duration", "0.5"],
+    )
+    assert result.exit_code == 0, result.output
+    assert f"16 fake vehicles on udp 127.0.0.1:{base}-{base + 15}" in result.output
+    assert 0.5 <= time.monotonic() - started < 5

@@ -237,8 +237,6 @@ def fly_show(
     log: Callable[[str], None] = lambda _m: None,
 ) -> FlightResult:
     """Fly the show; raises LinkError (after telling every drone to hold) on a lost link or Ctrl-C."""
-    from showc.flown import deviation_from_plan, min_flown_separation
-
     options = options or FlyOptions()
     n = int(compiled.meta["drones"])
     if len(endpoints) != n:
@@ -256,54 +254,68 @@ def fly_show(
             drones.append(_Drone(endpoint, homes[i], signing_key))
         _connect(drones)
         log(f"{n} drones answering; GUIDED, arm, take off")
-        guided = (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, COPTER_MODES["GUIDED"])
-        _command_all(drones, "refused GUIDED", mavlink.MAV_CMD_DO_SET_MODE, lambda _i: guided)
-        _command_all(
-            drones, "refused to arm", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, lambda _i: (1,)
-        )
-        altitudes = [max(-float(t[0, 3]), 1.0) for t in tables]
-        _command_all(
-            drones,
-            "refused to take off",
-            mavlink.MAV_CMD_NAV_TAKEOFF,
-            lambda i: (0, 0, 0, 0, 0, 0, altitudes[i]),
-        )
-        _wait(
-            drones,
-            lambda i, d: -d.ned_m[2] >= altitudes[i] - 0.3,
-            options.ready_timeout_s,
-            "reach takeoff altitude",
-            hold=None,
-        )
-        _go_to_start(drones, tables, options)
-        log("every drone on its first setpoint; the show starts")
-        duration = float(tables[0][-1, 0] - tables[0][0, 0])
-        t_first = float(tables[0][0, 0])
-        t0 = time.monotonic() + options.lead_s
-        start_epoch = time.time() + options.lead_s - t_first
-        for d in drones:
-            d.recording_since = t0
-        sent = _stream(drones, tables, t0, t_first, duration, options)
-        rate = sent / max(duration, 1e-9)
-        landed = False
-        notes: list[str] = []
-        if options.land:
-            landed, note = _land(drones, tables, compiled, options)
-            notes.append(note)
-        telemetry = _telemetry(
-            drones, t0, t_first, duration, start_epoch, origin, compiled.heading_deg
-        )
-        return FlightResult(
-            telemetry,
-            deviation_from_plan(compiled.trajectory, telemetry),
-            min_flown_separation(telemetry),
-            rate,
-            landed,
-            notes,
-        )
+        return _fly(drones, tables, compiled, options, log)
+    except KeyboardInterrupt:
+        _hold_all(drones)
+        raise LinkError("interrupted: every drone was told to hold its position") from None
     finally:
         for d in drones:
             d.close()
+
+
+def _fly(
+    drones: Sequence[_Drone],
+    tables: Sequence[np.ndarray],
+    compiled: CompiledShow,
+    options: FlyOptions,
+    log: Callable[[str], None],
+) -> FlightResult:
+    from showc.flown import deviation_from_plan, min_flown_separation
+
+    guided = (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, COPTER_MODES["GUIDED"])
+    _command_all(drones, "refused GUIDED", mavlink.MAV_CMD_DO_SET_MODE, lambda _i: guided)
+    _command_all(drones, "refused to arm", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, lambda _i: (1,))
+    altitudes = [max(-float(t[0, 3]), 1.0) for t in tables]
+    _command_all(
+        drones,
+        "refused to take off",
+        mavlink.MAV_CMD_NAV_TAKEOFF,
+        lambda i: (0, 0, 0, 0, 0, 0, altitudes[i]),
+    )
+    _wait(
+        drones,
+        lambda i, d: -d.ned_m[2] >= altitudes[i] - 0.3,
+        options.ready_timeout_s,
+        "reach takeoff altitude",
+        hold=None,
+        link_timeout_s=options.link_timeout_s,
+    )
+    _go_to_start(drones, tables, options)
+    log("every drone on its first setpoint; the show starts")
+    duration = float(tables[0][-1, 0] - tables[0][0, 0])
+    t_first = float(tables[0][0, 0])
+    t0 = time.monotonic() + options.lead_s
+    start_epoch = time.time() + options.lead_s - t_first
+    for d in drones:
+        d.recording_since = t0
+    sent = _stream(drones, tables, t0, t_first, duration, options)
+    rate = sent / max(duration, 1e-9)
+    landed = False
+    notes: list[str] = []
+    if options.land:
+        landed, note = _land(drones, tables, compiled, options)
+        notes.append(note)
+    telemetry = _telemetry(
+        drones, t0, t_first, duration, start_epoch, compiled.origin, compiled.heading_deg
+    )
+    return FlightResult(
+        telemetry,
+        deviation_from_plan(compiled.trajectory, telemetry),
+        min_flown_separation(telemetry),
+        rate,
+        landed,
+        notes,
+    )
 
 
 def _connect(drones: Sequence[_Drone], timeout_s: float = 10.0) -> None:
@@ -337,13 +349,26 @@ def _wait(
     timeout_s: float,
     what: str,
     hold: Callable[[], None] | None,
+    link_timeout_s: float = 3.0,
 ) -> None:
     deadline = time.monotonic() + timeout_s
+    beats = 0
     while time.monotonic() < deadline:
         if all(done(i, d) for i, d in enumerate(drones)):
             return
+        lost = _lost(drones, link_timeout_s)
+        if lost:
+            _hold_all(drones)
+            raise LinkError(
+                f"lost link with {', '.join(lost)} before the show started; every drone "
+                "was told to hold its position"
+            )
         if hold is not None:
             hold()
+        beats += 1
+        if beats % 20 == 0:
+            for d in drones:
+                d.heartbeat()
         time.sleep(0.05)
     late = [d.endpoint.name for i, d in enumerate(drones) if not done(i, d)]
     _hold_all(drones)
@@ -368,6 +393,7 @@ def _go_to_start(
         options.ready_timeout_s,
         "reach their first setpoint",
         hold=send_start,
+        link_timeout_s=options.link_timeout_s,
     )
 
 
@@ -383,31 +409,29 @@ def _stream(
     period = 1.0 / options.rate_hz
     ticks = 0
     next_tick = time.monotonic()
-    try:
-        while True:
-            now = time.monotonic()
-            t = now - t0
-            lost = _lost(drones, options.link_timeout_s)
-            if lost:
-                _hold_all(drones)
-                raise LinkError(
-                    f"lost link at t = {t:.1f} s with {', '.join(lost)}; every drone was told "
-                    "to hold its position"
-                )
-            for d, table in zip(drones, tables, strict=True):
-                d.setpoint(*state_at(table, t_first + max(t, 0.0)))
-            if 0.0 <= t <= duration:
-                ticks += 1
-            if t > duration + 1.0:
-                return ticks
-            next_tick += period
-            time.sleep(max(0.0, next_tick - time.monotonic()))
-    except KeyboardInterrupt:
-        _hold_all(drones)
-        raise LinkError(
-            f"interrupted at t = {time.monotonic() - t0:.1f} s: every drone was told to hold its "
-            "position"
-        ) from None
+    next_heartbeat = next_tick
+    while True:
+        now = time.monotonic()
+        t = now - t0
+        lost = _lost(drones, options.link_timeout_s)
+        if lost:
+            _hold_all(drones)
+            raise LinkError(
+                f"lost link at t = {t:.1f} s with {', '.join(lost)}; every drone was told "
+                "to hold its position"
+            )
+        if now >= next_heartbeat:  # ArduPilot's GCS failsafe wants our heartbeat
+            next_heartbeat = now + 1.0
+            for d in drones:
+                d.heartbeat()
+        for d, table in zip(drones, tables, strict=True):
+            d.setpoint(*state_at(table, t_first + max(t, 0.0)))
+        if 0.0 <= t <= duration:
+            ticks += 1
+        if t > duration + 1.0:
+            return ticks
+        next_tick += period
+        time.sleep(max(0.0, next_tick - time.monotonic()))
 
 
 def _land(
