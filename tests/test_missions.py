@@ -288,3 +288,34 @@ def test_setpoints_reader_rejects_bad_files(tmp_path: Path) -> None:
     path.write_text("t,x\n1,2\n")
     with pytest.raises(InputError, match=r"s\.setpoints\.csv"):
         ms.read_setpoints(path)
+
+
+def test_planned_paper_show_legs_stay_within_tolerance(tmp_path: Path) -> None:
+    from mission_fixtures import PAPER, compile_with_missions
+
+    from showc.emit.compiled import read_compiled
+
+    out = compile_with_missions(PAPER, tmp_path / "paper")
+    compiled = read_compiled(out)
+    show = paper_show()
+    section = compiled.report["missions"]
+    assert section["tolerance_m"] == 0.2 and len(section["drones"]) == 16
+    assert any("no takeoff" in note for note in section["notes"])
+    for drone in range(16):
+        mission = ms.read_waypoints(out / "drones" / f"drone_{drone + 1:03d}.waypoints")
+        origin = (show.latitude_deg, show.longitude_deg, show.altitude_amsl_m)
+        home_alt = mission.home.z
+        # the path the mission flies along the show: from the takeoff point, then the waypoints
+        nav = [
+            it
+            for it in mission.items[1:]
+            if it.command in (ms.MAV_CMD_NAV_TAKEOFF, ms.MAV_CMD_NAV_WAYPOINT)
+        ]
+        vertices = geo.geodetic_to_show(
+            np.array([(it.latitude_deg, it.longitude_deg, home_alt + it.z) for it in nav]),
+            origin,
+            show.heading_deg,
+        )
+        assert dense_distance_to_polyline(compiled.trajectory, drone, vertices) <= 0.2
+        assert section["drones"][drone]["max_deviation_m"] <= 0.2
+        assert section["drones"][drone]["max_arrival_error_s"] < 0.05
