@@ -17,7 +17,9 @@ exactly the same numbers.
 Waypoints are chosen greedily (longest leg first) so that every straight leg stays within the
 tolerance of the exact zero-order-hold path, and leg speeds are solved against a point-mass
 model with the fleet's acceleration limit (`leg_motion`) so that the modelled arrival times
-follow the plan. The fake vehicles fly AUTO with the same model; a real autopilot's speed
+follow the plan. Holds become whole-second waypoint hold times (ArduPilot keeps whole
+seconds, at most 255); the next leg's speed absorbs the fraction. The fake vehicles fly AUTO
+with the same model; a real autopilot's speed
 controller differs, so the report's arrival errors are what to expect from that model.
 """
 
@@ -57,7 +59,12 @@ SETPOINTS_HEADER = (
 LATLON_SCALE = 1e7  # MISSION_ITEM_INT x, y are degrees * 1e7
 QUANTIZATION_M = 0.012  # 1e-7 degree of latitude is 1.1 cm
 MIN_LEG_SPEED_MPS = 0.1
-STOP_SPEED_MPS = 0.05  # planned speed below this counts as at rest
+MAX_HOLD_S = 255  # ArduPilot keeps a waypoint's hold time in one byte of whole seconds
+
+
+def waypoint_hold_s(planned_s: float) -> float:
+    """The hold a NAV_WAYPOINT can carry: whole seconds (rounded down), at most MAX_HOLD_S."""
+    return float(min(math.floor(planned_s + 1e-6), MAX_HOLD_S))
 
 
 @dataclass(frozen=True)
@@ -378,8 +385,8 @@ def build_mission(
         positioned(MAV_CMD_NAV_TAKEOFF, MAV_FRAME_GLOBAL_RELATIVE_ALT, home_geo, takeoff_alt)
     )
     legs = _plan_legs(trajectory, path, first, last, budget_m)
-    initial_hold = legs[0].hold_s if legs and legs[0].target == first else 0.0
-    if initial_hold:
+    initial_hold = waypoint_hold_s(legs[0].hold_s) if legs and legs[0].target == first else 0.0
+    if legs and legs[0].target == first:
         legs = legs[1:]
     if takeoff is not None:
         climbed = leg_motion(takeoff_alt, 0.0, climb, True, accel)[0]
@@ -410,11 +417,9 @@ def build_mission(
         target = samples[leg.target]
         delta = target - position
         length = float(np.linalg.norm(delta))
-        stop = (
-            leg.hold_s > 0
-            or j == len(legs) - 1
-            or float(np.linalg.norm(trajectory.velocities_mps[drone, leg.target])) < STOP_SPEED_MPS
-        )
+        hold = waypoint_hold_s(leg.hold_s)
+        # The vehicle's rule, not the plan's speed: it stops only to hold or before landing.
+        stop = hold > 0 or j == len(legs) - 1
         limit = direction_speed_limit(
             delta / max(length, 1e-12),
             limits.max_speed_xy_mps,
@@ -426,7 +431,7 @@ def build_mission(
         duration, speed_in = leg_motion(length, speed_in, speed, stop, accel)
         clock += duration
         errors.append(clock - planned)
-        clock += leg.hold_s  # the vehicle waits the full hold time after it arrives
+        clock += hold  # the next leg's speed absorbs what the whole-second hold left out
         speeds.append(speed)
         items.append(change_speed(SPEED_TYPE_GROUND, speed))
         items.append(
@@ -435,7 +440,7 @@ def build_mission(
                 MAV_FRAME_GLOBAL_RELATIVE_ALT,
                 samples_geo[leg.target],
                 relative_alt(samples_geo[leg.target]),
-                leg.hold_s,
+                hold,
             )
         )
         deviation = max(deviation, path.deviation(previous, leg.target) + arc_m)
