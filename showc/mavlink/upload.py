@@ -1,14 +1,17 @@
 """Mission upload with read-back: our own pymavlink client, one thread per drone.
 
-Why our own client and not MAVSDK's mission_raw (the evidence, from this project's tests
-and from mavsdk 4.1.0's native binding):
-- the per-drone failure has to say why (NO_SPACE, which item, a reboot seen in the boot clock,
-  a signing mismatch); mission_raw reports one result enum per call and hides the protocol;
-- ArduPilot answers MISSION_COUNT with the legacy MISSION_REQUEST and keeps home at seq 0,
-  both of which we must handle and test explicitly;
-- the fleet file allows serial, UDP and TCP per drone with its own signing; mavutil gives us
-  all three with MAVLink 2 signing, and MAVSDK needs a server instance and a discovered
-  system per vehicle before it will upload;
+Why our own client and not MAVSDK's mission_raw (evidence from mavsdk 4.1.0's native binding,
+measured here against our fake vehicle with a 10-item mission, one try per seed):
+- on a link with 20 % loss, duplication and reordering, mission_raw.upload_mission failed on
+  5 of 6 seeds (PROTOCOL_ERROR, TRANSFER_CANCELLED, TIMEOUT), once after the vehicle had stored
+  every item; with 20 % duplication alone it failed on 2 of 3. This client verified all of
+  them (tests/test_mavlink_upload.py runs that link);
+- a mid-upload reboot came back as a bare TIMEOUT and NO_SPACE as TOO_MANY_MISSION_ITEMS: one
+  enum per call, while a per-drone report has to say which item and why (a reboot is seen
+  in the vehicle's boot clock, a signing mismatch in the signatures);
+- the fleet file allows serial, UDP and TCP per drone with MAVLink 2 signing; mavutil gives
+  all of them, and ArduPilot's legacy MISSION_REQUEST and home at seq 0 are handled here
+  explicitly;
 - MAVSDK stays in the tests as the independent peer: its mission_raw client against our fake
   vehicle and its MissionRawServer against this client (tests/test_mavlink_interop.py).
 """
