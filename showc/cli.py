@@ -144,5 +144,4 @@ def _print_summary(report: dict[str, Any], output: Path) -> None:
 
 
 # Commands from the edges register themselves here (one import per module).
-import showc.commands.logs  # noqa: E402,F401
-import showc.commands.mavlink  # noqa: E402,F401
+from showc.commands import logs, mavlink  # noqa: E402,F401  (importing registers the commands)
