@@ -111,3 +111,38 @@ def test_cli_fake_vehicles_runs_for_its_duration(compiled: Path) -> None:
     assert result.exit_code == 0, result.output
     assert f"16 fake vehicles on udp 127.0.0.1:{base}-{base + 15}" in result.output
     assert 0.5 <= time.monotonic() - started < 5
+
+
+def test_ctrl_c_makes_every_drone_hold(compiled: Path) -> None:
+    import signal
+    import subprocess
+    import sys
+
+    base = 24400
+    showc = Path(sys.executable).parent / "showc"
+    with show_fleet(compiled, base) as fleet:
+        proc = subprocess.Popen(
+            [str(showc), "fly", str(compiled), "--base-port", str(base), "--no-land"],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        try:
+            deadline = time.monotonic() + 30
+            # interrupt while the drones fly on position targets (the approach or the show)
+            while time.monotonic() < deadline and not all(
+                v.guided_target is not None and float((v.velocity_ned_mps**2).sum()) > 1.0
+                for v in fleet.vehicles[:4]
+            ):
+                time.sleep(0.02)
+            proc.send_signal(signal.SIGINT)
+            output, _ = proc.communicate(timeout=15)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait(timeout=5)
+        time.sleep(1.0)
+        speeds = [float((v.velocity_ned_mps**2).sum() ** 0.5) for v in fleet.vehicles]
+    assert proc.returncode == 7, output
+    assert "interrupted" in output and "every drone was told to hold" in output
+    assert max(speeds) < 0.3
