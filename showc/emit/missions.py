@@ -611,7 +611,9 @@ def plan_document(
     }
 
 
-def setpoint_table(show: Show, trajectory: ShowTrajectory, drone: int) -> np.ndarray:
+def setpoint_table(
+    show: Show, trajectory: ShowTrajectory, drone: int, accel_rows: np.ndarray | None = None
+) -> np.ndarray:
     """Rows of drone_NNN.setpoints.csv (K+1, 14): the trajectory in the NED frame of the drone's
     home. Yaw is constant, the show heading (every drone faces the show's +x axis)."""
     origin = (show.latitude_deg, show.longitude_deg, show.altitude_amsl_m)
@@ -622,7 +624,10 @@ def setpoint_table(show: Show, trajectory: ShowTrajectory, drone: int) -> np.nda
         trajectory.velocities_mps[drone], origin, show.heading_deg, home_t
     )
     acc = geo.show_vectors_to_home_ned(
-        trajectory.accel_rows()[drone], origin, show.heading_deg, home_t
+        (trajectory.accel_rows() if accel_rows is None else accel_rows)[drone],
+        origin,
+        show.heading_deg,
+        home_t,
     )
     yaw = np.full((len(trajectory.times_s), 1), show.heading_deg % 360.0)
     return np.hstack(
@@ -656,6 +661,7 @@ def write_missions(
     folder = Path(out_dir) / "drones"
     folder.mkdir(parents=True, exist_ok=True)
     drones: list[dict[str, Any]] = []
+    accel_rows = trajectory.accel_rows()  # (n, K+1, 3), built once for every drone
     for i in range(trajectory.n_drones):
         built = build_mission(show, trajectory, i, tolerance_m)
         name = drone_name(i)
@@ -667,7 +673,7 @@ def write_missions(
         )
         np.savetxt(
             folder / f"{name}.setpoints.csv",
-            setpoint_table(show, trajectory, i),
+            setpoint_table(show, trajectory, i, accel_rows),
             delimiter=",",
             header=SETPOINTS_HEADER,
             comments="",
