@@ -112,15 +112,21 @@ def test_cli_upload_table_and_exit_code(compiled: Path) -> None:
     assert "every mission read back identical on 16 drones" in result.output
 
 
-def test_cli_upload_with_fleet_file(compiled: Path, tmp_path: Path) -> None:
-    with FakeFleet(16, 0) as fleet:
+def test_cli_upload_with_fleet_file_over_udp_and_tcp(compiled: Path, tmp_path: Path) -> None:
+    with FakeFleet(16, 0, tcp_base_port=0) as fleet:
+        # even drones over UDP, odd ones over TCP, as a mixed field fleet would be
+        links = [
+            f"udpout:127.0.0.1:{u}" if i % 2 == 0 else f"tcp:127.0.0.1:{t}"
+            for i, (u, t) in enumerate(zip(fleet.ports, fleet.tcp_ports, strict=True))
+        ]
         lines = ["showc_fleet: 1", "drones:"] + [
-            f"  - {{connection: 'udpout:127.0.0.1:{p}', system_id: {i + 1}}}"
-            for i, p in enumerate(fleet.ports)
+            f"  - {{connection: '{link}', system_id: {i + 1}}}" for i, link in enumerate(links)
         ]
         fleet_file = _write(tmp_path / "fleet.yaml", "\n".join(lines) + "\n")
         result = CliRunner().invoke(app, ["upload", str(compiled), "--fleet", str(fleet_file)])
+        stored = [v.mission_items() for v in fleet.vehicles]
     assert result.exit_code == 0, result.output
+    assert stored == [m.items for m in missions_of(compiled, 16)]
 
 
 @pytest.mark.parametrize(

@@ -163,6 +163,9 @@ def fake_vehicles(
     telemetry_hz: Annotated[
         float, typer.Option("--telemetry-hz", min=0.1, help="telemetry rate")
     ] = 10.0,
+    tcp_base_port: Annotated[
+        int | None, typer.Option("--tcp-base-port", help="also listen on tcp 127.0.0.1:(PORT + i)")
+    ] = None,
     duration_s: Annotated[
         float | None, typer.Option("--duration", help="stop after this many seconds")
     ] = None,
@@ -196,10 +199,17 @@ def fake_vehicles(
         seed=seed,
     )
     with FakeFleet(
-        count, base_port, homes=homes, limits=limits, faults=faults, telemetry_hz=telemetry_hz
+        count,
+        base_port,
+        homes=homes,
+        limits=limits,
+        faults=faults,
+        telemetry_hz=telemetry_hz,
+        tcp_base_port=tcp_base_port,
     ):
+        tcp = f", tcp {tcp_base_port}-{tcp_base_port + count - 1}" if tcp_base_port else ""
         stdout.print(
-            f"{count} fake vehicles on udp 127.0.0.1:{base_port}-{base_port + count - 1} "
+            f"{count} fake vehicles on udp 127.0.0.1:{base_port}-{base_port + count - 1}{tcp} "
             f"(system ids 1-{count}); Ctrl-C stops",
             highlight=False,
         )

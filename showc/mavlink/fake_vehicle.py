@@ -1,7 +1,8 @@
 """A fleet of simulated ArduCopter-like vehicles speaking MAVLink 2 on loopback UDP.
 
-Vehicle i listens on udpin 127.0.0.1:(base_port + i) with system id i + 1 and answers the
-peer it last heard from. One thread serves the whole fleet: a selector over every socket,
+Vehicle i listens on udpin 127.0.0.1:(base_port + i) with system id i + 1 (and, given
+tcp_base_port, on TCP 127.0.0.1:(tcp_base_port + i)) and answers the peer it last heard from.
+Base port 0 binds free ports (see `ports`, `tcp_ports`). One thread serves the whole fleet: a selector over every socket,
 a heap of delayed datagrams (latency, reordering) and a 50 Hz tick for the point-mass
 physics, timeouts and 10 Hz telemetry. Usable from Python:
 
@@ -174,7 +175,10 @@ class FakeVehicle:
         self.limits = limits
         self.faults = faults
         self.rng = random.Random(faults.seed * 100_003 + index)
-        self.peer: tuple[str, int] | None = None
+        # whom we answer: the UDP address last heard from, or the TCP client last heard from
+        self.peer: tuple[str, int] | socket.socket | None = None
+        self.tcp_listener: socket.socket | None = None
+        self.tcp_clients: set[socket.socket] = set()
         self.gcs = (255, 0)  # (system, component) of the ground station we last heard
         self.mav = self._new_mav()
         self.params: dict[str, float] = {
@@ -249,6 +253,12 @@ class FakeVehicle:
     def write(self, data: bytes) -> None:
         """pymavlink's MAVLink object writes packed messages here; apply the faults, then send."""
         if self.peer is None or self.rebooting(time.monotonic()):
+            return
+        if isinstance(self.peer, socket.socket):
+            try:
+                self.peer.send(bytes(data))  # a reliable stream: the datagram faults do not apply
+            except OSError:
+                pass  # buffer full or client gone; a real autopilot drops it too
             return
         self.fleet.emit(self, bytes(data))
 
@@ -817,6 +827,7 @@ class FakeFleet:
         faults: Faults | Sequence[Faults] | None = None,
         telemetry_hz: float = 10.0,
         speedup: float = 1.0,
+        tcp_base_port: int | None = None,
         host: str = "127.0.0.1",
     ) -> None:
         if count < 1:
@@ -859,19 +870,50 @@ class FakeFleet:
                     self, i, sock, _home(homes[i]), limits or Limits(), per_vehicle[i]
                 )
                 self.vehicles.append(vehicle)
-                self._selector.register(sock, selectors.EVENT_READ, vehicle)
+                self._selector.register(sock, selectors.EVENT_READ, ("udp", vehicle))
+                if tcp_base_port is not None:
+                    vehicle.tcp_listener = self._listen_tcp(
+                        host, tcp_base_port + i if tcp_base_port else 0, i
+                    )
+                    self._selector.register(
+                        vehicle.tcp_listener, selectors.EVENT_READ, ("accept", vehicle)
+                    )
         except BaseException:
             self.close()
             raise
 
+    @staticmethod
+    def _listen_tcp(host: str, port: int, index: int) -> socket.socket:
+        listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            listener.bind((host, port))
+            listener.listen(4)
+        except OSError as exc:
+            listener.close()
+            raise LinkError(
+                f"cannot listen on tcp {host}:{port} for fake vehicle {index + 1}: {exc.strerror}",
+                hint="choose another --tcp-base-port",
+            ) from exc
+        listener.setblocking(False)
+        return listener
+
     @property
     def ports(self) -> list[int]:
+        """UDP port of each vehicle."""
         return [v.port for v in self.vehicles]
+
+    @property
+    def tcp_ports(self) -> list[int]:
+        """TCP port of each vehicle (when the fleet was given tcp_base_port)."""
+        return [
+            v.tcp_listener.getsockname()[1] for v in self.vehicles if v.tcp_listener is not None
+        ]
 
     def emit(self, vehicle: FakeVehicle, data: bytes) -> None:
         """Send a datagram to the vehicle's peer through its fault model."""
         peer = vehicle.peer
-        if peer is None:
+        if peer is None or isinstance(peer, socket.socket):
             return
         self._through_faults(vehicle, lambda: self._sendto(vehicle, data, peer))
 
@@ -894,6 +936,35 @@ class FakeFleet:
                 action()
             else:
                 heapq.heappush(self._queue, (time.monotonic() + delay, next(self._counter), action))
+
+    def _accept(self, vehicle: FakeVehicle) -> None:
+        assert vehicle.tcp_listener is not None
+        try:
+            client, _address = vehicle.tcp_listener.accept()
+        except OSError:
+            return
+        client.setblocking(False)
+        vehicle.tcp_clients.add(client)
+        self._selector.register(client, selectors.EVENT_READ, ("tcp", vehicle, client))
+
+    def _read_tcp(self, vehicle: FakeVehicle, client: socket.socket, now: float) -> None:
+        try:
+            data = client.recv(65536)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:
+            data = b""
+        if not data:  # the client closed the connection
+            self._selector.unregister(client)
+            vehicle.tcp_clients.discard(client)
+            if vehicle.peer is client:
+                vehicle.peer = None
+            client.close()
+            return
+        if vehicle.rebooting(now):
+            return
+        vehicle.peer = client
+        vehicle.receive(data, now)
 
     def _read(self, vehicle: FakeVehicle, now: float) -> None:
         while True:
@@ -920,7 +991,13 @@ class FakeFleet:
             now = time.monotonic()
             wait = max(0.0, min(next_tick, self._queue[0][0] if self._queue else next_tick) - now)
             for key, _ in self._selector.select(timeout=min(wait, TICK_S)):
-                self._read(key.data, time.monotonic())
+                kind, vehicle = key.data[0], key.data[1]
+                if kind == "udp":
+                    self._read(vehicle, time.monotonic())
+                elif kind == "accept":
+                    self._accept(vehicle)
+                else:
+                    self._read_tcp(vehicle, key.data[2], time.monotonic())
             now = time.monotonic()
             while self._queue and self._queue[0][0] <= now:
                 heapq.heappop(self._queue)[2]()
@@ -944,11 +1021,17 @@ class FakeFleet:
             self._thread.join(timeout=5.0)
             self._thread = None
         for vehicle in self.vehicles:
-            try:
-                self._selector.unregister(vehicle.sock)
-            except (KeyError, ValueError):
-                pass
-            vehicle.sock.close()
+            for sock in [
+                vehicle.sock,
+                *vehicle.tcp_clients,
+                *([vehicle.tcp_listener] if vehicle.tcp_listener else []),
+            ]:
+                try:
+                    self._selector.unregister(sock)
+                except (KeyError, ValueError):
+                    pass
+                sock.close()
+            vehicle.tcp_clients.clear()
         self._selector.close()
 
     def __enter__(self) -> FakeFleet:
