@@ -151,18 +151,3 @@ def chord_distances(first_m: np.ndarray, second_m: np.ndarray) -> np.ndarray:
     r = first_m - second_m
     r0, r1 = r[:, :-1].reshape(-1, 3), r[:, 1:].reshape(-1, 3)
     return np.linalg.norm(chord_closest(r0, r1), axis=1).reshape(r.shape[0], -1)
-
-
-def nearby(
-    positions_m: np.ndarray, members: np.ndarray, candidates: np.ndarray, radius_m: float
-) -> np.ndarray:
-    """Candidates that come within radius_m of any member at any sample (plus per-step travel)."""
-    if not len(candidates) or not len(members):
-        return np.empty(0, dtype=int)
-    travel = np.linalg.norm(np.diff(positions_m[candidates], axis=1), axis=2).max(initial=0.0)
-    hit = np.zeros(len(candidates), dtype=bool)
-    for k in range(positions_m.shape[1]):
-        tree = cKDTree(positions_m[candidates, k])
-        for found in tree.query_ball_point(positions_m[members, k], radius_m + travel):
-            hit[found] = True
-    return candidates[hit]

@@ -23,7 +23,7 @@ FAER_FROM_NONZEROS = 400_000
 
 @dataclass(frozen=True)
 class ConicProblem:
-    P: sp.csc_matrix  # (nx, nx) upper triangle used
+    P: sp.csc_matrix  # (nx, nx) symmetric
     q: np.ndarray  # (nx,)
     A: sp.csc_matrix  # (rows, nx)
     b: np.ndarray  # (rows,)
@@ -57,9 +57,20 @@ class Solution:
     objective: float
 
 
-def solve(problem: ConicProblem, settings: SolverSettings) -> Solution:
-    """Solve with Clarabel; raise SolverError unless it reports Solved (or AlmostSolved)."""
+def solve(
+    problem: ConicProblem, settings: SolverSettings, x0: np.ndarray | None = None
+) -> Solution:
+    """Solve with Clarabel; raise SolverError unless it reports Solved (or AlmostSolved).
+
+    With x0, Clarabel solves for the step x - x0 instead (P symmetric): the objective is then
+    measured from x0, so the relative duality-gap tolerance is relative to the cost change,
+    not to large constants (tracking terms far from the origin made it meaningless).
+    """
     start = time.perf_counter()
+    q, b = problem.q, problem.b
+    if x0 is not None:
+        q = q + problem.P @ x0
+        b = b - problem.A @ x0
     opts = clarabel.DefaultSettings()
     opts.verbose = False
     opts.tol_gap_abs = settings.tolerance
@@ -85,7 +96,7 @@ def solve(problem: ConicProblem, settings: SolverSettings) -> Solution:
     A.eliminate_zeros()
     P.eliminate_zeros()
     try:
-        solver = clarabel.DefaultSolver(P, problem.q, A, problem.b, cones, opts)
+        solver = clarabel.DefaultSolver(P, q, A, b, cones, opts)
         built = time.perf_counter()
         result = solver.solve()
     except Exception as exc:  # Clarabel raises plain exceptions from Rust
@@ -100,8 +111,9 @@ def solve(problem: ConicProblem, settings: SolverSettings) -> Solution:
             status=status,
             iterations=int(result.iterations),
         )
+    x = np.asarray(result.x)
     return Solution(
-        np.asarray(result.x),
+        x if x0 is None else x + x0,
         status,
         int(result.iterations),
         built - start,

@@ -221,6 +221,36 @@ def _unit_normals(closest: np.ndarray, chord: np.ndarray) -> np.ndarray:
     return out
 
 
+def _zone_normals(drone: np.ndarray, r0: np.ndarray, r1: np.ndarray, radius_m: float) -> np.ndarray:
+    """Horizontal normals for zone rows: (m,) drones, (m, 2) chords relative to the centre.
+
+    Outside the cylinder, the chord's closest point gives the normal. Inside it, that point
+    lies along the path for intervals before and after the deepest one, so its normal would
+    push the path back along itself; use the chord's own perpendicular instead, on the side
+    where the drone's path passes the centre (left when it passes straight through).
+    """
+    closest = chord_closest(r0, r1)
+    normal = _unit_normals(closest, r1 - r0)
+    distance = np.linalg.norm(closest, axis=1)
+    inside = distance < radius_m
+    if not inside.any():
+        return normal
+    chord = r1 - r0
+    length = np.linalg.norm(chord, axis=1)
+    left = (
+        np.stack([-chord[:, 1], chord[:, 0]], axis=1) / np.where(length > 0, length, 1.0)[:, None]
+    )
+    side = np.ones(len(drone))
+    for d in np.unique(drone[inside]):
+        rows = np.nonzero(drone == d)[0]
+        deepest = rows[np.argmin(distance[rows])]
+        offset = float(left[deepest] @ closest[deepest])
+        side[rows] = 1.0 if offset >= -1e-9 else -1.0
+    flip = inside & (length > 1e-9)
+    normal[flip] = side[flip, None] * left[flip]
+    return normal
+
+
 def find_rows(cluster: Cluster, positions_m: np.ndarray, radius_m: float) -> Rows:
     """Rows for every pair-interval whose chord comes within radius_m, and every zone-interval
     within the zone margin plus the neighbour margin. Vectorized over intervals: clusters are
@@ -522,7 +552,7 @@ def build_subproblem(
             side = ~(above | below)
             r0 = p_bar[a, k, :2] - zone.center_xy_m
             r1 = p_bar[a, k + 1, :2] - zone.center_xy_m
-            normal = _unit_normals(chord_closest(r0, r1), r1 - r0)
+            normal = _zone_normals(a, r0, r1, zone.radius_m)
             for end in (0, 1):
                 kk = k + end
                 h = side
@@ -576,6 +606,18 @@ def build_subproblem(
     b = np.concatenate([b_eq, b_le, b_soc])
     problem = ConicProblem(P, q, A, b, eq.count, le.count, cone_sizes)
     return problem, lay
+
+
+def pack(it: Iterate, lay: Layout) -> np.ndarray:
+    """The iterate as a variable vector of `lay`, slacks zero."""
+    return np.concatenate(
+        [
+            it.positions_m.ravel(),
+            it.velocities_mps.ravel(),
+            it.accelerations_mps2.ravel(),
+            np.zeros(lay.slacks),
+        ]
+    )
 
 
 def unpack(solution_x: np.ndarray, lay: Layout) -> tuple[Iterate, np.ndarray]:
@@ -641,7 +683,7 @@ def solve_cluster(
             problem, lay = build_subproblem(cluster, it, rows, radius, slack_penalty, active)
             build_s += time.perf_counter() - t0
             try:
-                sol = solve(problem, solver)
+                sol = solve(problem, solver, pack(it, lay))
             except SolverError as exc:
                 last_error = exc
                 solved = None

@@ -11,16 +11,17 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 
 from showc.errors import InfeasibleError
 from showc.plan.assign import assign
-from showc.plan.conflicts import close_pairs, close_zones, clusters, nearby
+from showc.plan.conflicts import close_pairs, close_zones, clusters
 from showc.plan.profile import choose_profile, min_duration_s, straight_lines
 from showc.plan.qp import SolverSettings
 from showc.plan.scp import Cluster, ClusterResult, Iterate, Margins, solve_cluster
@@ -28,6 +29,7 @@ from showc.show.model import Loc, Show, fence_clearance, field_path
 from showc.trajectory import Segment, ShowTrajectory
 
 MAX_REPAIR_ROUNDS = 8
+JOINT_DRONE_STEPS = 4000  # clusters above this many drone-steps are planned by priority in batches
 ProgressFn = Callable[[str, int, int], None]  # (transition label, clusters done, clusters total)
 
 
@@ -141,6 +143,118 @@ def _conflicts(
     return pairs.i, pairs.j, np.unique(np.concatenate(flagged)).astype(int), len(pairs), len(zones)
 
 
+@dataclass(frozen=True)
+class SCPOptions:
+    trust_radius_m: float
+    trust_min_m: float
+    trust_max_m: float
+    max_iterations: int
+    tolerance: float
+    slack_penalty: float
+    solver: SolverSettings
+
+    @staticmethod
+    def of(show: Show) -> SCPOptions:
+        p = show.planner
+        return SCPOptions(
+            p.trust_region_m,
+            p.trust_region_min_m,
+            p.trust_region_max_m,
+            p.max_iterations,
+            p.convergence_tolerance,
+            p.slack_penalty,
+            SolverSettings(tolerance=p.ip_tolerance, regularization=p.regularization),
+        )
+
+
+@dataclass(frozen=True)
+class ClusterJob:
+    """One independent piece of work: a cluster, planned against fixed surroundings.
+
+    Clusters larger than `joint_max` are planned by priority in batches: each batch jointly,
+    against the surroundings and the batches planned before it (the rest of the cluster is
+    not yet placed and is ignored), longest paths first.
+    """
+
+    cluster: Cluster
+    initial: Iterate
+    options: SCPOptions
+    joint_max: int
+
+
+@dataclass(frozen=True)
+class ClusterOutcome:
+    drones: np.ndarray
+    iterate: Iterate
+    results: list[ClusterResult]
+
+
+def _solve(cluster: Cluster, initial: Iterate, o: SCPOptions) -> ClusterResult:
+    return solve_cluster(
+        cluster,
+        initial,
+        trust_radius_m=o.trust_radius_m,
+        trust_min_m=o.trust_min_m,
+        trust_max_m=o.trust_max_m,
+        max_iterations=o.max_iterations,
+        tolerance=o.tolerance,
+        slack_penalty=o.slack_penalty,
+        solver=o.solver,
+    )
+
+
+def run_cluster_job(job: ClusterJob) -> ClusterOutcome:
+    """Plan one cluster. A pure function of its job, so any worker gives the same result."""
+    cluster, initial = job.cluster, job.initial
+    c = len(cluster.drones)
+    if c <= job.joint_max:
+        result = _solve(cluster, initial, job.options)
+        return ClusterOutcome(cluster.drones, result.iterate, [result])
+    length = np.linalg.norm(cluster.goal_m - cluster.start_m, axis=1)
+    order = np.argsort(-length, kind="stable")
+    positions = initial.positions_m.copy()
+    velocities = initial.velocities_mps.copy()
+    accel = initial.accelerations_mps2.copy()
+    results = []
+    placed = np.zeros(c, dtype=bool)
+    for first in range(0, c, job.joint_max):
+        batch = order[first : first + job.joint_max]
+        others = np.concatenate([cluster.others_m, positions[placed]], axis=0)
+        sub = replace(
+            cluster,
+            drones=cluster.drones[batch],
+            start_m=cluster.start_m[batch],
+            goal_m=cluster.goal_m[batch],
+            reference_m=cluster.reference_m[batch],
+            tracking_weight=cluster.tracking_weight[batch],
+            control_weight=cluster.control_weight[batch],
+            others_m=others,
+        )
+        result = _solve(
+            sub, Iterate(positions[batch], velocities[batch], accel[batch]), job.options
+        )
+        positions[batch] = result.iterate.positions_m
+        velocities[batch] = result.iterate.velocities_mps
+        accel[batch] = result.iterate.accelerations_mps2
+        placed[batch] = True
+        results.append(result)
+    return ClusterOutcome(cluster.drones, Iterate(positions, velocities, accel), results)
+
+
+MapFn = Callable[[Callable[[ClusterJob], ClusterOutcome], list[ClusterJob]], list[ClusterOutcome]]
+
+
+def serial_map(
+    fn: Callable[[ClusterJob], ClusterOutcome], jobs: list[ClusterJob]
+) -> list[ClusterOutcome]:
+    return [fn(job) for job in jobs]
+
+
+def joint_limit(steps: int) -> int:
+    """Largest cluster solved as one QP: about JOINT_DRONE_STEPS drone-steps."""
+    return max(1, JOINT_DRONE_STEPS // max(steps, 1))
+
+
 def plan_transition(
     show: Show,
     start_m: np.ndarray,
@@ -149,8 +263,14 @@ def plan_transition(
     dt_s: float,
     stats: TransitionStats,
     progress: ProgressFn | None = None,
+    map_fn: MapFn = serial_map,
 ) -> Iterate:
-    """Plan every drone from start to goal (both (n, 3), at rest) in `steps` steps of dt_s."""
+    """Plan every drone from start to goal (both (n, 3), at rest) in `steps` steps of dt_s.
+
+    Each round plans every cluster against the same snapshot of the others, so the clusters
+    of a round are independent work items (`map_fn` may run them anywhere); a re-check then
+    merges clusters whose repairs now conflict, and the next round plans those again.
+    """
     t0 = time.perf_counter()
     limits = show.limits
     displacement = goal_m - start_m
@@ -168,27 +288,27 @@ def plan_transition(
     positions, velocities, accel = straight_lines(start_m, goal_m, profile)
     reference = positions.copy()
     margins = margins_for(show, dt_s)
-    settings = SolverSettings(
-        tolerance=show.planner.ip_tolerance, regularization=show.planner.regularization
-    )
-    planner = show.planner
+    options = SCPOptions.of(show)
     n = len(start_m)
     # The straight-line guess tracks itself exactly: only its control term counts.
     stats.reference_cost = float(dt_s * (show.control_weight @ (accel**2).sum(axis=(1, 2))))
+    # Drones near a cluster when it starts: those it could meet within two first trust-region
+    # steps. Others that a repair brings close are caught by the re-check and merged.
+    reach = margins.separation_m + margins.neighbour_m + 2.0 * options.trust_radius_m
+    label = f"{stats.source} -> {stats.target}"
 
     pair_i, pair_j, flagged, n_pairs, n_zone = _conflicts(show, positions, margins)
     stats.conflicting_pairs, stats.zone_conflicts = n_pairs, n_zone
     groups = clusters(n, pair_i, pair_j, flagged)
-    previous_groups: list[np.ndarray] = []
     for _round in range(MAX_REPAIR_ROUNDS):
         if not groups:
             break
-        for done, drones in enumerate(groups):
-            if progress is not None:
-                progress(f"{stats.source} -> {stats.target}", done, len(groups))
-            # Drones that could reach the cluster within the trust region's largest moves.
-            reach = margins.separation_m + margins.neighbour_m + 2.0 * planner.trust_region_max_m
-            outside = nearby(positions, drones, np.setdiff1d(np.arange(n), drones), reach)
+        if progress is not None:
+            progress(label, 0, len(groups))
+        neighbourhood = _Neighbourhood(positions, reach)
+        jobs = []
+        for drones in groups:
+            outside = neighbourhood.around(positions, drones)
             cluster = Cluster(
                 drones=drones,
                 dt_s=dt_s,
@@ -203,38 +323,34 @@ def plan_transition(
                 fence=show.fence,
                 margins=margins,
             )
-            initial = Iterate(positions[drones], velocities[drones], accel[drones])
-            result = solve_cluster(
-                cluster,
-                initial,
-                trust_radius_m=planner.trust_region_m,
-                trust_min_m=planner.trust_region_min_m,
-                trust_max_m=planner.trust_region_max_m,
-                max_iterations=planner.max_iterations,
-                tolerance=planner.convergence_tolerance,
-                slack_penalty=planner.slack_penalty,
-                solver=settings,
+            jobs.append(
+                ClusterJob(
+                    cluster,
+                    Iterate(positions[drones], velocities[drones], accel[drones]),
+                    options,
+                    joint_limit(steps),
+                )
             )
-            positions[drones] = result.iterate.positions_m
-            velocities[drones] = result.iterate.velocities_mps
-            accel[drones] = result.iterate.accelerations_mps2
-            stats.clusters.append(result)
+        for outcome in map_fn(run_cluster_job, jobs):
+            positions[outcome.drones] = outcome.iterate.positions_m
+            velocities[outcome.drones] = outcome.iterate.velocities_mps
+            accel[outcome.drones] = outcome.iterate.accelerations_mps2
+            stats.clusters.extend(outcome.results)
         if progress is not None:
-            progress(f"{stats.source} -> {stats.target}", len(groups), len(groups))
+            progress(label, len(groups), len(groups))
         pair_i, pair_j, flagged, _, _ = _conflicts(show, positions, margins)
         if not len(pair_i) and not len(flagged):
             groups = []
             break
         # Merge the new conflicts with the clusters they touch, and plan those again.
-        previous_groups = groups
-        edges_i = [pair_i] + [g[:-1] for g in previous_groups if len(g) > 1]
-        edges_j = [pair_j] + [g[1:] for g in previous_groups if len(g) > 1]
+        edges_i = [pair_i] + [g[:-1] for g in groups if len(g) > 1]
+        edges_j = [pair_j] + [g[1:] for g in groups if len(g) > 1]
         ei, ej = np.concatenate(edges_i), np.concatenate(edges_j)
         _, labels = connected_components(
             coo_matrix((np.ones(len(ei)), (ei, ej)), shape=(n, n)), directed=False
         )
         involved = np.unique(np.concatenate([pair_i, pair_j, flagged]))
-        groups = [np.nonzero(labels == label)[0] for label in np.unique(labels[involved])]
+        groups = [np.nonzero(labels == lab)[0] for lab in np.unique(labels[involved])]
     if groups:
         raise InfeasibleError(
             f"transition {stats.source} -> {stats.target}: conflicts remain after {MAX_REPAIR_ROUNDS} repair rounds",
@@ -242,6 +358,37 @@ def plan_transition(
         )
     stats.plan_s = time.perf_counter() - t0
     return Iterate(positions, velocities, accel)
+
+
+class _Neighbourhood:
+    """Which drones come near a set of drones at the same instant, over a whole transition.
+
+    One KD-tree over (x, y, z, sample index x a spacing larger than any radius): in the
+    Chebyshev norm, points of different samples are never within the radius.
+    """
+
+    def __init__(self, positions_m: np.ndarray, radius_m: float) -> None:
+        samples = positions_m.shape[1]
+        self.samples = samples
+        self.radius_m = radius_m
+        self._separation = 10.0 * radius_m + 1.0
+        self._points = self._stamp(positions_m)
+        self._tree = cKDTree(self._points)
+
+    def _stamp(self, positions_m: np.ndarray) -> np.ndarray:
+        count, samples, _ = positions_m.shape
+        stamp = np.broadcast_to(
+            np.arange(samples, dtype=float)[None, :, None] * self._separation, (count, samples, 1)
+        )
+        return np.concatenate([positions_m, stamp], axis=2).reshape(-1, 4)
+
+    def around(self, positions_m: np.ndarray, members: np.ndarray) -> np.ndarray:
+        """Drones (not in members) within radius of a member at some sample."""
+        hits = self._tree.query_ball_point(
+            self._stamp(positions_m[members]), self.radius_m, p=np.inf, return_sorted=False
+        )
+        found = np.unique(np.concatenate([np.asarray(h, dtype=int) for h in hits])) // self.samples
+        return np.setdiff1d(np.unique(found), members)
 
 
 @contextmanager
@@ -303,7 +450,9 @@ def _vertical(
     return Iterate(p, v, a)
 
 
-def plan_show(show: Show, progress: ProgressFn | None = None) -> PlanResult:
+def plan_show(
+    show: Show, progress: ProgressFn | None = None, map_fn: MapFn = serial_map
+) -> PlanResult:
     """The whole show as one exact ZOH trajectory, with per-transition statistics."""
     timeline = show.timeline
     n = show.n_drones
@@ -358,7 +507,7 @@ def plan_show(show: Show, progress: ProgressFn | None = None) -> PlanResult:
             current_name, key.formation, key.transition_s, steps, dt, assign_s=elapsed
         )
         with _located(show, ("timeline", "keyframes", index, "transition_s")):
-            leg = plan_transition(show, current, goals, steps, dt, stats, progress)
+            leg = plan_transition(show, current, goals, steps, dt, stats, progress, map_fn)
         transitions.append(stats)
         new_colours = np.where(in_slot[:, None], target.color_rgb[None, :], 0.0)
         pieces.append(
@@ -385,7 +534,9 @@ def plan_show(show: Show, progress: ProgressFn | None = None) -> PlanResult:
         # Every drone returns to its own home: a fixed assignment, so paths may cross.
         stats = TransitionStats(current_name, "homes", landing.transition_s, steps, timeline.step_s)
         with _located(show, ("timeline", "landing", "transition_s")):
-            leg = plan_transition(show, current, above, steps, timeline.step_s, stats, progress)
+            leg = plan_transition(
+                show, current, above, steps, timeline.step_s, stats, progress, map_fn
+            )
         transitions.append(stats)
         pieces.append(
             _Piece(

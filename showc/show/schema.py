@@ -284,7 +284,9 @@ class Planner(Strict):
     trust_region_min_m: PositiveFloat = 1e-3
     trust_region_max_m: PositiveFloat = 10.0
     max_iterations: PositiveInt = 30
-    convergence_tolerance: PositiveFloat = 1e-3  # stop when the cost falls by less than this share
+    convergence_tolerance: PositiveFloat = (
+        1e-2  # stop once an iteration improves the cost by less than this share
+    )
     ip_tolerance: PositiveFloat = 1e-4  # Clarabel's gap and feasibility tolerances
     regularization: PositiveFloat = 1e-8  # Clarabel's static KKT regularization
     barrier_reduction: Annotated[float, Field(gt=0, lt=1)] | None = Field(
