@@ -75,6 +75,15 @@ def compile_command(
         float,
         typer.Option("--log-rate", min=0.1, max=100.0, help="ticks per second in the MCAP log"),
     ] = 10.0,
+    workers: Annotated[
+        int | None,
+        typer.Option(
+            "--workers", min=1, help="processes for independent clusters (default: all cores)"
+        ),
+    ] = None,
+    scheduler: Annotated[
+        str | None, typer.Option("--scheduler", help="plan on a Dask cluster, e.g. tcp://host:8786")
+    ] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="print only errors")] = False,
 ) -> None:
     """Plan a show, verify it in continuous time, and write its flight files.
@@ -88,7 +97,10 @@ def compile_command(
     from showc.compile import CompileOptions, compile_show
 
     progress = None if quiet else _progress_printer()
-    result = compile_show(script, output, CompileOptions(log_rate_hz=log_rate, progress=progress))
+    options = CompileOptions(
+        log_rate_hz=log_rate, progress=progress, workers=workers, scheduler=scheduler
+    )
+    result = compile_show(script, output, options)
     if not quiet:
         _print_summary(result.report, output)
 

@@ -23,7 +23,8 @@ from showc.emit.compiled import (
 from showc.emit.missions import write_missions
 from showc.errors import VerificationError
 from showc.mcaplog.writer import show_mcap_emitter
-from showc.plan.show_plan import PlanResult, ProgressFn, plan_show
+from showc.parallel import cluster_runner
+from showc.plan.show_plan import MapFn, PlanResult, ProgressFn, plan_show, serial_map
 from showc.script_file import load_show
 from showc.show.model import Show
 from showc.trajectory import ShowTrajectory
@@ -37,6 +38,8 @@ Emitter = Callable[[Show, ShowTrajectory, dict[str, Any], Path], dict[str, Any] 
 class CompileOptions:
     log_rate_hz: float = 10.0
     progress: ProgressFn | None = None
+    workers: int | None = None  # None: all cores
+    scheduler: str | None = None  # a Dask scheduler address, e.g. tcp://host:8786
     extra_emitters: list[Emitter] = field(default_factory=list)
 
 
@@ -78,11 +81,11 @@ def build_report(
 
 
 def plan_and_verify(
-    show: Show, progress: ProgressFn | None = None
+    show: Show, progress: ProgressFn | None = None, map_fn: MapFn = serial_map
 ) -> tuple[PlanResult, Verification, dict[str, float]]:
     """The in-process core: plan the show, verify it independently; raises on an unsafe plan."""
     t0 = time.perf_counter()
-    plan = plan_show(show, progress)
+    plan = plan_show(show, progress, map_fn)
     t1 = time.perf_counter()
     verification = verify(show, plan.trajectory)
     t2 = time.perf_counter()
@@ -108,7 +111,8 @@ def compile_show(
     t0 = time.perf_counter()
     show = load_show(script)
     load_s = time.perf_counter() - t0
-    plan, verification, timing = plan_and_verify(show, options.progress)
+    with cluster_runner(options.workers, options.scheduler) as map_fn:
+        plan, verification, timing = plan_and_verify(show, options.progress, map_fn)
     timing = {"load_s": load_s, **timing}
     report = build_report(show, plan, verification, timing)
     t_emit = time.perf_counter()

@@ -32,8 +32,13 @@ def default_workers() -> int:
 
 
 @contextmanager
-def cluster_runner(workers: int | None = None, scheduler: str | None = None) -> Iterator[MapFn]:
-    """A map function for the planner. `scheduler` (tcp://host:8786) selects Dask."""
+def cluster_runner(
+    workers: int | None = None,
+    scheduler: str | None = None,
+    min_pool_work: int = POOL_FROM_DRONE_STEPS,
+) -> Iterator[MapFn]:
+    """A map function for the planner. `scheduler` (tcp://host:8786) selects Dask; rounds with
+    less than `min_pool_work` drone-steps run in process."""
     if scheduler is not None:
         with _dask_map(scheduler) as map_fn:
             yield map_fn
@@ -48,7 +53,7 @@ def cluster_runner(workers: int | None = None, scheduler: str | None = None) -> 
         fn: Callable[[ClusterJob], ClusterOutcome], jobs: list[ClusterJob]
     ) -> list[ClusterOutcome]:
         nonlocal pool
-        if len(jobs) < 2 or _work(jobs) < POOL_FROM_DRONE_STEPS:
+        if len(jobs) < 2 or _work(jobs) < min_pool_work:
             return serial_map(fn, jobs)
         if pool is None:
             pool = ProcessPoolExecutor(max_workers=count)
