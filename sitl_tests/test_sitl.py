@@ -19,11 +19,12 @@ import pytest
 from showc import geo
 from showc.compile import CompileOptions, compile_show
 from showc.emit.compiled import CompiledShow, drone_name, read_compiled
-from showc.emit.missions import MAV_CMD_NAV_WAYPOINT, read_waypoints, write_missions
+from showc.emit.missions import MAV_CMD_NAV_WAYPOINT, build_mission, read_waypoints, write_missions
 from showc.mavlink import mavlink, mavutil
 from showc.mavlink.fly import FlyOptions, fly_show
 from showc.mavlink.protocol import COPTER_MODES
 from showc.mavlink.upload import Endpoint, upload_fleet
+from showc.script_file import load_show
 
 SCRIPT = Path(__file__).with_name("four_drones.yaml")
 SITL = os.environ.get("ARDUPILOT_SITL")
@@ -167,24 +168,14 @@ def _arm_when_ready(conn, system: int, timeout_s: float = 90.0) -> None:
 
 
 def _planned_arrivals(compiled: CompiledShow, drone: int) -> dict[int, float]:
-    """seq -> planned arrival time (s from the first show waypoint) of each NAV_WAYPOINT."""
-    mission = read_waypoints(compiled.folder / "drones" / f"{drone_name(drone)}.waypoints")
-    trajectory = compiled.trajectory
-    origin, heading = compiled.origin, compiled.heading_deg
-    home_alt = mission.home.z
-    arrivals: dict[int, float] = {}
-    for seq, item in enumerate(mission.items):
-        if seq == 0 or item.command != MAV_CMD_NAV_WAYPOINT:
-            continue
-        point = geo.geodetic_to_show(
-            np.array([item.latitude_deg, item.longitude_deg, home_alt + item.z]), origin, heading
-        )
-        distance = np.linalg.norm(trajectory.positions_m[drone] - point, axis=1)
-        k = int(np.argmin(distance))
-        if distance[k] < 0.05:
-            # the planned sample at that position; a hold waypoint is reached at the hold's start
-            arrivals[seq] = float(trajectory.times_s[int(np.flatnonzero(distance < 0.05)[0])])
-    return arrivals
+    """seq -> planned arrival time (s) of each NAV_WAYPOINT along the show."""
+    script = load_show(compiled.folder / "show.yaml")
+    mission = build_mission(script, compiled.trajectory, drone)
+    return {
+        seq: t
+        for seq, t in mission.arrivals
+        if mission.mission.items[seq].command == MAV_CMD_NAV_WAYPOINT
+    }
 
 
 def test_upload_to_sitl_reads_back(compiled: CompiledShow, simulators) -> None:

@@ -215,3 +215,68 @@ def test_auto_flight_lands_every_drone_on_its_own_home(compiled: Path) -> None:
     assert np.all(highest > 9.5)  # they flew the show at its 10 m altitude
     for position in landed:
         assert np.linalg.norm(position) < 0.05  # on its own home (NED origin), on the ground
+
+
+def takeoff_landing_script(tmp_path: Path) -> Path:
+    """sitl_tests/four_drones.yaml with a planned takeoff and landing."""
+    text = (Path(__file__).resolve().parent.parent / "sitl_tests" / "four_drones.yaml").read_text()
+    text = text.replace(
+        "  keyframes:\n", "  takeoff: {altitude_m: 6.0, duration_s: 4.0}\n  keyframes:\n"
+    )
+    text = text.replace(
+        "{formation: square, hold_s: 3.0}", "{formation: square, transition_s: 4.0, hold_s: 2.5}"
+    )
+    text += "  landing: {altitude_m: 6.0, transition_s: 6.0, descent_s: 6.0}\n"
+    path = tmp_path / "takeoff_landing.yaml"
+    path.write_text(text)
+    return path
+
+
+def test_auto_arrivals_follow_the_planned_times(tmp_path: Path) -> None:
+    from showc.emit.missions import build_mission
+    from showc.script_file import load_show
+
+    out = compile_with_missions(takeoff_landing_script(tmp_path), tmp_path / "out")
+    show = read_compiled(out)
+    script = load_show(out / "show.yaml")
+    planned = [dict(build_mission(script, show.trajectory, i).arrivals) for i in range(4)]
+    missions = [read_waypoints(out / "drones" / f"drone_{i + 1:03d}.waypoints") for i in range(4)]
+    speedup = 4.0
+    homes = homes_for_show(show.origin, show.heading_deg, show.homes_m)
+    with FakeFleet(4, 0, homes=homes, limits=Limits.of_show(show.limits), speedup=speedup) as fleet:
+        assert all(r.ok for r in upload_fleet(endpoints_for(fleet), missions))
+        conns = [ground_station(port) for port in fleet.ports]
+        for i, conn in enumerate(conns):
+            wait_for(conn, "HEARTBEAT")
+            assert command(conn, i + 1, mavlink.MAV_CMD_DO_SET_MODE, 1, COPTER_MODES["GUIDED"]) == 0
+            assert command(conn, i + 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
+        started = time.monotonic()
+        for i, conn in enumerate(conns):
+            conn.mav.command_long_send(
+                i + 1, 1, mavlink.MAV_CMD_MISSION_START, 0, 0, 0, 0, 0, 0, 0, 0
+            )
+        reached: list[dict[int, float]] = [{} for _ in conns]
+        touchdown: list[float | None] = [None] * 4
+        deadline = started + 1.5 * show.trajectory.duration_s / speedup
+        while time.monotonic() < deadline and None in touchdown:
+            for k, conn in enumerate(conns):
+                while (
+                    msg := conn.recv_match(type="MISSION_ITEM_REACHED", blocking=False)
+                ) is not None:
+                    reached[k].setdefault(int(msg.seq), (time.monotonic() - started) * speedup)
+                if touchdown[k] is None and not fleet.vehicles[k].armed:
+                    touchdown[k] = (time.monotonic() - started) * speedup
+            time.sleep(0.002)
+        landed = [v.position_ned_m.copy() for v in fleet.vehicles]
+        for conn in conns:
+            conn.close()
+    # one fleet tick is 0.08 s of simulated time at this speedup
+    for k in range(4):
+        land_seq = len(missions[k].items) - 1
+        for seq, t_plan in planned[k].items():
+            flown = touchdown[k] if seq == land_seq else reached[k].get(seq)
+            assert flown is not None, f"drone {k + 1} never reached seq {seq}"
+            assert abs(flown - t_plan) < 0.25, (
+                f"drone {k + 1} seq {seq}: {flown:.2f} s, planned {t_plan:.2f} s"
+            )
+        assert np.linalg.norm(landed[k]) < 0.05

@@ -301,6 +301,7 @@ class DroneMission:
     max_arrival_error_s: float  # modelled arrival time minus planned, largest magnitude
     max_deviation_m: float  # straight legs from the exact path, largest
     speeds_mps: tuple[float, ...]  # cruise speed per leg
+    arrivals: tuple[tuple[int, float], ...] = ()  # (seq, planned time s) of each planned arrival
 
 
 def _plan_legs(
@@ -373,6 +374,7 @@ def build_mission(
     ]
     errors: list[float] = []
     speeds: list[float] = []
+    arrivals: list[tuple[int, float]] = []
     takeoff_alt = relative_alt(samples_geo[first])
     climb_time = float(times[first] - times[0]) if takeoff is not None else 0.0
     climb = (
@@ -408,6 +410,7 @@ def build_mission(
                 initial_hold,
             )
         )
+        arrivals.append((len(items) - 1, float(times[first])))
         clock += initial_hold
     position = samples[first]
     speed_in = 0.0
@@ -443,6 +446,7 @@ def build_mission(
                 hold,
             )
         )
+        arrivals.append((len(items) - 1, planned))
         deviation = max(deviation, path.deviation(previous, leg.target) + arc_m)
         previous = leg.target
         position = target
@@ -460,9 +464,13 @@ def build_mission(
             items.append(change_speed(SPEED_TYPE_GROUND, limits.max_speed_xy_mps / 2))
     items.append(change_speed(SPEED_TYPE_DESCENT, down))
     items.append(positioned(MAV_CMD_NAV_LAND, MAV_FRAME_GLOBAL_RELATIVE_ALT, home_geo, 0.0))
+    if descent is not None:
+        arrivals.append((len(items) - 1, float(times[descent.stop])))  # touchdown
     worst = max((abs(e) for e in errors), default=0.0)
     waypoints = sum(1 for it in items[1:] if it.command == MAV_CMD_NAV_WAYPOINT)
-    return DroneMission(Mission(tuple(items)), waypoints, worst, deviation, tuple(speeds))
+    return DroneMission(
+        Mission(tuple(items)), waypoints, worst, deviation, tuple(speeds), tuple(arrivals)
+    )
 
 
 # --- files ---------------------------------------------------------------------------------

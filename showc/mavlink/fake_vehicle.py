@@ -126,32 +126,75 @@ class _LegMotion:
     stop: bool
     speed_mps: float  # current speed along the leg
     travelled_m: float = 0.0
+    leftover_s: float = 0.0  # of the last step, after arriving: the next item's to use
 
     @property
     def length_m(self) -> float:
         return float(np.linalg.norm(self.target_m - self.start_m))
 
     def step(self, dt: float, accel: float) -> tuple[np.ndarray, np.ndarray, bool]:
-        """Advance dt: (position, velocity, arrived)."""
+        """Advance dt exactly (piecewise-constant acceleration): (position, velocity, arrived)."""
         length = self.length_m
         if length < 1e-6:
             return self.target_m.copy(), np.zeros(3), True
         direction = (self.target_m - self.start_m) / length
-        remaining = length - self.travelled_m
-        speed = self.speed_mps
-        if speed < self.cruise_mps:
-            speed = min(speed + accel * dt, self.cruise_mps)
-        else:
-            speed = max(speed - accel * dt, self.cruise_mps)
-        if self.stop:
-            # Stay on the braking curve that reaches rest exactly at the target.
-            speed = min(speed, math.sqrt(2 * accel * max(remaining, 0.0)))
-            speed = max(speed, min(accel * dt, math.sqrt(2 * accel * max(remaining, 0.0))))
-        self.travelled_m += 0.5 * (self.speed_mps + speed) * dt
-        self.speed_mps = speed
-        if self.travelled_m >= length - 1e-4:
-            return self.target_m.copy(), (np.zeros(3) if self.stop else direction * speed), True
-        return self.start_m + direction * self.travelled_m, direction * speed, False
+        a, left = accel, dt
+        s, u = self.travelled_m, self.speed_mps
+        arrived = False
+        for _ in range(4):  # at most: change speed, cruise, brake
+            if left <= 1e-12:
+                break
+            remaining = length - s
+            if self.stop and u * u / (2 * a) >= remaining - 1e-9:
+                # On the braking curve: decelerate at a, reaching rest at the target.
+                if u / a <= left or remaining <= 1e-9:
+                    s, u, arrived, left = length, 0.0, True, max(left - u / a, 0.0)
+                    break
+                s, u, left = s + u * left - 0.5 * a * left * left, u - a * left, 0.0
+                break
+            rate = (
+                a if u < self.cruise_mps - 1e-12 else (-a if u > self.cruise_mps + 1e-12 else 0.0)
+            )
+            phase = left if rate == 0 else min(left, abs(self.cruise_mps - u) / a)
+            if self.stop:
+                phase = min(phase, _time_to_braking(remaining, u, rate, a))
+            else:
+                reach = _time_to_cover(remaining, u, rate)
+                if reach <= phase:
+                    s, u, arrived, left = length, u + rate * reach, True, left - reach
+                    break
+            s, u, left = s + u * phase + 0.5 * rate * phase * phase, u + rate * phase, left - phase
+        self.travelled_m, self.speed_mps = s, max(u, 0.0)
+        self.leftover_s = left if arrived else 0.0
+        if arrived:
+            return self.target_m.copy(), direction * self.speed_mps, True
+        return self.start_m + direction * s, direction * self.speed_mps, False
+
+
+def _time_to_braking(remaining: float, u: float, rate: float, a: float) -> float:
+    """Time until the braking distance (u^2 / 2a) equals the distance left, speed changing at rate."""
+    # remaining - (u t + rate t^2 / 2) = (u + rate t)^2 / (2a)  ->  A t^2 + B t + C = 0
+    qa = 0.5 * rate + rate * rate / (2 * a)
+    qb = u + u * rate / a
+    qc = u * u / (2 * a) - remaining
+    if abs(qa) < 1e-12:
+        return -qc / qb if qb > 1e-12 else math.inf
+    disc = qb * qb - 4 * qa * qc
+    if disc < 0:
+        return math.inf
+    roots = [(-qb + sign * math.sqrt(disc)) / (2 * qa) for sign in (1.0, -1.0)]
+    positive = [r for r in roots if r >= 0]
+    return min(positive) if positive else math.inf
+
+
+def _time_to_cover(distance: float, u: float, rate: float) -> float:
+    """Time to travel `distance` starting at speed u with constant acceleration rate."""
+    if abs(rate) < 1e-12:
+        return distance / u if u > 1e-12 else math.inf
+    disc = u * u + 2 * rate * distance
+    if disc < 0:
+        return math.inf
+    return (-u + math.sqrt(disc)) / rate
 
 
 class FakeVehicle:
@@ -719,7 +762,7 @@ class FakeVehicle:
         self.leg = None
         self.hold_point_m = self.position_ned_m.copy()  # mission done: hover (LOITER-like)
 
-    def _physics(self, now: float, dt: float, sim_now: float) -> None:
+    def _physics(self, now: float, dt: float, sim_now: float, depth: int = 0) -> None:
         accel = self.limits.max_accel_mps2
         if not self.armed:
             self.velocity_ned_mps = np.zeros(3)
@@ -730,16 +773,21 @@ class FakeVehicle:
                 if self.mode == COPTER_MODES["AUTO"]
                 else self.params["LAND_SPEED"] / 100
             )
-            self.position_ned_m = self.position_ned_m + np.array([0.0, 0.0, down * dt])
-            self.velocity_ned_mps = np.array([0.0, 0.0, down])
-            if self.position_ned_m[2] >= 0:
+            if self.leg is None:  # straight down to the ground, the same speed model as legs
+                ground = np.array([self.position_ned_m[0], self.position_ned_m[1], 0.0])
+                self._start_leg(ground, down, stop=True)
+            assert self.leg is not None
+            self.position_ned_m, self.velocity_ned_mps, arrived = self.leg.step(dt, accel)
+            if arrived:
                 self.position_ned_m[2] = 0.0
                 self.velocity_ned_mps = np.zeros(3)
+                self.leg = None
                 self.armed = False  # landed: ArduCopter disarms on its own
                 self.landing_phase = None
             return
         if self.leg is not None:
-            self.position_ned_m, self.velocity_ned_mps, arrived = self.leg.step(dt, accel)
+            leg = self.leg
+            self.position_ned_m, self.velocity_ned_mps, arrived = leg.step(dt, accel)
             if arrived:
                 self.leg = None
                 self.hold_point_m = self.position_ned_m.copy()
@@ -750,15 +798,22 @@ class FakeVehicle:
                     if item.command == MAV_CMD_NAV_LAND:
                         self.landing_phase = "descent"
                     elif item.command == MAV_CMD_NAV_WAYPOINT and item.param1 > 0:
-                        self.hold_until = sim_now + item.param1
+                        # the hold runs from the moment of arrival, inside this step
+                        self.hold_until = sim_now - leg.leftover_s + item.param1
                     else:
                         self._next_auto_item(now)
+                    if leg.leftover_s > 1e-9 and depth < 8:
+                        # the rest of this step belongs to what comes next
+                        self._physics(now, leg.leftover_s, sim_now, depth + 1)
             return
         if self.hold_until is not None:
             self.velocity_ned_mps = np.zeros(3)
             if sim_now >= self.hold_until:
+                late = min(sim_now - self.hold_until, dt)  # the hold ended inside this step
                 self.hold_until = None
                 self._next_auto_item(now)
+                if late > 1e-9 and depth < 8:
+                    self._physics(now, late, sim_now, depth + 1)
             return
         if self.mode == COPTER_MODES["GUIDED"] and self.guided_target is not None:
             self._track(now, dt)
