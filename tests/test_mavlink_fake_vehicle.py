@@ -176,6 +176,17 @@ def test_guided_takeoff_and_setpoint_tracking() -> None:
         conn.close()
 
 
+def upload_and_arm(fleet: FakeFleet, missions: list) -> list:
+    """Upload the missions, then GUIDED and arm every vehicle; the ground-station links."""
+    assert all(r.ok for r in upload_fleet(endpoints_for(fleet), missions))
+    conns = [ground_station(port) for port in fleet.ports]
+    for i, conn in enumerate(conns):
+        wait_for(conn, "HEARTBEAT")
+        assert command(conn, i + 1, mavlink.MAV_CMD_DO_SET_MODE, 1, COPTER_MODES["GUIDED"]) == 0
+        assert command(conn, i + 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
+    return conns
+
+
 def test_auto_flight_lands_every_drone_on_its_own_home(compiled: Path) -> None:
     show = read_compiled(compiled)
     homes = homes_for_show(show.origin, show.heading_deg, show.homes_m)
@@ -184,12 +195,7 @@ def test_auto_flight_lands_every_drone_on_its_own_home(compiled: Path) -> None:
         read_waypoints(compiled / "drones" / f"drone_{i + 1:03d}.waypoints") for i in range(16)
     ]
     with FakeFleet(16, 0, homes=homes, limits=limits, speedup=8.0, telemetry_hz=2.0) as fleet:
-        assert all(r.ok for r in upload_fleet(endpoints_for(fleet), missions))
-        conns = [ground_station(port) for port in fleet.ports]
-        for i, conn in enumerate(conns):
-            wait_for(conn, "HEARTBEAT")
-            assert command(conn, i + 1, mavlink.MAV_CMD_DO_SET_MODE, 1, COPTER_MODES["GUIDED"]) == 0
-            assert command(conn, i + 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
+        conns = upload_and_arm(fleet, missions)
         for i, conn in enumerate(conns):
             assert command(conn, i + 1, mavlink.MAV_CMD_MISSION_START) == 0
         highest = np.zeros(16)
@@ -244,12 +250,7 @@ def test_auto_arrivals_follow_the_planned_times(tmp_path: Path) -> None:
     speedup = 4.0
     homes = homes_for_show(show.origin, show.heading_deg, show.homes_m)
     with FakeFleet(4, 0, homes=homes, limits=Limits.of_show(show.limits), speedup=speedup) as fleet:
-        assert all(r.ok for r in upload_fleet(endpoints_for(fleet), missions))
-        conns = [ground_station(port) for port in fleet.ports]
-        for i, conn in enumerate(conns):
-            wait_for(conn, "HEARTBEAT")
-            assert command(conn, i + 1, mavlink.MAV_CMD_DO_SET_MODE, 1, COPTER_MODES["GUIDED"]) == 0
-            assert command(conn, i + 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
+        conns = upload_and_arm(fleet, missions)
         started = time.monotonic()
         for i, conn in enumerate(conns):
             conn.mav.command_long_send(
