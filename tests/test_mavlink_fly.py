@@ -41,24 +41,6 @@ def show_fleet(compiled: Path, base_port: int = 0) -> FakeFleet:
     return fleet
 
 
-def test_fly_paper_show_on_16_fake_vehicles(compiled: Path) -> None:
-    show = read_compiled(compiled)
-    with show_fleet(compiled) as fleet:
-        result = fly_show(show, endpoints_for(fleet), options=FlyOptions(rate_hz=20.0))
-        landed = [v.position_ned_m.copy() for v in fleet.vehicles]
-    deviation, drone, _t = result.deviation
-    separation, _a, _b, _ts = result.separation
-    assert drone >= 0 and deviation <= TOLERANCE_M
-    assert separation >= show.meta["safety_distance_m"] - TOLERANCE_M
-    assert result.setpoint_rate_hz >= 10.0
-    assert result.landed
-    # every drone reported through the whole show, in the show frame
-    for i in range(16):
-        times, _ = result.telemetry.track(i)
-        assert times[0] < 0.3 and times[-1] > show.trajectory.duration_s - 0.3
-    assert all(abs(p[2]) < 0.05 for p in landed)
-
-
 def test_lost_link_makes_every_drone_hold(compiled: Path) -> None:
     show = read_compiled(compiled)
     with show_fleet(compiled) as fleet:
@@ -85,20 +67,39 @@ def test_lost_link_makes_every_drone_hold(compiled: Path) -> None:
     assert max(speeds) < 0.5  # the others are braking to a hold, not flying on
 
 
-def test_cli_fly_prints_the_figures_and_records_the_flight(compiled: Path, tmp_path: Path) -> None:
+def test_fly_paper_show_on_16_fake_vehicles(compiled: Path, tmp_path: Path) -> None:
+    """`showc fly --record`: within 0.5 m of the plan, separation kept, 20 Hz, landed."""
+    import re
+
+    from showc.flown import deviation_from_plan, min_flown_separation
     from showc.mcaplog.reader import read_log  # the MCAP engineer's reader
 
+    show = read_compiled(compiled)
     base = 24200
     log = tmp_path / "flight.mcap"
-    with show_fleet(compiled, base):
+    with show_fleet(compiled, base) as fleet:
         result = CliRunner().invoke(
-            app, ["fly", str(compiled), "--base-port", str(base), "--no-land", "--record", str(log)]
+            app, ["fly", str(compiled), "--base-port", str(base), "--record", str(log)]
         )
+        landed = [(v.position_ned_m.copy(), v.armed) for v in fleet.vehicles]
     assert result.exit_code == 0, result.output
-    assert "worst deviation from the plan" in result.output
-    assert "smallest separation flown" in result.output
+    assert (
+        "worst deviation from the plan" in result.output
+        and "smallest separation flown" in result.output
+    )
+    rate = re.search(r"setpoint rate\D*([\d.]+) Hz", result.output)
+    assert rate is not None and float(rate.group(1)) >= 10.0
+    assert "landed vertically below the final formation" in result.output
     flown = read_log(log).telemetry
-    assert flown is not None and flown.drones == 16 and len(flown.samples) > 16 * 30
+    assert flown is not None and flown.drones == 16
+    deviation, drone, _t = deviation_from_plan(show.trajectory, flown)
+    separation, _a, _b, _ts = min_flown_separation(flown)
+    assert drone >= 0 and deviation <= TOLERANCE_M
+    assert separation >= show.meta["safety_distance_m"] - TOLERANCE_M
+    for i in range(16):  # every drone reported through the whole show
+        times, _ = flown.track(i)
+        assert times[0] < 0.3 and times[-1] > show.trajectory.duration_s - 0.3
+    assert all(abs(p[2]) < 0.05 and not armed for p, armed in landed)
 
 
 def test_cli_fake_vehicles_runs_for_its_duration(compiled: Path) -> None:
@@ -146,3 +147,50 @@ def test_ctrl_c_makes_every_drone_hold(compiled: Path) -> None:
     assert proc.returncode == 7, output
     assert "interrupted" in output and "every drone was told to hold" in output
     assert max(speeds) < 0.3
+
+
+SHORT_TAKEOFF_LANDING = """
+showc: 1
+show:
+  name: "takeoff, a circle, landing"
+  origin: {latitude_deg: -35.363262, longitude_deg: 149.165237, altitude_amsl_m: 584.0}
+fleet:
+  drones: 4
+  homes:
+    grid: {rows: 2, columns: 2, spacing_m: 5.0, origin_m: [-2.5, -2.5]}
+  limits: {max_speed_xy_mps: 5.0, max_speed_up_mps: 2.5, max_speed_down_mps: 1.5, max_accel_mps2: 2.0,
+           min_altitude_m: 2.0, max_altitude_m: 40.0}
+  safety_distance_m: 3.0
+formations:
+  - {name: circle, shape: {circle: {count: 4, radius_m: 6.0}}, offset_m: [0.0, 0.0, 5.0]}
+timeline:
+  step_s: 0.1
+  takeoff: {altitude_m: 3.0, duration_s: 3.0}
+  keyframes:
+    - {formation: circle, transition_s: 5.0}
+  landing: {altitude_m: 3.0, transition_s: 4.0, descent_s: 4.0}
+"""
+
+
+def test_fly_a_show_with_takeoff_and_landing(tmp_path: Path) -> None:
+    from showc.mavlink.fly import show_start_s
+
+    script = tmp_path / "short.yaml"
+    script.write_text(SHORT_TAKEOFF_LANDING)
+    out = compile_with_missions(script, tmp_path / "out")
+    show = read_compiled(out)
+    with show_fleet(out) as fleet:
+        result = fly_show(show, endpoints_for(fleet), options=FlyOptions(rate_hz=20.0))
+        landed = [v.position_ned_m.copy() for v in fleet.vehicles]
+    from showc.emit.missions import read_setpoints
+
+    start = show_start_s(
+        [read_setpoints(out / "drones" / f"drone_{i + 1:03d}.setpoints.csv") for i in range(4)]
+    )
+    assert start == pytest.approx(3.0)  # the end of the planned 3 s climb: airborne, at rest
+    assert any("starts on the ground" in note for note in result.notes)
+    assert result.deviation[0] <= TOLERANCE_M, (result.deviation, start)
+    assert result.separation[0] >= show.meta["safety_distance_m"] - TOLERANCE_M
+    assert result.landed and all(
+        abs(p[2]) < 0.05 and abs(p[0]) < 0.1 and abs(p[1]) < 0.1 for p in landed
+    )

@@ -1,8 +1,9 @@
 """Flying a compiled show by streaming setpoints (`showc fly`).
 
-Every drone: GUIDED, arm, NAV_TAKEOFF to its first setpoint's altitude (1 m when the show
-starts on the ground: ArduCopter follows no position target before a takeoff), then position
-targets to its first setpoint until the whole fleet is there. Then one clock for all: at
+Every drone: GUIDED, arm, NAV_TAKEOFF to its first setpoint's altitude, then position
+targets to its first setpoint until the whole fleet is there. ArduCopter follows no position
+target before a takeoff, so a show that starts on the ground is flown from the first sample
+where every drone is airborne and at rest (`show_start_s`: the end of its takeoff). Then one clock for all: at
 `rate_hz` each drone gets SET_POSITION_TARGET_LOCAL_NED (position + velocity + acceleration,
 exact zero-order-hold state from drone_NNN.setpoints.csv, in the NED frame of its home).
 Ctrl-C, or a drone not heard for `link_timeout_s`, makes every drone hold where it is and
@@ -41,6 +42,8 @@ from showc.telemetry import FlownTelemetry, TelemetrySample
 TYPE_MASK_PVA_YAW = 0b100000000000
 COMMAND_TIMEOUT_S = 1.0
 COMMAND_RETRIES = 3
+MIN_TAKEOFF_M = 1.0  # lowest NAV_TAKEOFF altitude
+REST_SPEED_MPS = 0.05  # planned speed below this counts as at rest
 
 
 @dataclass(frozen=True)
@@ -275,7 +278,9 @@ def _fly(
     guided = (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, COPTER_MODES["GUIDED"])
     _command_all(drones, "refused GUIDED", mavlink.MAV_CMD_DO_SET_MODE, lambda _i: guided)
     _command_all(drones, "refused to arm", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, lambda _i: (1,))
-    altitudes = [max(-float(t[0, 3]), 1.0) for t in tables]
+    t_first = show_start_s(tables)
+    starts = [state_at(table, t_first) for table in tables]
+    altitudes = [max(-float(start[0][2]), MIN_TAKEOFF_M) for start in starts]
     _command_all(
         drones,
         "refused to take off",
@@ -290,10 +295,9 @@ def _fly(
         hold=None,
         link_timeout_s=options.link_timeout_s,
     )
-    _go_to_start(drones, tables, options)
-    log("every drone on its first setpoint; the show starts")
-    duration = float(tables[0][-1, 0] - tables[0][0, 0])
-    t_first = float(tables[0][0, 0])
+    _go_to_start(drones, starts, options)
+    log(f"every drone on its setpoint for t = {t_first:.1f} s; the show starts")
+    duration = float(tables[0][-1, 0]) - t_first
     t0 = time.monotonic() + options.lead_s
     start_epoch = time.time() + options.lead_s - t_first
     for d in drones:
@@ -302,6 +306,11 @@ def _fly(
     rate = sent / max(duration, 1e-9)
     landed = False
     notes: list[str] = []
+    if t_first > float(tables[0][0, 0]):
+        notes.append(
+            f"the show starts on the ground: flown from t = {t_first:.1f} s, when every "
+            f"drone's plan is {MIN_TAKEOFF_M:.0f} m up (ArduCopter takes off first)"
+        )
     if options.land:
         landed, note = _land(drones, tables, compiled, options)
         notes.append(note)
@@ -378,18 +387,37 @@ def _wait(
     )
 
 
+def show_start_s(tables: Sequence[np.ndarray]) -> float:
+    """Show time the flight starts at: the first sample when every drone is airborne at rest
+    there; for a show that starts on the ground, the first later sample with every drone at
+    least MIN_TAKEOFF_M up and at rest (the end of a vertical takeoff, which NAV_TAKEOFF flies).
+    Starting at rest matters: a drone cannot join a plan already moving at the acceleration limit."""
+    times = tables[0][:, 0]
+    altitude = np.stack([-t[:, 3] for t in tables])  # (n, K+1)
+    speed = np.stack([np.linalg.norm(t[:, 4:7], axis=1) for t in tables])
+    ready = np.all((altitude >= MIN_TAKEOFF_M) & (speed < REST_SPEED_MPS), axis=0)
+    candidates = np.flatnonzero(ready)
+    if len(candidates):
+        return float(times[candidates[0]])
+    up = np.all(altitude >= MIN_TAKEOFF_M, axis=0)
+    return float(times[np.flatnonzero(up)[0]]) if up.any() else float(times[0])
+
+
 def _go_to_start(
-    drones: Sequence[_Drone], tables: Sequence[np.ndarray], options: FlyOptions
+    drones: Sequence[_Drone],
+    starts: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray, float]],
+    options: FlyOptions,
 ) -> None:
+    """Position targets to each drone's first setpoint (at rest) until the fleet is there."""
+    starts_ned_m = [start[0] for start in starts]
+
     def send_start() -> None:
-        for d, table in zip(drones, tables, strict=True):
-            d.setpoint(table[0, 1:4], np.zeros(3), np.zeros(3), float(np.radians(table[0, 10])))
+        for d, (position, _v, _a, yaw) in zip(drones, starts, strict=True):
+            d.setpoint(position, np.zeros(3), np.zeros(3), yaw)
 
     _wait(
         drones,
-        lambda i, d: (
-            float(np.linalg.norm(d.ned_m - tables[i][0, 1:4])) <= options.ready_tolerance_m
-        ),
+        lambda i, d: float(np.linalg.norm(d.ned_m - starts_ned_m[i])) <= options.ready_tolerance_m,
         options.ready_timeout_s,
         "reach their first setpoint",
         hold=send_start,
