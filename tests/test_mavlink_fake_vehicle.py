@@ -155,6 +155,8 @@ def test_guided_takeoff_and_setpoint_tracking() -> None:
         vehicle = fleet.vehicles[0]
         conn = ground_station(fleet.ports[0])
         wait_for(conn, "HEARTBEAT")
+        conn.mav.param_set_send(1, 1, b"WPNAV_SPEED_UP", 300.0, mavlink.MAV_PARAM_TYPE_REAL32)
+        wait_for(conn, "PARAM_VALUE", condition=lambda m: m.param_id == "WPNAV_SPEED_UP")
         assert command(conn, 1, mavlink.MAV_CMD_DO_SET_MODE, 1, COPTER_MODES["GUIDED"]) == 0
         assert command(conn, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
         assert command(conn, 1, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5.0) == 0
