@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 
 from showc import geo
-from showc.compile import CompileOptions, compile_show
+from showc.compile import compile_show
 from showc.emit.compiled import CompiledShow, drone_name, read_compiled
-from showc.emit.missions import MAV_CMD_NAV_WAYPOINT, build_mission, read_waypoints, write_missions
+from showc.emit.missions import MAV_CMD_NAV_WAYPOINT, build_mission, read_waypoints
 from showc.mavlink import mavlink, mavutil
 from showc.mavlink.fly import FlyOptions, fly_show
 from showc.mavlink.protocol import COPTER_MODES
@@ -50,12 +50,7 @@ def only_loopback() -> bool:
 @pytest.fixture(scope="module")
 def compiled(tmp_path_factory) -> CompiledShow:
     out = tmp_path_factory.mktemp("sitl") / "out"
-
-    def missions(show, trajectory, report, stage):
-        report.update(write_missions(show, trajectory, stage))
-        return {"missions": "drones/drone_NNN.waypoints"}
-
-    compile_show(SCRIPT, out, CompileOptions(extra_emitters=[missions]))
+    compile_show(SCRIPT, out)  # writes the missions and setpoints too
     return read_compiled(out)
 
 

@@ -86,15 +86,10 @@ def paper_show() -> Show:
 
 
 def compile_with_missions(script: Path, out: Path) -> Path:
-    """`showc compile` of a script with the mission files added, as the lead's pipeline does."""
-    from showc.compile import CompileOptions, compile_show
-    from showc.emit.missions import write_missions
+    """`showc compile` of a script (which writes the missions and setpoints too)."""
+    from showc.compile import compile_show
 
-    def missions(show, trajectory, report, stage):
-        report.update(write_missions(show, trajectory, stage))
-        return {"missions": "drones/drone_NNN.waypoints, .plan, .setpoints.csv"}
-
-    compile_show(script, out, CompileOptions(extra_emitters=[missions]))
+    compile_show(script, out)
     return out
 
 
