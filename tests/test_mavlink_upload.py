@@ -67,6 +67,8 @@ def test_no_space_and_reboot_are_reported_per_drone(compiled: Path) -> None:
         fleet.vehicles[2].missions[0] = list(old)
         results = upload_fleet(endpoints_for(fleet), missions)
         stored = [fleet.vehicles[i].mission_items() for i in range(4)]
+        fired = (fleet.vehicles[1].no_space_fired, fleet.vehicles[2].reboots)
+    assert fired == (True, 1)
     assert [r.ok for r in results] == [True, False, False, True]
     assert "NO_SPACE" in results[1].message and "after 5 of" in results[1].message
     assert "rebooted" in results[2].message

@@ -237,6 +237,7 @@ class FakeVehicle:
         self.missions: dict[int, list[MissionItem]] = {0: [], 1: [], 2: []}
         # Powered up a while before the ground station connects, as at a real field.
         self._boot(time.monotonic() - POWERED_BEFORE_S)
+        # what the faults did, for tests to check that they really fired
         self.no_space_fired = False
         self.reboot_fired = False
         self.reboots = 0
@@ -904,7 +905,6 @@ class FakeFleet:
         self._selector = selectors.DefaultSelector()
         self._queue: list[tuple[float, int, Callable[[], None]]] = []
         self._counter = itertools.count()
-        self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.vehicles: list[FakeVehicle] = []
