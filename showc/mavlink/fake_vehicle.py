@@ -41,6 +41,7 @@ from showc.emit.missions import (
     SPEED_TYPE_CLIMB,
     SPEED_TYPE_DESCENT,
     MissionItem,
+    direction_speed_limit,
 )
 from showc.errors import LinkError
 from showc.mavlink import mavlink
@@ -701,6 +702,17 @@ class FakeVehicle:
     # --- physics -------------------------------------------------------------------------
     def _start_leg(self, target_m: np.ndarray, cruise_mps: float, stop: bool) -> None:
         speed_in = float(np.linalg.norm(self.velocity_ned_mps))
+        delta = target_m - self.position_ned_m
+        length = float(np.linalg.norm(delta))
+        if length > 1e-9:  # the fleet's speed limits along this leg (z up for the helper)
+            up = np.array([delta[0], delta[1], -delta[2]]) / length
+            lim = self.limits
+            cruise_mps = min(
+                cruise_mps,
+                direction_speed_limit(
+                    up, lim.max_speed_xy_mps, lim.max_speed_up_mps, lim.max_speed_down_mps
+                ),
+            )
         self.leg = _LegMotion(
             self.position_ned_m.copy(), target_m, max(cruise_mps, 0.05), stop, speed_in
         )
