@@ -29,7 +29,7 @@ from showc.script_file import load_show
 SCRIPT = Path(__file__).with_name("four_drones.yaml")
 SITL = os.environ.get("ARDUPILOT_SITL")
 DEFAULTS = os.environ.get("ARDUPILOT_DEFAULTS")
-BASE_TCP_PORT = 5760  # instance K listens on 5760 + 10 K
+BASE_TCP_PORT = 5760  # instance K's serial0 listens on TCP 5760 + 10 K by default
 ARRIVAL_TOLERANCE_S = 3.0  # ArduCopter's jerk-limited speed controller is not our point mass
 ARRIVAL_POSITION_TOLERANCE_M = 1.5
 GUIDED_TOLERANCE_M = 1.5
@@ -86,8 +86,6 @@ def simulators(compiled: CompiledShow, tmp_path_factory):
             str(k),
             "--defaults",
             f"{DEFAULTS},{extra}",
-            "--serial0",
-            f"tcp:{BASE_TCP_PORT + 10 * k}",
             "--home",
             f"{lat:.8f},{lon:.8f},{alt:.2f},0",
         ]
@@ -201,6 +199,8 @@ def test_auto_flight_follows_the_plan_and_lands_home(compiled: CompiledShow, sim
                 )
                 == 0
             )
+            # MISSION_START also sets ArduCopter's auto-armed flag: no throttle needed to begin
+            assert _command(conn, e.system_id, mavlink.MAV_CMD_MISSION_START) == 0
         reached: list[dict[int, tuple[float, np.ndarray]]] = [{} for _ in simulators]
         positions: list[np.ndarray] = [np.zeros(3) for _ in simulators]
         armed = [True] * len(simulators)
