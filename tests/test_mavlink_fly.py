@@ -6,6 +6,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from mission_fixtures import PAPER, compile_with_missions, endpoints_for
 from typer.testing import CliRunner
@@ -194,3 +195,16 @@ def test_fly_a_show_with_takeoff_and_landing(tmp_path: Path) -> None:
     assert result.landed and all(
         abs(p[2]) < 0.05 and abs(p[0]) < 0.1 and abs(p[1]) < 0.1 for p in landed
     )
+
+
+def test_fly_refuses_a_drone_off_its_home(compiled: Path) -> None:
+    from showc import geo
+
+    show = read_compiled(compiled)
+    homes = homes_for_show(show.origin, show.heading_deg, show.homes_m)
+    moved = geo.ned_to_geodetic(np.array([3.0, 0.0, 0.0]), homes[2])  # 3 m north of its home
+    homes[2] = (float(moved[0]), float(moved[1]), float(moved[2]))
+    with FakeFleet(16, 0, homes=homes, limits=Limits.of_show(show.limits)) as fleet:
+        with pytest.raises(LinkError, match=r"not on their planned homes: drone_003 \(3\.0 m\)"):
+            fly_show(show, endpoints_for(fleet))
+        assert not any(v.armed for v in fleet.vehicles)

@@ -55,6 +55,7 @@ class FlyOptions:
     lead_s: float = 0.5  # between "all ready" and t = 0
     land: bool = True
     land_timeout_s: float = 120.0
+    home_tolerance_m: float = 1.0  # a drone's reported home this far from its planned home: refuse
 
 
 @dataclass
@@ -95,6 +96,7 @@ class _Drone:
         self.armed = False
         self.ned_m = np.full(3, np.nan)
         self.attitude = np.zeros(3)
+        self.reported_home: tuple[float, float, float] | None = None  # from HOME_POSITION
         self.recording_since: float | None = None
         self.raw: list[tuple[float, np.ndarray, np.ndarray, np.ndarray, int, bool, float]] = []
         self._arrivals: deque[float] = deque(maxlen=64)
@@ -128,6 +130,8 @@ class _Drone:
                 self.acks.append(msg)
             elif kind == "ATTITUDE":
                 self.attitude = np.array([msg.roll, msg.pitch, msg.yaw])
+            elif kind == "HOME_POSITION":
+                self.reported_home = (msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000)
             elif kind == "LOCAL_POSITION_NED":
                 self.ned_m = np.array([msg.x, msg.y, msg.z])
                 self._arrivals.append(now)
@@ -256,7 +260,8 @@ def fly_show(
         for i, endpoint in enumerate(endpoints):
             drones.append(_Drone(endpoint, homes[i], signing_key))
         _connect(drones)
-        log(f"{n} drones answering; GUIDED, arm, take off")
+        _check_homes(drones, options)
+        log(f"{n} drones answering, each on its home; GUIDED, arm, take off")
         return _fly(drones, tables, compiled, options, log)
     except KeyboardInterrupt:
         _hold_all(drones)
@@ -340,6 +345,50 @@ def _connect(drones: Sequence[_Drone], timeout_s: float = 10.0) -> None:
         f"no HEARTBEAT within {timeout_s:.0f} s from: {', '.join(silent)}",
         hint="nothing was armed; check the fleet file or --base-port (and --signing-key-file)",
     )
+
+
+def _check_homes(drones: Sequence[_Drone], options: FlyOptions, timeout_s: float = 5.0) -> None:
+    """Setpoints are in each drone's local frame, so a drone powered up away from its planned
+    home would fly the whole show shifted by that much: refuse before arming anything."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and any(d.reported_home is None for d in drones):
+        for d in drones:
+            if d.reported_home is None:
+                with d.send_lock:
+                    d.conn.mav.command_long_send(
+                        d.endpoint.system_id,
+                        d.endpoint.component_id,
+                        mavlink.MAV_CMD_REQUEST_MESSAGE,
+                        0,
+                        mavlink.MAVLINK_MSG_ID_HOME_POSITION,
+                        0,
+                        0,
+                        0,
+                        0,
+                        0,
+                        0,
+                    )
+        time.sleep(0.2)
+    unknown = [d.endpoint.name for d in drones if d.reported_home is None]
+    if unknown:
+        raise LinkError(
+            f"no HOME_POSITION within {timeout_s:.0f} s from: {', '.join(unknown)}",
+            hint="nothing was armed; wait for a GPS fix (home is set then)",
+        )
+    away = []
+    for d in drones:
+        assert d.reported_home is not None
+        offset = geo.geodetic_to_ned(np.array(d.reported_home), d.home)
+        distance = float(np.hypot(offset[0], offset[1]))
+        if distance > options.home_tolerance_m:
+            away.append(f"{d.endpoint.name} ({distance:.1f} m)")
+    if away:
+        raise LinkError(
+            f"these drones are not on their planned homes: {', '.join(away)}; each would "
+            "fly the show shifted by that distance",
+            hint=f"nothing was armed; place each drone within {options.home_tolerance_m} m "
+            "of its home and power it up there",
+        )
 
 
 def _hold_all(drones: Sequence[_Drone]) -> None:
