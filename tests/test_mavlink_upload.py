@@ -4,11 +4,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 from mission_fixtures import PAPER, compile_with_missions, endpoints_for
 from typer.testing import CliRunner
 
 from showc.cli import app
+from showc.emit.compiled import read_compiled
 from showc.emit.missions import read_waypoints
 from showc.errors import InputError
 from showc.mavlink.fake_vehicle import FakeFleet, Faults
@@ -168,3 +170,22 @@ def test_fleet_file_must_match_the_show(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="1 drones listed, the show has 16"):
         load_fleet(path, 16)
     assert load_fleet(path)[0].connection == "tcp:127.0.0.1:5760"
+
+
+def test_ardupilot_home_at_seq0_is_skipped_and_reported(compiled: Path) -> None:
+    from showc import geo
+    from showc.mavlink.fake_vehicle import homes_for_show
+
+    show = read_compiled(compiled)
+    homes = homes_for_show(show.origin, show.heading_deg, show.homes_m)[:2]
+    moved = geo.ned_to_geodetic(np.array([0.0, 4.0, 0.0]), homes[1])  # drone_002 sits 4 m east
+    homes[1] = (float(moved[0]), float(moved[1]), float(moved[2]))
+    missions = missions_of(compiled, 2)
+    faults = Faults(legacy_requests=True, home_at_seq0=True)  # as ArduPilot does both
+    with FakeFleet(2, 0, homes=homes, faults=faults) as fleet:
+        results = upload_fleet(endpoints_for(fleet), missions)
+        stored = [v.mission_items() for v in fleet.vehicles]
+    assert all(r.ok for r in results), [r.message for r in results]
+    assert stored[1][0] != missions[1].items[0] and stored[1][1:] == missions[1].items[1:]
+    assert "home" not in results[0].message
+    assert "its home is 4.0 m from the planned home" in results[1].message

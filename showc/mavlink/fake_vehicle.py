@@ -85,6 +85,7 @@ class Faults:
     reboot_s: float = 1.0  # silent while rebooting
     signing_key: bytes | None = None  # require MAVLink 2 signing with this key
     legacy_requests: bool = False  # request items with MISSION_REQUEST, as ArduPilot does
+    home_at_seq0: bool = False  # store its own home as item 0 of a mission, as ArduPilot does
     seed: int = 0
 
 
@@ -398,6 +399,11 @@ class FakeVehicle:
             self.reboot(now)
             return
         if len(upload.items) == upload.count:
+            if mission_type == 0 and self.faults.home_at_seq0:
+                lat, lon, alt = self.home
+                upload.items[0] = replace(
+                    upload.items[0], x=round(lat * 1e7), y=round(lon * 1e7), z=alt
+                )
             self.missions[mission_type] = upload.items
             self.last_commit = (mission_type, upload.count)
             self.upload = None

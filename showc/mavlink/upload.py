@@ -24,6 +24,9 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
+from showc import geo
 from showc.emit.missions import Mission
 from showc.errors import LinkError
 from showc.mavlink import mavlink, mavutil
@@ -375,7 +378,9 @@ def upload_one(
             )
             raise _Failure(f"read-back differs: {shown}")
         result.ok = True
-        result.message = f"verified {len(mission.items)} items"
+        result.message = f"verified {len(mission.items)} items" + _home_note(
+            mission, back, skip_home
+        )
     except _Failure as failure:
         result.message = str(failure)
     finally:
@@ -383,6 +388,25 @@ def upload_one(
         result.seconds = time.monotonic() - started
         link.close()
     return result
+
+
+HOME_NOTE_M = 1.0
+
+
+def _home_note(planned: Mission, back: Mission, skip_home: bool) -> str:
+    """ArduPilot keeps its own home at seq 0: say so when it is away from the planned home
+    (the waypoints are absolute, their altitudes relative to that home)."""
+    if not skip_home or not back.items:
+        return ""
+    want, got = planned.home, back.home
+    offset = geo.geodetic_to_ned(
+        np.array([got.latitude_deg, got.longitude_deg, got.z]),
+        (want.latitude_deg, want.longitude_deg, want.z),
+    )
+    distance = float(np.hypot(offset[0], offset[1]))
+    if distance <= HOME_NOTE_M:
+        return ""
+    return f"; its home is {distance:.1f} m from the planned home (altitudes are relative to it)"
 
 
 def upload_fleet(
