@@ -155,6 +155,9 @@ def fake_vehicles(
     legacy_requests: Annotated[
         bool, typer.Option(help="request items with MISSION_REQUEST (as ArduPilot)")
     ] = False,
+    home_at_seq0: Annotated[
+        bool, typer.Option(help="keep the vehicle's own home as mission item 0 (as ArduPilot)")
+    ] = False,
     signing_key_file: Annotated[
         Path | None,
         typer.Option("--signing-key-file", help="require MAVLink 2 signing with this key"),
@@ -195,6 +198,7 @@ def fake_vehicles(
         no_space_after=no_space_after,
         reboot_after=reboot_after,
         legacy_requests=legacy_requests,
+        home_at_seq0=home_at_seq0,
         signing_key=read_signing_key(signing_key_file) if signing_key_file else None,
         seed=seed,
     )
