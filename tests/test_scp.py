@@ -189,3 +189,41 @@ def test_planned_show_with_landing_to_own_homes_verifies(write_script) -> None:
     for t in plan.transitions:
         costs = t.to_report()["cost"]
         assert all(b <= a + 1e-9 for a, b in itertools.pairwise(costs))
+
+
+def test_zone_row_is_the_gradient_of_the_horizontal_clearance(write_script) -> None:
+    """Outside a no-fly cylinder, the zone row's coefficients equal the finite-difference
+    gradient of the horizontal distance to its axis."""
+    data = base_script()
+    data["obstacles"] = {
+        "no_fly_zones": [{"name": "mast", "center_m": [30.0, 30.0], "radius_m": 2.0}]
+    }
+    show = load_show(write_script(data))
+    start = np.array([[25.0, 25.0, 10.0], [40.0, 25.0, 10.0]])
+    goal = start + np.array([[1.0, 0.5, 0.0], [0.0, 1.0, 0.0]])
+    cluster, ref = _two_drone_cluster(show, start, goal)
+    positions = ref.copy()
+    positions[0, 9] = positions[0, 10] = [27.0, 28.5, 10.0]  # stationary chord outside the zone
+    it = Iterate(positions, np.zeros_like(positions), np.zeros((2, 40, 3)))
+    empty = np.empty(0, dtype=int)
+    rows = Rows(
+        empty, empty, empty, empty, empty, empty, np.array([0]), np.array([0]), np.array([9])
+    )
+    problem, lay = build_subproblem(cluster, it, rows, 1.0, 1e3)
+    A = problem.A.tocsr()
+    row = next(r for r in range(A.shape[0]) if A[r, lay.slack0] != 0)
+    coeffs = A[row].toarray().ravel()[lay.p(0, 9, np.arange(3))]
+    centre = np.array([30.0, 30.0])
+
+    def clearance(p: np.ndarray) -> float:
+        return float(np.linalg.norm(p[:2] - centre))
+
+    eps = 1e-6
+    numeric = np.array(
+        [
+            (clearance(positions[0, 9] + eps * e) - clearance(positions[0, 9] - eps * e))
+            / (2 * eps)
+            for e in np.eye(3)
+        ]
+    )
+    assert np.allclose(-coeffs, numeric, atol=1e-6)
