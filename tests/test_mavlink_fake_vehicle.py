@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from mission_fixtures import PAPER, compile_with_missions, endpoints_for
+from test_missions_fixtures import PAPER, compile_with_missions, endpoints_for
 
 from showc.emit.compiled import read_compiled
 from showc.emit.missions import MissionItem, read_waypoints

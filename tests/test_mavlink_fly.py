@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from mission_fixtures import PAPER, compile_with_missions, endpoints_for
+from test_missions_fixtures import PAPER, compile_with_missions, endpoints_for
 from typer.testing import CliRunner
 
 from showc.cli import app

@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
-from mission_fixtures import PAPER, compile_with_missions
+from test_missions_fixtures import PAPER, compile_with_missions
 
 from showc.emit.missions import Mission, MissionItem, read_waypoints
 from showc.mavlink.fake_vehicle import FakeFleet

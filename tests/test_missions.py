@@ -5,7 +5,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from mission_fixtures import paper_show, straight_show
+from test_missions_fixtures import paper_show, straight_show
 
 from showc import geo
 from showc.emit import missions as ms
@@ -291,7 +291,7 @@ def test_setpoints_reader_rejects_bad_files(tmp_path: Path) -> None:
 
 
 def test_planned_paper_show_legs_stay_within_tolerance(tmp_path: Path) -> None:
-    from mission_fixtures import PAPER, compile_with_missions
+    from test_missions_fixtures import PAPER, compile_with_missions
 
     from showc.emit.compiled import read_compiled
 

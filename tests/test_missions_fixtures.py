@@ -1,4 +1,4 @@
-"""Synthetic planned shows for the MAVLink-edge tests: exact ZOH trajectories built by hand."""
+"""Synthetic planned shows and helpers for the MAVLink-edge tests (no tests of its own)."""
 
 from __future__ import annotations
 
