@@ -8,13 +8,13 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from showc.cli import app, stdout
+from showc.cli import app, stderr, stdout
 from showc.errors import LinkError
 
 DEFAULT_BASE_PORT = 20000
@@ -172,13 +172,31 @@ def fake_vehicles(
     duration_s: Annotated[
         float | None, typer.Option("--duration", help="stop after this many seconds")
     ] = None,
+    record: Annotated[
+        Path | None,
+        typer.Option(
+            "--record", help="write what the vehicles flew as a flight log (needs --show)"
+        ),
+    ] = None,
 ) -> None:
-    """Run simulated vehicles on loopback UDP until Ctrl-C (or --duration)."""
+    """Run simulated vehicles on loopback UDP until Ctrl-C (or --duration).
+
+    With --record LOG.mcap the vehicles' simulated states are logged beside the plan (show
+    time 0 where the flight best matches the plan) and written when the fleet stops, Ctrl-C
+    included.
+    """
+    from showc.emit.compiled import read_compiled
     from showc.mavlink.fake_vehicle import FakeFleet, Faults, Limits, homes_for_show
     from showc.mavlink.protocol import read_signing_key
+    from showc.mavlink.recording import FleetRecorder
 
     homes = None
     limits = Limits()
+    recorder = None
+    if record is not None and show is None:
+        raise LinkError(
+            "--record needs --show OUT/: the flight log holds the plan beside what was flown"
+        )
     if show is not None:
         meta = _read_meta(show)
         count = int(meta["drones"])
@@ -190,6 +208,12 @@ def fake_vehicles(
         )
         lim = meta["limits"]
         limits = Limits.of_show(lim)
+        if record is not None:
+            recorder = FleetRecorder(
+                count,
+                (o["latitude_deg"], o["longitude_deg"], o["altitude_amsl_m"]),
+                meta["heading_deg"],
+            )
     faults = Faults(
         loss=loss,
         duplicate=duplicate,
@@ -210,7 +234,8 @@ def fake_vehicles(
         faults=faults,
         telemetry_hz=telemetry_hz,
         tcp_base_port=tcp_base_port,
-    ):
+        recorder=recorder,
+    ) as fleet:
         tcp = f", tcp {tcp_base_port}-{tcp_base_port + count - 1}" if tcp_base_port else ""
         stdout.print(
             f"{count} fake vehicles on udp 127.0.0.1:{base_port}-{base_port + count - 1}{tcp} "
@@ -218,8 +243,28 @@ def fake_vehicles(
             highlight=False,
         )
         deadline = None if duration_s is None else time.monotonic() + duration_s
-        while deadline is None or time.monotonic() < deadline:
-            time.sleep(0.1 if deadline is None else max(0.0, min(0.1, deadline - time.monotonic())))
+        try:
+            while deadline is None or time.monotonic() < deadline:
+                time.sleep(
+                    0.1 if deadline is None else max(0.0, min(0.1, deadline - time.monotonic()))
+                )
+        finally:
+            if recorder is not None and record is not None and show is not None:
+                fleet.close()  # stop the simulation before reading what it recorded
+                _write_recording(record, read_compiled(show), recorder)
+
+
+def _write_recording(path: Path, compiled: Any, recorder: Any) -> None:
+    from showc.mavlink.recording import align_to_plan
+    from showc.mcaplog.flight import write_flight_log
+
+    if not recorder.telemetry.samples:
+        stderr.print(f"no vehicle armed: nothing flown, {path} not written", highlight=False)
+        return
+    write_flight_log(path, compiled, align_to_plan(recorder.telemetry, compiled.trajectory))
+    stdout.print(
+        f"wrote {path} ({len(recorder.telemetry.samples)} telemetry samples)", highlight=False
+    )
 
 
 @app.command()

@@ -53,6 +53,7 @@ from showc.mavlink.protocol import (
     item_from_message,
     item_message,
 )
+from showc.mavlink.recording import FleetRecorder
 
 TICK_S = 0.02
 DEFAULT_ORIGIN = (47.397742, 8.545594, 488.0)
@@ -903,6 +904,7 @@ class FakeFleet:
         speedup: float = 1.0,
         tcp_base_port: int | None = None,
         host: str = "127.0.0.1",
+        recorder: FleetRecorder | None = None,
     ) -> None:
         if count < 1:
             raise LinkError("a fake fleet needs at least one vehicle")
@@ -918,12 +920,14 @@ class FakeFleet:
         if len(per_vehicle) != count:
             raise LinkError(f"{len(per_vehicle)} fault settings given for {count} fake vehicles")
         self.telemetry_hz = telemetry_hz
+        self.recorder = recorder  # samples what the vehicles fly, for a flight log
         self.speedup = speedup  # simulated seconds per wall-clock second (AUTO tests); GUIDED
         # setpoints age on the wall clock, so `showc fly` needs speedup 1
         self._selector = selectors.DefaultSelector()
         self._queue: list[tuple[float, int, Callable[[], None]]] = []
         self._counter = itertools.count()
         self._stop = threading.Event()
+        self._closed = False
         self._thread: threading.Thread | None = None
         self.vehicles: list[FakeVehicle] = []
         try:
@@ -1080,6 +1084,8 @@ class FakeFleet:
                 sim_now += dt
                 for vehicle in self.vehicles:
                     vehicle.tick(now, dt, sim_now)
+                if self.recorder is not None:
+                    self.recorder.sample(self.vehicles, now)
                 next_tick = max(next_tick + TICK_S, now)
 
     def start(self) -> FakeFleet:
@@ -1089,6 +1095,9 @@ class FakeFleet:
         return self
 
     def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=5.0)
