@@ -25,11 +25,16 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import yaml
 
 SIZES = [16, 64, 100, 1000, 5000, 10000]
+ALL_PAIRS_LIMIT_S = 120.0  # Clarabel's own time limit for the all-pairs comparison
+# Above this many separation rows the all-pairs QP does not fit this machine (64 drones x 200
+# steps: 806,400 rows took 11 GB before its first iteration); the table then gives the count.
+ALL_PAIRS_MAX_ROWS = 150_000
 PAPER = Path(__file__).resolve().parent.parent / "shows" / "paper_grid_to_circle.yaml"
 
 
@@ -126,7 +131,7 @@ def show_script(n: int) -> dict:
 def measure(n: int, workers: int | None) -> dict:
     import numpy as np
 
-    from showc.errors import ShowcError
+    from showc.errors import ShowcError, SolverError
     from showc.parallel import cluster_runner
     from showc.plan.profile import choose_profile, straight_lines
     from showc.plan.scp import Cluster, Iterate, solve_cluster
@@ -167,7 +172,11 @@ def measure(n: int, workers: int | None) -> dict:
         "straight_violations": straight_check.violation_count,
         "straight_min_separation_m": straight_check.min_separation_m,
     }
-    if n <= 64:
+    seg_steps = max(s.stop - s.start for s in plan.trajectory.segments if s.kind == "transition")
+    all_pairs_rows = n * (n - 1) * seg_steps  # two rows per pair and interval
+    if n <= 64 and all_pairs_rows > ALL_PAIRS_MAX_ROWS:
+        row["all_pairs_rows"] = all_pairs_rows
+    if n <= 64 and all_pairs_rows <= ALL_PAIRS_MAX_ROWS:
         # One all-pairs SCP of the sphere transition: every drone, every pair, every step.
         seg = max(
             (s for s in plan.trajectory.segments if s.kind == "transition"),
@@ -195,7 +204,9 @@ def measure(n: int, workers: int | None) -> dict:
             type(margins)(**{**margins.__dict__, "neighbour_m": 1e6}),
         )
         o = SCPOptions.of(show)
+        limited = replace(o.solver, time_limit_s=ALL_PAIRS_LIMIT_S)
         t3 = time.perf_counter()
+        capped = False
         try:
             solve_cluster(
                 everything,
@@ -206,13 +217,16 @@ def measure(n: int, workers: int | None) -> dict:
                 max_iterations=1,
                 tolerance=o.tolerance,
                 slack_penalty=o.slack_penalty,
-                solver=o.solver,
+                solver=limited,
             )
+        except SolverError as exc:
+            capped = exc.status == "MaxTime"
         except ShowcError:
             pass  # one iteration rarely separates everyone; its time is what we compare
         all_pairs = time.perf_counter() - t3
         ours = next(r["plan_s"] for r in reports if r["to"] == seg.target)
         row["all_pairs_s"] = all_pairs
+        row["all_pairs_capped"] = capped
         row["all_pairs_ratio"] = all_pairs / max(ours, 1e-9)
     return row
 
@@ -297,9 +311,13 @@ def main() -> None:
             )
             continue
         r = json.loads(done.stdout.strip().splitlines()[-1])
-        ratio = (
-            f"{r['all_pairs_s']:.2f} ({r['all_pairs_ratio']:.0f}x)" if "all_pairs_s" in r else "-"
-        )
+        if "all_pairs_s" in r:
+            capped = "> " if r.get("all_pairs_capped") else ""
+            ratio = f"{capped}{r['all_pairs_s']:.2f} ({r['all_pairs_ratio']:.0f}x)"
+        elif "all_pairs_rows" in r:
+            ratio = f"not run: {r['all_pairs_rows']:,} rows"
+        else:
+            ratio = "-"
         table.columns[-1].header = "all-pairs: 1 iteration s (x ours)"
         table.add_row(
             str(n),
