@@ -8,13 +8,13 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import yaml
-from pydantic import ValidationError
+from pydantic import BaseModel, ValidationError
 
-from showc.errors import Problem, ShowScriptError
+from showc.errors import InputError, Problem, ShowScriptError
 from showc.show.model import Loc, Show, field_path, resolve
 from showc.show.schema import ShowScript
 
@@ -69,8 +69,14 @@ def _describe(error: dict[str, Any]) -> str:
     return message
 
 
-def parse_script(text: str, file: Path | str) -> tuple[ShowScript, dict[Loc, int]]:
-    """Parse and validate the script text; no files other than the script are read."""
+M = TypeVar("M", bound=BaseModel)
+
+
+def read_yaml(
+    text: str, file: Path | str, error: type[InputError] = InputError
+) -> tuple[Any, dict[Loc, int]]:
+    """Parse YAML text, keeping the line of every key and item; syntax errors and duplicate
+    keys become `error` naming the file and line."""
     try:
         loader = yaml.SafeLoader(text)
         try:
@@ -85,13 +91,39 @@ def parse_script(text: str, file: Path | str) -> tuple[ShowScript, dict[Loc, int
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         line = mark.line + 1 if mark is not None else None
-        raise ShowScriptError(
-            file, [Problem("", f"YAML syntax error: {exc.problem or exc}", line)]
-        ) from exc
+        message = f"YAML syntax error: {exc.problem or exc}"
+        if exc.context and exc.context_mark is not None and exc.context_mark.line + 1 != line:
+            message += f" ({exc.context} that starts at line {exc.context_mark.line + 1})"
+        raise error(file, [Problem("", message, line)]) from exc
     except yaml.YAMLError as exc:
-        raise ShowScriptError(file, [Problem("", f"YAML error: {exc}")]) from exc
+        raise error(file, [Problem("", f"YAML error: {exc}")]) from exc
     if problems:
-        raise ShowScriptError(file, problems)
+        raise error(file, problems)
+    return data, lines
+
+
+def validate_model(
+    model: type[M],
+    data: Any,
+    file: Path | str,
+    lines: dict[Loc, int],
+    error: type[InputError] = InputError,
+) -> M:
+    """Validate parsed YAML against a pydantic model; each problem names its field and line."""
+    locate = _locator(lines)
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        found = [
+            Problem(field_path(tuple(err["loc"])), _describe(dict(err)), locate(tuple(err["loc"])))
+            for err in exc.errors()
+        ]
+        raise error(file, found) from exc
+
+
+def parse_script(text: str, file: Path | str) -> tuple[ShowScript, dict[Loc, int]]:
+    """Parse and validate the script text; no files other than the script are read."""
+    data, lines = read_yaml(text, file, ShowScriptError)
     if not isinstance(data, dict):
         raise ShowScriptError(
             file,
@@ -104,16 +136,7 @@ def parse_script(text: str, file: Path | str) -> tuple[ShowScript, dict[Loc, int
                 )
             ],
         )
-    locate = _locator(lines)
-    try:
-        script = ShowScript.model_validate(data)
-    except ValidationError as exc:
-        found = [
-            Problem(field_path(tuple(err["loc"])), _describe(dict(err)), locate(tuple(err["loc"])))
-            for err in exc.errors()
-        ]
-        raise ShowScriptError(file, found) from exc
-    return script, lines
+    return validate_model(ShowScript, data, file, lines, ShowScriptError), lines
 
 
 def _read_csv_points(path: Path, script_file: Path, loc: Loc, line: int | None) -> np.ndarray:

@@ -17,16 +17,14 @@ import re
 from pathlib import Path
 from typing import Annotated, Literal
 
-import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from showc.emit.compiled import drone_name
 from showc.emit.missions import read_input_text
 from showc.errors import InputError, Problem
 from showc.mavlink.protocol import AUTOPILOT_COMPONENT_ID
 from showc.mavlink.upload import Endpoint
-from showc.script_file import _describe, _line_map, _locator
-from showc.show.model import Loc, field_path
+from showc.script_file import _locator, read_yaml, validate_model
 
 _NETWORK = re.compile(r"^(udpout|udpin|udp|udpbcast|tcp|tcpin):[^:\s]+:\d{1,5}$")
 
@@ -64,42 +62,10 @@ def load_fleet(path: Path | str, drones: int | None = None) -> list[Endpoint]:
     """Endpoints of a fleet file, in drone order; `drones` is the count the show needs."""
     file = Path(path)
     text = read_input_text(file)
-    problems: list[Problem] = []
-    lines: dict[Loc, int] = {}
-    try:
-        loader = yaml.SafeLoader(text)
-        try:
-            node = loader.get_single_node()
-            if node is not None:
-                _line_map(node, (), lines, problems)
-            data = loader.construct_document(node) if node is not None else None
-        finally:
-            loader.dispose()
-    except yaml.MarkedYAMLError as exc:
-        mark = exc.problem_mark or exc.context_mark
-        raise InputError(
-            file,
-            [
-                Problem(
-                    "", f"YAML syntax error: {exc.problem or exc}", mark.line + 1 if mark else None
-                )
-            ],
-        ) from exc
-    except yaml.YAMLError as exc:
-        raise InputError(file, [Problem("", f"YAML error: {exc}")]) from exc
-    if problems:
-        raise InputError(file, problems)
+    data, lines = read_yaml(text, file)
+    fleet = validate_model(FleetFile, data, file, lines)
     locate = _locator(lines)
-    try:
-        fleet = FleetFile.model_validate(data)
-    except ValidationError as exc:
-        raise InputError(
-            file,
-            [
-                Problem(field_path(tuple(e["loc"])), _describe(dict(e)), locate(tuple(e["loc"])))
-                for e in exc.errors()
-            ],
-        ) from exc
+    problems: list[Problem] = []
     ids: dict[int, int] = {}
     for i, drone in enumerate(fleet.drones):
         if drone.system_id in ids:
