@@ -60,7 +60,7 @@ class Solution:
 def solve(
     problem: ConicProblem, settings: SolverSettings, x0: np.ndarray | None = None
 ) -> Solution:
-    """Solve with Clarabel; raise SolverError unless it reports Solved (or AlmostSolved).
+    """Solve with Clarabel; raise SolverError unless it reports Solved.
 
     With x0, Clarabel solves for the step x - x0 instead (P symmetric): the objective is then
     measured from x0, so the relative duality-gap tolerance is relative to the cost change,
@@ -105,7 +105,7 @@ def solve(
         ) from exc
     finished = time.perf_counter()
     status = str(result.status)
-    if status not in ("Solved", "AlmostSolved"):
+    if status != "Solved":
         raise SolverError(
             f"Clarabel stopped with status {status} after {result.iterations} interior-point iterations",
             status=status,
