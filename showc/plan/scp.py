@@ -74,6 +74,13 @@ class Iterate:
     accelerations_mps2: np.ndarray  # (c, N, 3)
 
 
+_ROW_GROUPS = (
+    ("pair_a", "pair_b", "pair_k"),
+    ("fixed_a", "fixed_o", "fixed_k"),
+    ("zone_a", "zone_z", "zone_k"),
+)
+
+
 @dataclass(frozen=True)
 class Rows:
     """Linearized rows: pair-intervals inside the cluster, against fixed drones, and zones."""
@@ -93,43 +100,15 @@ class Rows:
         return len(self.pair_k) + len(self.fixed_k) + len(self.zone_k)
 
     def merged(self, other: Rows) -> Rows:
-        def unique(*cols: np.ndarray) -> tuple[np.ndarray, ...]:
-            if not len(cols[0]):
-                return cols
-            stacked = np.unique(np.stack(cols, axis=1), axis=0)
-            return tuple(stacked[:, i] for i in range(len(cols)))
-
-        pair = unique(
-            *(
-                np.concatenate([x, y])
-                for x, y in zip(
-                    (self.pair_a, self.pair_b, self.pair_k),
-                    (other.pair_a, other.pair_b, other.pair_k),
-                    strict=True,
-                )
-            )
-        )
-        fixed = unique(
-            *(
-                np.concatenate([x, y])
-                for x, y in zip(
-                    (self.fixed_a, self.fixed_o, self.fixed_k),
-                    (other.fixed_a, other.fixed_o, other.fixed_k),
-                    strict=True,
-                )
-            )
-        )
-        zone = unique(
-            *(
-                np.concatenate([x, y])
-                for x, y in zip(
-                    (self.zone_a, self.zone_z, self.zone_k),
-                    (other.zone_a, other.zone_z, other.zone_k),
-                    strict=True,
-                )
-            )
-        )
-        return Rows(*pair, *fixed, *zone)
+        """Both row sets, each (drone, partner, interval) once."""
+        parts: list[np.ndarray] = []
+        for group in _ROW_GROUPS:
+            cols = [np.concatenate([getattr(self, name), getattr(other, name)]) for name in group]
+            if len(cols[0]):
+                stacked = np.unique(np.stack(cols, axis=1), axis=0)
+                cols = [stacked[:, i] for i in range(len(group))]
+            parts.extend(cols)
+        return Rows(*parts)
 
 
 NEAR_LIMIT_SHARE = 0.8  # limit rows join a subproblem once a value reaches this share of its limit
