@@ -15,9 +15,9 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import min_weight_full_bipartite_matching
 from scipy.spatial import cKDTree
 
-SPARSE_FROM_DRONES = (
-    4000  # dense below this (exact); the sparse graph is fast but not always optimal
-)
+# Dense (exact) below this. The k-nearest graph is not always optimal and was measured slow
+# on a carpet-to-sphere transition of 5,000 drones (issue 5).
+SPARSE_FROM_DRONES = 20_000
 SPARSE_NEIGHBOURS = 32
 
 
