@@ -229,3 +229,28 @@ def test_successful_compile_replaces_an_existing_output_whole(tmp_path: Path, wr
     assert result.exit_code == 0, result.output
     assert not (out / "stale.txt").exists()
     assert (out / "report.json").exists()
+
+
+def test_bundled_full_show_compiles_and_lands_every_drone_home(tmp_path: Path) -> None:
+    out = tmp_path / "full"
+    result = runner.invoke(
+        app, ["compile", str(SHOWS / "full_show_64.yaml"), "-o", str(out), "--workers", "1"]
+    )
+    assert result.exit_code == 0, result.output
+    report = json.loads((out / "report.json").read_text())
+    assert report["passed"] and report["drones"] == 64
+    assert report["verification"]["min_separation_m"] >= report["safety_distance_m"]
+    assert [t["to"] for t in report["transitions"]] == [
+        "carpet",
+        "globe",
+        "ring",
+        "spiral",
+        "wall",
+        "homes",
+    ]
+    meta = json.loads((out / "show.json").read_text())
+    homes = np.asarray(meta["homes_m"])
+    for i in (0, 31, 63):
+        last = np.loadtxt(out / "drones" / f"drone_{i + 1:03d}.csv", delimiter=",", skiprows=1)[-1]
+        assert np.allclose(last[1:4], homes[i], atol=1e-6)
+        assert np.allclose(last[10:13], 0.0)  # lights off on the ground
