@@ -61,13 +61,6 @@ class ShowTrajectory:
         v = self.velocities_mps[:, k] + a * tau
         return p, v
 
-    def color_at(self, t_s: float) -> np.ndarray:
-        """LED colours (n, 3) of the sample at or before t_s."""
-        k = int(
-            np.clip(np.searchsorted(self.times_s, t_s, side="right") - 1, 0, len(self.times_s) - 1)
-        )
-        return self.colors_rgb[:, k]
-
     def accel_rows(self) -> np.ndarray:
         """Accelerations aligned with the samples (n, K+1, 3): row k holds the interval starting at k."""
         n = self.n_drones

@@ -351,10 +351,6 @@ class _Block:
         self.rhs.append(np.asarray(rhs, dtype=float))
         self.count += m
 
-    def empty_rows(self, rhs: np.ndarray) -> None:
-        self.rhs.append(np.asarray(rhs, dtype=float))
-        self.count += len(rhs)
-
     def matrix(self, width: int) -> tuple[sp.csc_matrix, np.ndarray]:
         if not self.rows:
             return sp.csc_matrix((self.count, width)), (
