@@ -94,28 +94,33 @@ def compile_command(
     the script is invalid, a transition is infeasible or verification fails: the exit code
     says which (2 script, 3 infeasible, 4 solver, 5 verification, 6 output).
     """
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
     from showc.compile import CompileOptions, compile_show
 
-    progress = None if quiet else _progress_printer()
+    # A bar per transition (clusters solved / total); silent when stderr is not a terminal.
+    bars = Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=stderr,
+        disable=quiet or not stderr.is_terminal,
+    )
+    tasks: dict[str, Any] = {}
+
+    def progress(label: str, done: int, total: int) -> None:
+        if label not in tasks:
+            tasks[label] = bars.add_task(f"planning {label}", total=total)
+        bars.update(tasks[label], completed=done, total=total)
+
     options = CompileOptions(
         log_rate_hz=log_rate, progress=progress, workers=workers, scheduler=scheduler
     )
-    result = compile_show(script, output, options)
+    with bars:
+        result = compile_show(script, output, options)
     if not quiet:
         _print_summary(result.report, output)
-
-
-def _progress_printer() -> Any:
-    if not stderr.is_terminal:
-        return None
-    last: dict[str, int] = {}
-
-    def report(label: str, done: int, total: int) -> None:
-        if last.get(label) != done:
-            last[label] = done
-            stderr.print(f"  planning {label}: cluster {done}/{total}", highlight=False)
-
-    return report
 
 
 def _print_summary(report: dict[str, Any], output: Path) -> None:

@@ -51,14 +51,16 @@ def cluster_runner(
 
     def pooled(
         fn: Callable[[ClusterJob], ClusterOutcome], jobs: list[ClusterJob]
-    ) -> list[ClusterOutcome]:
+    ) -> Iterator[ClusterOutcome]:
         nonlocal pool
         if len(jobs) < 2 or _work(jobs) < min_pool_work:
-            return serial_map(fn, jobs)
+            yield from serial_map(fn, jobs)
+            return
         if pool is None:
             pool = ProcessPoolExecutor(max_workers=count)
-        # Largest first, so one big cluster does not start last; results come back in order.
-        return list(pool.map(fn, jobs, chunksize=1))
+        # Largest first, so that one big cluster does not start last and hold up the round.
+        ordered = sorted(jobs, key=lambda job: -_work([job]))
+        yield from pool.map(fn, ordered, chunksize=1)
 
     try:
         yield pooled
@@ -70,7 +72,7 @@ def cluster_runner(
 @contextmanager
 def _dask_map(scheduler: str) -> Iterator[MapFn]:
     try:
-        from distributed import Client
+        from distributed import Client, as_completed
     except ImportError as exc:  # an optional extra
         raise ShowcError("--scheduler needs Dask: pip install 'showc[distributed]'") from exc
     try:
@@ -83,11 +85,11 @@ def _dask_map(scheduler: str) -> Iterator[MapFn]:
 
     def dask_map(
         fn: Callable[[ClusterJob], ClusterOutcome], jobs: list[ClusterJob]
-    ) -> list[ClusterOutcome]:
+    ) -> Iterator[ClusterOutcome]:
         if not jobs:
-            return []
-        futures = client.map(fn, jobs, pure=False)
-        return list(client.gather(futures))
+            return
+        for future in as_completed(client.map(fn, jobs, pure=False)):
+            yield future.result()
 
     try:
         yield dask_map

@@ -241,13 +241,17 @@ def run_cluster_job(job: ClusterJob) -> ClusterOutcome:
     return ClusterOutcome(cluster.drones, Iterate(positions, velocities, accel), results)
 
 
-MapFn = Callable[[Callable[[ClusterJob], ClusterOutcome], list[ClusterJob]], list[ClusterOutcome]]
+# Runs every job and yields the outcomes as they finish, in any order (clusters are disjoint).
+MapFn = Callable[
+    [Callable[[ClusterJob], ClusterOutcome], list[ClusterJob]], Iterator[ClusterOutcome]
+]
 
 
 def serial_map(
     fn: Callable[[ClusterJob], ClusterOutcome], jobs: list[ClusterJob]
-) -> list[ClusterOutcome]:
-    return [fn(job) for job in jobs]
+) -> Iterator[ClusterOutcome]:
+    for job in jobs:
+        yield fn(job)
 
 
 def joint_limit(steps: int) -> int:
@@ -300,11 +304,12 @@ def plan_transition(
     pair_i, pair_j, flagged, n_pairs, n_zone = _conflicts(show, positions, margins)
     stats.conflicting_pairs, stats.zone_conflicts = n_pairs, n_zone
     groups = clusters(n, pair_i, pair_j, flagged)
-    for _round in range(MAX_REPAIR_ROUNDS):
+    for repair_round in range(MAX_REPAIR_ROUNDS):
         if not groups:
             break
+        round_label = label if repair_round == 0 else f"{label} (repair round {repair_round + 1})"
         if progress is not None:
-            progress(label, 0, len(groups))
+            progress(round_label, 0, len(groups))
         neighbourhood = _Neighbourhood(positions, reach)
         jobs = []
         for drones in groups:
@@ -331,13 +336,13 @@ def plan_transition(
                     joint_limit(steps),
                 )
             )
-        for outcome in map_fn(run_cluster_job, jobs):
+        for done, outcome in enumerate(map_fn(run_cluster_job, jobs), start=1):
             positions[outcome.drones] = outcome.iterate.positions_m
             velocities[outcome.drones] = outcome.iterate.velocities_mps
             accel[outcome.drones] = outcome.iterate.accelerations_mps2
             stats.clusters.extend(outcome.results)
-        if progress is not None:
-            progress(label, len(groups), len(groups))
+            if progress is not None:
+                progress(round_label, done, len(groups))
         pair_i, pair_j, flagged, _, _ = _conflicts(show, positions, margins)
         if not len(pair_i) and not len(flagged):
             groups = []
