@@ -23,6 +23,7 @@ def test_compile_paper_show_writes_a_verified_report(tmp_path: Path) -> None:
         app, ["compile", str(SHOWS / "paper_grid_to_circle.yaml"), "-o", str(out)]
     )
     assert result.exit_code == 0, result.output
+    assert "planning" not in result.output  # no progress bars off a terminal
     report = json.loads((out / "report.json").read_text())
     assert report["schema_version"] == 1 and report["passed"] is True and report["drones"] == 16
     v = report["verification"]
