@@ -363,6 +363,46 @@ class _Block:
         return mat, np.concatenate(self.rhs)
 
 
+def _add_separation(
+    le: _Block,
+    lay: Layout,
+    a: np.ndarray,
+    k: np.ndarray,
+    own_m: np.ndarray,
+    partner_m: np.ndarray,
+    slack0: int,
+    sep: float,
+    partner: np.ndarray | None,
+) -> None:
+    """Rows n . (p_a - p_partner) >= sep at both ends of interval k, one normal per interval.
+
+    own_m, partner_m: (m, N+1, 3) trajectories around which to linearize; `partner` gives
+    the partner's local drone index when it is a variable, None when it is fixed.
+    """
+    rows = np.arange(len(k))
+    r0 = own_m[rows, k] - partner_m[rows, k]
+    r1 = own_m[rows, k + 1] - partner_m[rows, k + 1]
+    normal = _unit_normals(chord_closest(r0, r1), r1 - r0)
+    axes = np.arange(3)
+    s_id = slack0 + rows
+    for end, r_end in ((0, r0), (1, r1)):
+        kk = k + end
+        cols = [lay.p(a[:, None], kk[:, None], axes[None, :])]
+        vals = [-normal]
+        if partner is not None:
+            cols.append(lay.p(partner[:, None], kk[:, None], axes[None, :]))
+            vals.append(normal)
+            offset = np.zeros(len(k))
+        else:
+            offset = np.einsum("ij,ij->i", normal, partner_m[rows, kk])
+        cols.append(s_id[:, None])
+        vals.append(-np.ones((len(k), 1)))
+        # Ends are fixed formation slots: never ask more there than they already give.
+        fixed_end = (kk == 0) | (kk == lay.steps)
+        need = np.where(fixed_end, np.minimum(sep, np.einsum("ij,ij->i", normal, r_end)), sep)
+        le.add(np.concatenate(cols, axis=1), np.concatenate(vals, axis=1), -need - offset)
+
+
 def build_subproblem(
     cluster: Cluster,
     iterate: Iterate,
@@ -463,55 +503,14 @@ def build_subproblem(
 
     slack = lay.slack0
     sep = cluster.margins.separation_m
-    # Pairs inside the cluster: one normal per interval, imposed at both ends.
+    # Pairs inside the cluster, then pairs with fixed drones outside it.
     if len(rows.pair_k):
         a, b, k = rows.pair_a, rows.pair_b, rows.pair_k
-        r0 = p_bar[a, k] - p_bar[b, k]
-        r1 = p_bar[a, k + 1] - p_bar[b, k + 1]
-        normal = _unit_normals(chord_closest(r0, r1), r1 - r0)
-        s_id = slack + np.arange(len(k))
-        for end in (0, 1):
-            kk = k + end
-            cols = np.concatenate(
-                [
-                    lay.p(a[:, None], kk[:, None], axes[None, :]),
-                    lay.p(b[:, None], kk[:, None], axes[None, :]),
-                    s_id[:, None],
-                ],
-                axis=1,
-            )
-            vals = np.concatenate([-normal, normal, -np.ones((len(k), 1))], axis=1)
-            rhs = np.full(len(k), -sep)
-            fixed_end = (kk == 0) | (kk == n_steps)
-            if fixed_end.any():
-                # Ends are fixed formation slots: never ask more there than they already give.
-                value = np.einsum("ij,ij->i", normal, (r0 if end == 0 else r1))
-                rhs = np.where(fixed_end, -np.minimum(sep, value), rhs)
-            le.add(cols, vals, rhs)
+        _add_separation(le, lay, a, k, p_bar[a], p_bar[b], slack, sep, partner=b)
         slack += len(k)
     if len(rows.fixed_k):
         a, o, k = rows.fixed_a, rows.fixed_o, rows.fixed_k
-        others = cluster.others_m
-        r0 = p_bar[a, k] - others[o, k]
-        r1 = p_bar[a, k + 1] - others[o, k + 1]
-        normal = _unit_normals(chord_closest(r0, r1), r1 - r0)
-        s_id = slack + np.arange(len(k))
-        for end in (0, 1):
-            kk = k + end
-            cols = np.concatenate(
-                [lay.p(a[:, None], kk[:, None], axes[None, :]), s_id[:, None]], axis=1
-            )
-            vals = np.concatenate([-normal, -np.ones((len(k), 1))], axis=1)
-            rhs = -sep - np.einsum("ij,ij->i", normal, others[o, kk])
-            fixed_end = (kk == 0) | (kk == n_steps)
-            if fixed_end.any():
-                value = np.einsum("ij,ij->i", normal, (r0 if end == 0 else r1))
-                rhs = np.where(
-                    fixed_end,
-                    -np.minimum(sep, value) - np.einsum("ij,ij->i", normal, others[o, kk]),
-                    rhs,
-                )
-            le.add(cols, vals, rhs)
+        _add_separation(le, lay, a, k, p_bar[a], cluster.others_m[o], slack, sep, partner=None)
         slack += len(k)
     if len(rows.zone_k):
         for z, zone in enumerate(cluster.zones):
