@@ -15,7 +15,7 @@ import sys
 import time
 from pathlib import Path
 
-from showc.emit.missions import (
+from showc.compiled.mission import (
     MAV_CMD_DO_CHANGE_SPEED,
     MAV_CMD_NAV_LAND,
     MAV_CMD_NAV_TAKEOFF,

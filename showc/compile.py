@@ -13,7 +13,8 @@ from pathlib import Path
 from typing import Any
 
 from showc import __version__
-from showc.emit.compiled import SCHEMA_VERSION, show_metadata, staged_output, write_json
+from showc.compiled.show import SCHEMA_VERSION
+from showc.emit.compiled import show_metadata, staged_output, write_json
 from showc.emit.drones import write_drone_files
 from showc.emit.pool import EmitPool
 from showc.errors import VerificationError

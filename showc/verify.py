@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
+from showc.names import drone_name
 from showc.show.model import CylinderZone, Show, zone_clearance
 from showc.trajectory import Segment, ShowTrajectory
 
@@ -60,7 +61,7 @@ KIND_ORDER = (
 
 
 def _drone(i: int | np.integer) -> str:
-    return f"drone_{int(i) + 1:03d}"
+    return drone_name(int(i))
 
 
 @dataclass(frozen=True)

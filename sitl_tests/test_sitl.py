@@ -18,12 +18,14 @@ import pytest
 
 from showc import geo
 from showc.compile import compile_show
-from showc.emit.compiled import CompiledShow, drone_name, read_compiled
-from showc.emit.missions import MAV_CMD_NAV_WAYPOINT, build_mission, read_waypoints
+from showc.compiled.mission import MAV_CMD_NAV_WAYPOINT, read_waypoints
+from showc.compiled.show import CompiledShow, read_compiled
+from showc.emit.missions import build_mission
 from showc.mavlink import mavlink, mavutil
 from showc.mavlink.fly import FlyOptions, fly_show
 from showc.mavlink.protocol import COPTER_MODES
 from showc.mavlink.upload import Endpoint, upload_fleet
+from showc.names import drone_name
 from showc.script_file import load_show
 
 SCRIPT = Path(__file__).with_name("four_drones.yaml")
@@ -65,7 +67,7 @@ def simulators(compiled: CompiledShow, tmp_path_factory):
             "SITL binds every interface: run inside a network namespace with only loopback "
             "(unshare -rn, see sitl_tests/README.md)"
         )
-    n = int(compiled.meta["drones"])
+    n = compiled.n_drones
     homes = geo.show_to_geodetic(compiled.homes_m, compiled.origin, compiled.heading_deg)
     procs = []
     for k in range(n):
@@ -172,7 +174,7 @@ def _planned_arrivals(compiled: CompiledShow, drone: int) -> dict[int, float]:
 
 
 def test_upload_to_sitl_reads_back(compiled: CompiledShow, simulators) -> None:
-    n = int(compiled.meta["drones"])
+    n = compiled.n_drones
     missions = [
         read_waypoints(compiled.folder / "drones" / f"{drone_name(i)}.waypoints") for i in range(n)
     ]
@@ -260,5 +262,5 @@ def test_guided_flight_by_showc_fly(compiled: CompiledShow, simulators) -> None:
         f"smallest separation {separation:.2f} m (drones {a + 1}, {b + 1})"
     )
     assert deviation < GUIDED_TOLERANCE_M
-    assert separation > float(compiled.meta["safety_distance_m"]) - GUIDED_TOLERANCE_M
+    assert separation > compiled.safety_distance_m - GUIDED_TOLERANCE_M
     assert result.landed

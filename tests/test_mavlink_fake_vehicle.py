@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from test_missions_fixtures import PAPER, compile_with_missions, endpoints_for
 
-from showc.emit.compiled import read_compiled
-from showc.emit.missions import MissionItem, read_waypoints
+from showc.compiled.mission import MissionItem, read_waypoints
+from showc.compiled.show import read_compiled
 from showc.mavlink import mavlink, mavutil
 from showc.mavlink.fake_vehicle import FakeFleet, Limits, homes_for_show
 from showc.mavlink.protocol import COPTER_MODES

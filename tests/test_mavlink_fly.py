@@ -12,7 +12,7 @@ from test_missions_fixtures import PAPER, compile_with_missions, endpoints_for
 from typer.testing import CliRunner
 
 from showc.cli import app
-from showc.emit.compiled import read_compiled
+from showc.compiled.show import read_compiled
 from showc.errors import LinkError
 from showc.mavlink.fake_vehicle import FakeFleet, Limits, homes_for_show
 from showc.mavlink.fly import FlyOptions, fly_show
@@ -31,7 +31,7 @@ def show_fleet(compiled: Path, base_port: int = 0) -> FakeFleet:
     show = read_compiled(compiled)
     limits = Limits.of_show(show.limits)
     fleet = FakeFleet(
-        show.meta["drones"],
+        show.n_drones,
         base_port,
         homes=homes_for_show(show.origin, show.heading_deg, show.homes_m),
         limits=limits,
@@ -96,7 +96,7 @@ def test_fly_paper_show_on_16_fake_vehicles(compiled: Path, tmp_path: Path) -> N
     deviation, drone, _t = deviation_from_plan(show.trajectory, flown)
     separation, _a, _b, _ts = min_flown_separation(flown)
     assert drone >= 0 and deviation <= TOLERANCE_M
-    assert separation >= show.meta["safety_distance_m"] - TOLERANCE_M
+    assert separation >= show.safety_distance_m - TOLERANCE_M
     for i in range(16):  # every drone reported through the whole show
         times, _ = flown.track(i)
         assert times[0] < 0.3 and times[-1] > show.trajectory.duration_s - 0.3
@@ -191,7 +191,7 @@ def test_fly_a_show_with_takeoff_and_landing(tmp_path: Path) -> None:
     assert start == pytest.approx(3.0)  # the end of the planned 3 s climb: airborne, at rest
     assert any("starts on the ground" in note for note in result.notes)
     assert result.deviation[0] <= TOLERANCE_M, (result.deviation, start)
-    assert result.separation[0] >= show.meta["safety_distance_m"] - TOLERANCE_M
+    assert result.separation[0] >= show.safety_distance_m - TOLERANCE_M
     assert result.landed and all(
         abs(p[2]) < 0.05 and abs(p[0]) < 0.1 and abs(p[1]) < 0.1 for p in landed
     )

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 from test_missions_fixtures import PAPER, compile_with_missions
 
-from showc.emit.missions import Mission, MissionItem, read_waypoints
+from showc.compiled.mission import Mission, MissionItem, read_waypoints
 from showc.mavlink.fake_vehicle import FakeFleet
 from showc.mavlink.protocol import item_differences
 from showc.mavlink.upload import Endpoint, upload_one

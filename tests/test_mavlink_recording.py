@@ -10,7 +10,7 @@ from test_missions_fixtures import PAPER, compile_with_missions
 from typer.testing import CliRunner
 
 from showc.cli import app
-from showc.emit.compiled import read_compiled
+from showc.compiled.show import read_compiled
 from showc.flown import deviation_from_plan
 from showc.mavlink.fake_vehicle import FakeFleet, Limits, homes_for_show
 from showc.mavlink.recording import FleetRecorder, align_to_plan
@@ -27,10 +27,10 @@ def compiled(tmp_path_factory) -> Path:
 
 def test_fleet_recording_agrees_with_what_fly_received(compiled: Path, tmp_path: Path) -> None:
     show = read_compiled(compiled)
-    recorder = FleetRecorder(show.meta["drones"], show.origin, show.heading_deg)
+    recorder = FleetRecorder(show.n_drones, show.origin, show.heading_deg)
     base = 24600
     fleet = FakeFleet(
-        show.meta["drones"],
+        show.n_drones,
         base,
         homes=homes_for_show(show.origin, show.heading_deg, show.homes_m),
         limits=Limits.of_show(show.limits),

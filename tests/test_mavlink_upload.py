@@ -10,8 +10,8 @@ from test_missions_fixtures import PAPER, compile_with_missions, endpoints_for
 from typer.testing import CliRunner
 
 from showc.cli import app
-from showc.emit.compiled import read_compiled
-from showc.emit.missions import read_waypoints
+from showc.compiled.mission import read_waypoints
+from showc.compiled.show import read_compiled
 from showc.errors import InputError
 from showc.mavlink.fake_vehicle import FakeFleet, Faults
 from showc.mavlink.fleet_file import load_fleet

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from test_mcap_support import PAPER, read_back
@@ -9,7 +11,7 @@ from typer.testing import CliRunner
 
 from showc.cli import app
 from showc.compile import CompileOptions, compile_show
-from showc.emit.compiled import read_compiled
+from showc.compiled.show import read_compiled
 from showc.mcaplog.writer import show_mcap_emitter, write_show_mcap
 from showc.script_file import load_show
 
@@ -25,7 +27,7 @@ def compiled(tmp_path_factory):
 
 
 def test_the_compile_writes_show_mcap_and_reports_it(compiled):
-    entry = compiled.report["outputs"]["mcap"]
+    entry = json.loads(compiled.report_json_text)["outputs"]["mcap"]
     path = compiled.folder / entry["file"]
     assert entry["bytes"] == path.stat().st_size
     back = read_back(path)
@@ -41,7 +43,9 @@ def test_the_compile_writes_show_mcap_and_reports_it(compiled):
 def test_positions_equal_the_trajectory_files(compiled, tmp_path):
     show = load_show(PAPER)
     path = tmp_path / "show.mcap"
-    write_show_mcap(show, compiled.trajectory, compiled.report, path, start_epoch_s=1.8e9)
+    write_show_mcap(
+        show, compiled.trajectory, json.loads(compiled.report_json_text), path, start_epoch_s=1.8e9
+    )
     back = read_back(path)
     drones = compiled.folder / "drones"
     tables = [
@@ -62,16 +66,16 @@ def test_sampled_figures_never_beat_the_continuous_verifier(compiled, tmp_path):
     show = load_show(PAPER)
     path = tmp_path / "show.mcap"
     entry = show_mcap_emitter(log_rate_hz=20.0)(
-        show, compiled.trajectory, compiled.report, tmp_path
+        show, compiled.trajectory, json.loads(compiled.report_json_text), tmp_path
     )
     assert entry["mcap"]["file"] == "show.mcap" and path.exists()
     back = read_back(path)
     verify = [m for _, _, m in back.messages["/verify"]]
-    continuous = compiled.report["verification"]["min_separation_m"]
+    continuous = json.loads(compiled.report_json_text)["verification"]["min_separation_m"]
     sampled = min(v["min_separation_m"] for v in verify)
     assert continuous - 1e-9 <= sampled <= continuous + 0.05
     assert all(v["violations"] == [] for v in verify)
     stats = [m for _, _, m in back.messages["/planner/stats"]]
-    iterations = compiled.report["transitions"][0]["scp_iterations"]
+    iterations = json.loads(compiled.report_json_text)["transitions"][0]["scp_iterations"]
     assert [s["iteration"] for s in stats] == list(range(iterations + 1))
     assert all(isinstance(s["cost"], float) for s in stats)

@@ -9,7 +9,8 @@ import pytest
 from test_mcap_support import fake_report, paper_show, read_back, straight_trajectory
 
 from showc import __version__
-from showc.emit.compiled import CompiledShow, show_metadata
+from showc.compiled.show import CompiledShow, compiled_from_documents
+from showc.emit.compiled import show_metadata
 from showc.errors import OutputError
 from showc.flown import deviation_from_plan, min_flown_separation
 from showc.mcaplog.flight import write_flight_log
@@ -25,7 +26,7 @@ def make_compiled(folder: Path) -> CompiledShow:
     trajectory = straight_trajectory(show)
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "show.yaml").write_text(show.script_text, encoding="utf-8")
-    return CompiledShow(
+    return compiled_from_documents(
         folder, show_metadata(show, trajectory, __version__), fake_report(), trajectory
     )
 
@@ -133,9 +134,7 @@ def test_reader_rebuilds_plan_and_telemetry_so_deviation_agrees_exactly(flight):
         compiled.trajectory, telemetry
     )
     assert min_flown_separation(log.telemetry) == min_flown_separation(telemetry)
-    assert (
-        log.compiled.name == compiled.name and log.compiled.report["verification"]["passed"] is True
-    )
+    assert log.compiled.name == compiled.name and log.compiled.verification.passed is True
 
 
 def test_unmeasured_link_quality_survives_the_round_trip(tmp_path):

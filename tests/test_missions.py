@@ -298,7 +298,7 @@ def test_planned_paper_show_legs_stay_within_tolerance(tmp_path: Path) -> None:
     out = compile_with_missions(PAPER, tmp_path / "paper")
     compiled = read_compiled(out)
     show = paper_show()
-    section = compiled.report["missions"]
+    section = json.loads(compiled.report_json_text)["missions"]
     assert section["tolerance_m"] == 0.2 and len(section["drones"]) == 16
     assert any("no takeoff" in note for note in section["notes"])
     for drone in range(16):

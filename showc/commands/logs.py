@@ -12,7 +12,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
 from showc.cli import app, stderr, stdout
-from showc.emit.compiled import drone_name
+from showc.names import drone_name
 
 NS_PER_S = 1_000_000_000
 

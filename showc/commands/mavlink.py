@@ -16,6 +16,7 @@ from rich.table import Table
 
 from showc.cli import app, stderr, stdout
 from showc.errors import LinkError
+from showc.names import drone_name
 
 DEFAULT_BASE_PORT = 20000
 
@@ -51,13 +52,12 @@ def upload(
     """Upload every drone's mission concurrently, read each back and compare item by item.
 
     Never arms or moves a drone."""
-    from showc.emit.compiled import drone_name
-    from showc.emit.missions import read_waypoints
+    from showc.compiled.mission import read_waypoints
+    from showc.compiled.show import read_compiled
     from showc.mavlink.protocol import read_signing_key
     from showc.mavlink.upload import upload_fleet
 
-    meta = _read_meta(compiled)
-    count = int(meta["drones"])
+    count = read_compiled(compiled).n_drones
     missions = [
         read_waypoints(compiled / "drones" / f"{drone_name(i)}.waypoints") for i in range(count)
     ]
@@ -121,12 +121,6 @@ def upload(
     )
 
 
-def _read_meta(compiled: Path) -> dict:
-    from showc.emit.compiled import read_compiled
-
-    return read_compiled(compiled).meta
-
-
 @app.command("fake-vehicles")
 def fake_vehicles(
     count: Annotated[int, typer.Option("--count", min=1, help="number of vehicles")] = 16,
@@ -185,7 +179,7 @@ def fake_vehicles(
     time 0 where the flight best matches the plan) and written when the fleet stops, Ctrl-C
     included.
     """
-    from showc.emit.compiled import read_compiled
+    from showc.compiled.show import read_compiled
     from showc.mavlink.fake_vehicle import FakeFleet, Faults, Limits, homes_for_show
     from showc.mavlink.protocol import read_signing_key
     from showc.mavlink.recording import FleetRecorder
@@ -198,22 +192,12 @@ def fake_vehicles(
             "--record needs --show OUT/: the flight log holds the plan beside what was flown"
         )
     if show is not None:
-        meta = _read_meta(show)
-        count = int(meta["drones"])
-        o = meta["origin"]
-        homes = homes_for_show(
-            (o["latitude_deg"], o["longitude_deg"], o["altitude_amsl_m"]),
-            meta["heading_deg"],
-            meta["homes_m"],
-        )
-        lim = meta["limits"]
-        limits = Limits.of_show(lim)
+        compiled = read_compiled(show)
+        count = compiled.n_drones
+        homes = homes_for_show(compiled.origin, compiled.heading_deg, compiled.homes_m)
+        limits = Limits.of_show(compiled.limits)
         if record is not None:
-            recorder = FleetRecorder(
-                count,
-                (o["latitude_deg"], o["longitude_deg"], o["altitude_amsl_m"]),
-                meta["heading_deg"],
-            )
+            recorder = FleetRecorder(count, compiled.origin, compiled.heading_deg)
     faults = Faults(
         loss=loss,
         duplicate=duplicate,
@@ -286,12 +270,12 @@ def fly(
     """Fly the show by streaming position + velocity + acceleration setpoints in GUIDED.
 
     Arms and takes off every drone. Ctrl-C or a lost link makes every drone hold position."""
-    from showc.emit.compiled import read_compiled
+    from showc.compiled.show import read_compiled
     from showc.mavlink.fly import FlyOptions, fly_show
     from showc.mavlink.protocol import read_signing_key
 
     show = read_compiled(compiled)
-    count = int(show.meta["drones"])
+    count = show.n_drones
     endpoints = _endpoints(count, base_port, fleet)
     key = read_signing_key(signing_key_file) if signing_key_file is not None else None
     result = fly_show(
@@ -307,7 +291,7 @@ def fly(
         write_flight_log(record, show, result.telemetry)
     deviation, worst_drone, worst_t = result.deviation
     separation, a, b, sep_t = result.separation
-    safety = float(show.meta.get("safety_distance_m", 0.0))
+    safety = show.safety_distance_m
     table = Table(title=f"flight of {show.name}: {count} drones")
     table.add_column("figure")
     table.add_column("value", justify="right")
@@ -315,14 +299,12 @@ def fly(
     table.add_row(
         "worst deviation from the plan",
         f"{deviation:.3f} m",
-        f"drone_{worst_drone + 1:03d} at {worst_t:.2f} s" if worst_drone >= 0 else "no telemetry",
+        f"{drone_name(worst_drone)} at {worst_t:.2f} s" if worst_drone >= 0 else "no telemetry",
     )
     table.add_row(
         "smallest separation flown",
         f"{separation:.3f} m",
-        f"drone_{a + 1:03d} & drone_{b + 1:03d} at {sep_t:.2f} s (safety {safety} m)"
-        if a >= 0
-        else "",
+        f"{drone_name(a)} & {drone_name(b)} at {sep_t:.2f} s (safety {safety} m)" if a >= 0 else "",
     )
     table.add_row("setpoint rate", f"{result.setpoint_rate_hz:.1f} Hz", "per drone")
     table.add_row("telemetry samples", str(len(result.telemetry.samples)), "")

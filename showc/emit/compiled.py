@@ -18,55 +18,18 @@ import shutil
 import tempfile
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from showc.compiled.show import CSV_HEADER, SCHEMA_VERSION
 from showc.emit.decimals import table_bytes
 from showc.errors import OutputError
+from showc.names import drone_name
 from showc.show.model import Show
-from showc.trajectory import Segment, ShowTrajectory
-
-SCHEMA_VERSION = 1
-CSV_HEADER = "t,x,y,z,vx,vy,vz,ax,ay,az,r,g,b"
-
-
-def drone_name(index: int) -> str:
-    return f"drone_{index + 1:03d}"
-
-
-@dataclass(frozen=True)
-class CompiledShow:
-    """A compiled show read back from its folder (no planner needed)."""
-
-    folder: Path
-    meta: dict[str, Any]  # show.json
-    report: dict[str, Any]  # report.json
-    trajectory: ShowTrajectory
-
-    @property
-    def name(self) -> str:
-        return str(self.meta["name"])
-
-    @property
-    def origin(self) -> tuple[float, float, float]:
-        """(latitude_deg, longitude_deg, altitude_amsl_m)"""
-        o = self.meta["origin"]
-        return float(o["latitude_deg"]), float(o["longitude_deg"]), float(o["altitude_amsl_m"])
-
-    @property
-    def heading_deg(self) -> float:
-        return float(self.meta["heading_deg"])
-
-    @property
-    def homes_m(self) -> np.ndarray:
-        return np.asarray(self.meta["homes_m"], dtype=float)
-
-    @property
-    def limits(self) -> dict[str, float]:
-        return dict(self.meta["limits"])
+from showc.trajectory import ShowTrajectory
 
 
 def show_metadata(show: Show, trajectory: ShowTrajectory, showc_version: str) -> dict[str, Any]:
@@ -206,48 +169,3 @@ def staged_output(out_dir: Path) -> Iterator[Path]:
     finally:
         if staging.exists():
             shutil.rmtree(staging, ignore_errors=True)
-
-
-def read_compiled(folder: Path | str) -> CompiledShow:
-    """Read a compiled-show folder; every problem is an OutputError naming the file."""
-    folder = Path(folder)
-    meta_path, report_path = folder / "show.json", folder / "report.json"
-    try:
-        meta = json.loads(meta_path.read_text(encoding="utf-8"))
-        report = json.loads(report_path.read_text(encoding="utf-8"))
-    except FileNotFoundError as exc:
-        raise OutputError(
-            f"{exc.filename}: not found; is {folder} a folder written by 'showc compile'?"
-        ) from exc
-    except (OSError, ValueError) as exc:
-        raise OutputError(f"{folder}: cannot read the compiled show: {exc}") from exc
-    for path, data in ((meta_path, meta), (report_path, report)):
-        if not isinstance(data, dict) or data.get("schema_version") != SCHEMA_VERSION:
-            raise OutputError(f"{path}: schema_version must be {SCHEMA_VERSION}")
-    n = int(meta["drones"])
-    tables = []
-    for i in range(n):
-        path = folder / "drones" / f"{drone_name(i)}.csv"
-        try:
-            table = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-        except (OSError, ValueError) as exc:
-            raise OutputError(f"{path}: cannot read trajectory: {exc}") from exc
-        if table.shape[1] != 13:
-            raise OutputError(f"{path}: expected 13 columns ({CSV_HEADER}), found {table.shape[1]}")
-        tables.append(table)
-    if len({t.shape for t in tables}) != 1:
-        raise OutputError(f"{folder}/drones: trajectory files have different lengths")
-    stack = np.stack(tables)
-    segments = tuple(
-        Segment(s["kind"], s["start"], s["stop"], s["source"], s["target"])
-        for s in meta["segments"]
-    )
-    trajectory = ShowTrajectory(
-        times_s=stack[0, :, 0],
-        positions_m=stack[:, :, 1:4],
-        velocities_mps=stack[:, :, 4:7],
-        accelerations_mps2=stack[:, :-1, 7:10],
-        colors_rgb=stack[:, :, 10:13],
-        segments=segments,
-    )
-    return CompiledShow(folder, meta, report, trajectory)

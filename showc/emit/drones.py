@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from showc.emit.compiled import drone_name, fleet_part, write_trajectory_csv
+from showc.emit.compiled import fleet_part, write_trajectory_csv
 from showc.emit.missions import (
     DEFAULT_TOLERANCE_M,
     MISSIONS_PER_BATCH,
@@ -19,6 +19,7 @@ from showc.emit.missions import (
     write_drone_missions,
 )
 from showc.emit.pool import EmitPool, chunk_bounds
+from showc.names import drone_name
 from showc.show.model import Show
 from showc.trajectory import ShowTrajectory
 

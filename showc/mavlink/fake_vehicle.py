@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from showc import geo
-from showc.emit.missions import (
+from showc.compiled.mission import (
     MAV_CMD_DO_CHANGE_SPEED,
     MAV_CMD_NAV_LAND,
     MAV_CMD_NAV_TAKEOFF,
@@ -41,9 +41,9 @@ from showc.emit.missions import (
     SPEED_TYPE_CLIMB,
     SPEED_TYPE_DESCENT,
     MissionItem,
-    direction_speed_limit,
 )
 from showc.errors import LinkError
+from showc.legs import direction_speed_limit
 from showc.mavlink import mavlink
 from showc.mavlink.protocol import (
     AUTOPILOT_COMPONENT_ID,
@@ -54,6 +54,7 @@ from showc.mavlink.protocol import (
     item_message,
 )
 from showc.mavlink.recording import FleetRecorder
+from showc.show.schema import Limits as FleetLimits
 
 TICK_S = 0.02
 DEFAULT_ORIGIN = (47.397742, 8.545594, 488.0)
@@ -100,13 +101,13 @@ class Limits:
     max_accel_mps2: float = 6.0
 
     @classmethod
-    def of_show(cls, limits: dict[str, float]) -> Limits:
-        """From a compiled show's `limits` (show.json)."""
+    def of_show(cls, limits: FleetLimits) -> Limits:
+        """From a compiled show's fleet limits."""
         return cls(
-            limits["max_speed_xy_mps"],
-            limits["max_speed_up_mps"],
-            limits["max_speed_down_mps"],
-            limits["max_accel_mps2"],
+            limits.max_speed_xy_mps,
+            limits.max_speed_up_mps,
+            limits.max_speed_down_mps,
+            limits.max_accel_mps2,
         )
 
 

@@ -19,11 +19,11 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from showc.emit.compiled import drone_name
-from showc.emit.missions import read_input_text
+from showc.compiled.mission import read_input_text
 from showc.errors import InputError, Problem
 from showc.mavlink.protocol import AUTOPILOT_COMPONENT_ID
 from showc.mavlink.upload import Endpoint
+from showc.names import drone_name
 from showc.script_file import _locator, read_yaml, validate_model
 
 _NETWORK = re.compile(r"^(udpout|udpin|udp|udpbcast|tcp|tcpin):[^:\s]+:\d{1,5}$")

@@ -30,12 +30,13 @@ from typing import Any
 import numpy as np
 
 from showc import geo
-from showc.emit.compiled import CompiledShow, drone_name
-from showc.emit.missions import read_setpoints
+from showc.compiled.mission import read_setpoints
+from showc.compiled.show import CompiledShow
 from showc.errors import LinkError
 from showc.mavlink import mavlink, mavutil
 from showc.mavlink.protocol import COPTER_MODE_NAMES, COPTER_MODES, GCS_COMPONENT_ID, GCS_SYSTEM_ID
 from showc.mavlink.upload import Endpoint
+from showc.names import drone_name
 from showc.telemetry import FlownTelemetry, TelemetrySample
 
 # type_mask: use position, velocity, acceleration and yaw; ignore yaw rate (bit 11).
@@ -245,7 +246,7 @@ def fly_show(
 ) -> FlightResult:
     """Fly the show; raises LinkError (after telling every drone to hold) on a lost link or Ctrl-C."""
     options = options or FlyOptions()
-    n = int(compiled.meta["drones"])
+    n = compiled.n_drones
     if len(endpoints) != n:
         raise LinkError(f"{len(endpoints)} endpoints for {n} drones")
     tables = [
@@ -525,7 +526,7 @@ def _land(
     )
     xy = final[:, :2]
     gaps = np.linalg.norm(xy[:, None] - xy[None], axis=2) + np.eye(len(xy)) * 1e9
-    safety = float(compiled.meta.get("safety_distance_m", 0.0))
+    safety = compiled.safety_distance_m
     if len(xy) > 1 and float(gaps.min()) < safety:
         _hold_all(drones)
         return False, (

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from showc.emit.missions import Mission, MissionItem
+from showc.compiled.mission import Mission, MissionItem
 from showc.errors import InputError, Problem
 from showc.mavlink import mavlink
 

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from showc import geo
-from showc.emit.missions import Mission
+from showc.compiled.mission import Mission
 from showc.errors import LinkError
 from showc.mavlink import mavlink, mavutil
 from showc.mavlink.protocol import (

@@ -12,6 +12,7 @@ Topics besides the planned ones (see `showc.mcaplog`):
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -27,7 +28,7 @@ from foxglove.messages import (
     Vector3,
 )
 
-from showc.emit.compiled import CompiledShow, drone_name
+from showc.compiled.show import CompiledShow
 from showc.errors import OutputError
 from showc.flown import finite_track
 from showc.mcaplog import SHOW_FRAME, TELEMETRY_PREFIX
@@ -41,6 +42,7 @@ from showc.mcaplog.writer import (
     json_stamp,
     wrapped_errors,
 )
+from showc.names import drone_name
 from showc.telemetry import FlownTelemetry, TelemetrySample
 
 TOPIC_FLOWN_SCENE = "/flown/scene"
@@ -142,7 +144,12 @@ def write_flight_log(path: Path, compiled: CompiledShow, telemetry: FlownTelemet
     trajectory = compiled.trajectory
     if telemetry.drones < 1:
         raise OutputError(f"cannot write {path}: the telemetry names no drones")
-    source = LogSource(compiled.meta, trajectory, compiled.report, _script_text(compiled))
+    source = LogSource(
+        json.loads(compiled.show_json_text),
+        trajectory,
+        json.loads(compiled.report_json_text),
+        _script_text(compiled),
+    )
     ticks = trajectory.times_s
     epoch_ns = round(telemetry.start_epoch_s * NS_PER_S)
     samples = sorted(telemetry.samples, key=lambda s: s.t_s)

@@ -22,7 +22,7 @@ import orjson
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
-from showc.emit.compiled import CompiledShow
+from showc.compiled.show import CompiledShow, compiled_from_documents
 from showc.errors import LogError
 from showc.mcaplog import (
     LOG_FORMAT_VERSION,
@@ -114,7 +114,7 @@ class ShowLog:
 
     @property
     def compiled(self) -> CompiledShow:
-        return CompiledShow(self.path.parent, self.meta, self.report, self.planned)
+        return compiled_from_documents(self.path.parent, self.meta, self.report, self.planned)
 
     @property
     def name(self) -> str:

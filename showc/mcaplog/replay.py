@@ -20,10 +20,10 @@ from typing import Literal
 import numpy as np
 
 from showc import geo
-from showc.emit.compiled import drone_name
 from showc.errors import LinkError, LogError
 from showc.mavlink import mavlink, mavutil
 from showc.mcaplog.reader import ShowLog
+from showc.names import drone_name
 
 Source = Literal["auto", "telemetry", "plan"]
 MAX_SYSTEM_ID = 254  # MAVLink system ids are one byte; 255 is by convention the ground station
@@ -91,7 +91,7 @@ def streams(
     chosen = list(range(log.n_drones)) if drones is None else drones
     if chosen and max(chosen) + 1 > MAX_SYSTEM_ID:
         raise LogError(
-            f"{log.path}: drone_{max(chosen) + 1:03d} would need system id {max(chosen) + 1}; MAVLink "
+            f"{log.path}: {drone_name(max(chosen))} would need system id {max(chosen) + 1}; MAVLink "
             f"system ids end at {MAX_SYSTEM_ID} (255 is the ground station's)",
             hint=f"replay at most {MAX_SYSTEM_ID} drones at a time, e.g. --drones 1-{min(log.n_drones, MAX_SYSTEM_ID)}",
         )

@@ -51,7 +51,7 @@ from foxglove.messages import (
 )
 
 from showc import __version__
-from showc.emit.compiled import drone_name, show_metadata
+from showc.emit.compiled import show_metadata
 from showc.emit.pool import EmitPool
 from showc.errors import OutputError
 from showc.flown import min_separation
@@ -67,6 +67,7 @@ from showc.mcaplog import (
     TOPIC_TF,
     TOPIC_VERIFY,
 )
+from showc.names import drone_name
 from showc.show.model import Show
 from showc.trajectory import ShowTrajectory
 

@@ -28,6 +28,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from showc.errors import InfeasibleError, SolverError
+from showc.names import drone_name
 from showc.plan.conflicts import chord_closest, chord_distances, close_zones
 from showc.plan.qp import ConicProblem, SolverSettings, solve
 from showc.show.model import CylinderZone, Fence
@@ -753,7 +754,7 @@ def solve_cluster(
         if last_error is not None and len(result.cost) == 1:
             raise last_error
         raise InfeasibleError(
-            f"the planner could not separate drones {', '.join(f'drone_{d + 1:03d}' for d in cluster.drones[:8])}"
+            f"the planner could not separate drones {', '.join(drone_name(d) for d in cluster.drones[:8])}"
             f"{' ...' if len(cluster.drones) > 8 else ''}: still {worst:.3f} m short of the required clearance "
             f"after {len(result.cost) - 1} SCP iterations",
             hint="lengthen the transition, increase formation spacing, or move the no-fly zone",

@@ -20,6 +20,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from showc.errors import InfeasibleError
+from showc.names import drone_name
 from showc.plan.assign import assign
 from showc.plan.conflicts import close_pairs, close_zones, clusters
 from showc.plan.profile import (
@@ -419,7 +420,7 @@ def plan_transition(
         needs = np.array([min_duration_s(d, limits) for d in displacement])
         worst = int(np.argmax(needs))
         raise InfeasibleError(
-            f"transition {stats.source} -> {stats.target}: drone_{worst + 1:03d} must fly "
+            f"transition {stats.source} -> {stats.target}: {drone_name(worst)} must fly "
             f"{np.linalg.norm(displacement[worst]):.1f} m, which takes at least {needs[worst]:.1f} s at the fleet's "
             f"limits, but the transition lasts {steps * dt_s:.1f} s",
             hint=f"make the transition at least {np.ceil(needs.max() * 1.1):.0f} s long, move the formations "

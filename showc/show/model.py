@@ -131,13 +131,18 @@ def _fence(script: ShowScript) -> Fence | None:
             vertices = vertices[::-1]
     else:
         vertices = np.empty((0, 2))
-    edges = np.roll(vertices, -1, axis=0) - vertices
+    ceiling = spec.ceiling_m if spec.ceiling_m is not None else float("inf")
+    return fence_from_vertices(vertices, ceiling)
+
+
+def fence_from_vertices(vertices_xy_m: np.ndarray, ceiling_m: float) -> Fence:
+    """The fence of a counter-clockwise convex polygon (v, 2) and a ceiling (+inf for none)."""
+    edges = np.roll(vertices_xy_m, -1, axis=0) - vertices_xy_m
     normals = np.stack([edges[:, 1], -edges[:, 0]], axis=-1)
     lengths = np.linalg.norm(normals, axis=1)
     normals = normals / np.where(lengths > 0, lengths, 1.0)[:, None]
-    offsets = np.einsum("ij,ij->i", normals, vertices)
-    ceiling = spec.ceiling_m if spec.ceiling_m is not None else float("inf")
-    return Fence(vertices, normals, offsets, ceiling)
+    offsets = np.einsum("ij,ij->i", normals, vertices_xy_m)
+    return Fence(vertices_xy_m, normals, offsets, ceiling_m)
 
 
 def _fence_is_convex(fence: Fence) -> bool:

@@ -1,0 +1,282 @@
+"""The compiled show as every edge reads it: a frozen, typed view of OUT/ (show.json,
+report.json, drones/drone_NNN.csv). `emit/` writes the folder; `mavlink/`, `mcaplog/` and
+`commands/` read it through `read_compiled` and never touch its dictionaries.
+
+Frames and units: the show frame is metres, right-handed, z up, its +x axis at compass bearing
+`heading_deg`; times are seconds from show start.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from showc.errors import OutputError
+from showc.names import drone_name
+from showc.show.model import CylinderZone, Fence, fence_from_vertices
+from showc.show.schema import Limits
+from showc.trajectory import Segment, ShowTrajectory
+
+SCHEMA_VERSION = 1
+CSV_HEADER = "t,x,y,z,vx,vy,vz,ax,ay,az,r,g,b"
+
+
+class Origin(NamedTuple):
+    """The show frame's geodetic origin (a tuple, as `showc.geo` takes it)."""
+
+    latitude_deg: float
+    longitude_deg: float
+    altitude_amsl_m: float
+
+
+@dataclass(frozen=True)
+class SeparationFigure:
+    """The verified minimum separation and where it happens."""
+
+    distance_m: float  # inf with fewer than two drones
+    drones: tuple[str, ...]  # the two drone names, empty with fewer than two drones
+    t_s: float | None
+
+
+@dataclass(frozen=True)
+class VerificationSummary:
+    """The verifier's headline figures from report.json."""
+
+    passed: bool
+    min_separation: SeparationFigure
+    min_obstacle_clearance_m: float | None  # None without no-fly zones
+    min_fence_clearance_m: float | None  # None without a geofence
+    max_speed_xy_mps: float | None
+    max_accel_mps2: float | None
+    terminal_error_max_m: float | None
+    violation_count: int
+
+
+@dataclass(frozen=True)
+class DroneMissionSummary:
+    """report.json's entry of one drone's mission."""
+
+    drone: str
+    items: int
+    waypoints: int
+    max_arrival_error_s: float
+    max_deviation_m: float
+    landing_spot_m: tuple[float, float]  # show frame, where NAV_LAND touches down
+
+
+@dataclass(frozen=True)
+class CompiledShow:
+    """A compiled show read back from its folder (no planner needed)."""
+
+    folder: Path
+    name: str
+    origin: Origin
+    heading_deg: float  # compass bearing of the show frame's +x axis
+    start_time: str | None  # ISO 8601, when the script gives one
+    homes_m: np.ndarray  # (n, 3) show frame
+    limits: Limits
+    safety_distance_m: float  # centre to centre
+    zones: tuple[CylinderZone, ...]
+    fence: Fence | None
+    duration_s: float
+    trajectory: ShowTrajectory
+    verification: VerificationSummary
+    missions: tuple[DroneMissionSummary, ...]  # empty when the folder has no missions
+    show_json_text: str  # show.json as written, for attaching to logs
+    report_json_text: str  # report.json as written
+    formation_slots_m: dict[str, np.ndarray]  # (m, 3) per formation name
+
+    @property
+    def n_drones(self) -> int:
+        return int(self.homes_m.shape[0])
+
+    def drone_names(self) -> list[str]:
+        return [drone_name(i) for i in range(self.n_drones)]
+
+    @property
+    def landing_spots_m(self) -> np.ndarray:
+        """(n, 2) where each drone's mission lands (its home when the folder has no missions)."""
+        if not self.missions:
+            return self.homes_m[:, :2].copy()
+        return np.array([m.landing_spot_m for m in self.missions], dtype=float)
+
+
+def _float_or_none(value: Any) -> float | None:
+    return None if value is None else float(value)
+
+
+def _zone(data: dict[str, Any]) -> CylinderZone:
+    low, high = data.get("z_min_m"), data.get("z_max_m")
+    return CylinderZone(
+        name=str(data["name"]),
+        center_xy_m=np.asarray(data["center_m"], dtype=float).reshape(2),
+        radius_m=float(data["radius_m"]),
+        z_min_m=-math.inf if low is None else float(low),
+        z_max_m=math.inf if high is None else float(high),
+    )
+
+
+def _fence(data: dict[str, Any] | None) -> Fence | None:
+    if data is None:
+        return None
+    ceiling = data.get("ceiling_m")
+    return fence_from_vertices(
+        np.asarray(data["polygon_m"], dtype=float).reshape(-1, 2),
+        math.inf if ceiling is None else float(ceiling),
+    )
+
+
+def _verification(data: dict[str, Any]) -> VerificationSummary:
+    at = data.get("min_separation_at") or {}
+    distance = data.get("min_separation_m")
+    return VerificationSummary(
+        passed=bool(data["passed"]),
+        min_separation=SeparationFigure(
+            math.inf if distance is None else float(distance),
+            tuple(str(d) for d in at.get("drones", [])),
+            _float_or_none(at.get("t_s")),
+        ),
+        min_obstacle_clearance_m=_float_or_none(data.get("min_obstacle_clearance_m")),
+        min_fence_clearance_m=_float_or_none(data.get("min_fence_clearance_m")),
+        max_speed_xy_mps=_float_or_none(data.get("max_speed_xy_mps")),
+        max_accel_mps2=_float_or_none(data.get("max_accel_mps2")),
+        terminal_error_max_m=_float_or_none(data.get("terminal_error_max_m")),
+        violation_count=int(data.get("violation_count", 0)),
+    )
+
+
+def _missions(data: dict[str, Any] | None) -> tuple[DroneMissionSummary, ...]:
+    if not data:
+        return ()
+    return tuple(
+        DroneMissionSummary(
+            drone=str(d["drone"]),
+            items=int(d["items"]),
+            waypoints=int(d["waypoints"]),
+            max_arrival_error_s=float(d["max_arrival_error_s"]),
+            max_deviation_m=float(d["max_deviation_m"]),
+            landing_spot_m=(float(d["landing_spot_m"][0]), float(d["landing_spot_m"][1])),
+        )
+        for d in data["drones"]
+    )
+
+
+def _read_json(path: Path, folder: Path) -> tuple[str, dict[str, Any]]:
+    try:
+        text = path.read_text(encoding="utf-8")
+        data = json.loads(text)
+    except FileNotFoundError as exc:
+        raise OutputError(
+            f"{exc.filename}: not found; is {folder} a folder written by 'showc compile'?"
+        ) from exc
+    except (OSError, ValueError) as exc:
+        raise OutputError(f"{path}: cannot read the compiled show: {exc}") from exc
+    if not isinstance(data, dict):
+        raise OutputError(f"{path}: expected a JSON object")
+    version = data.get("schema_version")
+    if version != SCHEMA_VERSION:
+        newer = isinstance(version, int) and version > SCHEMA_VERSION
+        raise OutputError(
+            f"{path}: schema_version {version!r} is not {SCHEMA_VERSION}"
+            + (
+                " (written by a newer showc: upgrade showc)"
+                if newer
+                else " (written by an older showc: compile the show again)"
+            )
+        )
+    return text, data
+
+
+def _trajectory(folder: Path, n: int, segments: tuple[Segment, ...]) -> ShowTrajectory:
+    tables = []
+    for i in range(n):
+        path = folder / "drones" / f"{drone_name(i)}.csv"
+        try:
+            table = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+        except (OSError, ValueError) as exc:
+            raise OutputError(f"{path}: cannot read trajectory: {exc}") from exc
+        if table.shape[1] != 13:
+            raise OutputError(f"{path}: expected 13 columns ({CSV_HEADER}), found {table.shape[1]}")
+        if not np.all(np.isfinite(table)):
+            raise OutputError(f"{path}: every value must be finite")
+        tables.append(table)
+    if len({t.shape for t in tables}) != 1:
+        raise OutputError(f"{folder}/drones: trajectory files have different lengths")
+    stack = np.stack(tables)
+    return ShowTrajectory(
+        times_s=stack[0, :, 0],
+        positions_m=stack[:, :, 1:4],
+        velocities_mps=stack[:, :, 4:7],
+        accelerations_mps2=stack[:, :-1, 7:10],
+        colors_rgb=stack[:, :, 10:13],
+        segments=segments,
+    )
+
+
+def read_compiled(folder: Path | str) -> CompiledShow:
+    """Read a compiled-show folder; every problem is an OutputError naming the file."""
+    folder = Path(folder)
+    meta_text, meta = _read_json(folder / "show.json", folder)
+    report_text, report = _read_json(folder / "report.json", folder)
+    try:
+        n = int(meta["drones"])
+        segments = _segments(meta)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise OutputError(f"{folder / 'show.json'}: malformed: {exc!r}") from exc
+    trajectory = _trajectory(folder, n, segments)
+    return compiled_from_documents(folder, meta, report, trajectory, meta_text, report_text)
+
+
+def _segments(meta: dict[str, Any]) -> tuple[Segment, ...]:
+    return tuple(
+        Segment(s["kind"], int(s["start"]), int(s["stop"]), s["source"], s["target"])
+        for s in meta["segments"]
+    )
+
+
+def compiled_from_documents(
+    folder: Path,
+    meta: dict[str, Any],
+    report: dict[str, Any],
+    trajectory: ShowTrajectory,
+    meta_text: str | None = None,
+    report_text: str | None = None,
+) -> CompiledShow:
+    """A CompiledShow from show.json and report.json documents (read from a folder, or from a
+    log's attachments) and the trajectory; an OutputError names what is malformed."""
+    try:
+        origin = meta["origin"]
+        n = int(meta["drones"])
+        return CompiledShow(
+            folder=folder,
+            name=str(meta["name"]),
+            origin=Origin(
+                float(origin["latitude_deg"]),
+                float(origin["longitude_deg"]),
+                float(origin["altitude_amsl_m"]),
+            ),
+            heading_deg=float(meta["heading_deg"]),
+            start_time=meta.get("start_time"),
+            homes_m=np.asarray(meta["homes_m"], dtype=float).reshape(n, 3),
+            limits=Limits.model_validate(meta["limits"]),
+            safety_distance_m=float(meta["safety_distance_m"]),
+            zones=tuple(_zone(z) for z in meta.get("no_fly_zones") or []),
+            fence=_fence(meta.get("geofence")),
+            duration_s=float(meta.get("duration_s", trajectory.duration_s)),
+            trajectory=trajectory,
+            verification=_verification(report["verification"]),
+            missions=_missions(report.get("missions")),
+            show_json_text=json.dumps(meta) if meta_text is None else meta_text,
+            report_json_text=json.dumps(report) if report_text is None else report_text,
+            formation_slots_m={
+                str(name): np.asarray(f["slots_m"], dtype=float).reshape(-1, 3)
+                for name, f in (meta.get("formations") or {}).items()
+            },
+        )
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
+        raise OutputError(f"{folder}: show.json or report.json is malformed: {exc!r}") from exc
