@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 from showc.cli import app
 from showc.compiled.show import read_compiled
 from showc.errors import LinkError
-from showc.mavlink.fake_vehicle import FakeFleet, Limits, homes_for_show
+from showc.mavlink.fake import FakeFleet, homes_for_show
 from showc.mavlink.fly import FlyOptions, fly_show
 
 pytestmark = pytest.mark.timeout(120)
@@ -29,12 +29,13 @@ def compiled(tmp_path_factory) -> Path:
 
 def show_fleet(compiled: Path, base_port: int = 0) -> FakeFleet:
     show = read_compiled(compiled)
-    limits = Limits.of_show(show.limits)
+    limits = show.limits
     fleet = FakeFleet(
         show.n_drones,
         base_port,
         homes=homes_for_show(show.origin, show.heading_deg, show.homes_m),
         limits=limits,
+        autopilot="generic",  # until fly requests streams
     )
     for vehicle in fleet.vehicles:  # a brisk climb and landing keep the test short
         vehicle.params["WPNAV_SPEED_UP"] = 300.0
@@ -204,7 +205,8 @@ def test_fly_refuses_a_drone_off_its_home(compiled: Path) -> None:
     homes = homes_for_show(show.origin, show.heading_deg, show.homes_m)
     moved = geo.ned_to_geodetic(np.array([3.0, 0.0, 0.0]), homes[2])  # 3 m north of its home
     homes[2] = (float(moved[0]), float(moved[1]), float(moved[2]))
-    with FakeFleet(16, 0, homes=homes, limits=Limits.of_show(show.limits)) as fleet:
+    # until fly requests streams
+    with FakeFleet(16, 0, homes=homes, limits=show.limits, autopilot="generic") as fleet:
         with pytest.raises(LinkError, match=r"not on their planned homes: drone_003 \(3\.0 m\)"):
             fly_show(show, endpoints_for(fleet))
         assert not any(v.armed for v in fleet.vehicles)

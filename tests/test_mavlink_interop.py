@@ -16,7 +16,7 @@ import pytest
 from test_missions_fixtures import PAPER, compile_with_missions
 
 from showc.compiled.mission import Mission, MissionItem, read_waypoints
-from showc.mavlink.fake_vehicle import FakeFleet
+from showc.mavlink.fake import FakeFleet
 from showc.mavlink.protocol import item_differences
 from showc.mavlink.upload import Endpoint, upload_one
 
@@ -77,7 +77,8 @@ def free_udp_port() -> int:
 def test_mavsdk_mission_raw_uploads_to_and_downloads_from_our_vehicle(compiled: Path) -> None:
     *_, RawItem, _ = mavsdk_modules()
     mission = read_waypoints(compiled / "drones" / "drone_003.waypoints")
-    with FakeFleet(1, 0) as fleet:
+    # generic: compares exact storage (the ArduPilot profile rewrites what it stores)
+    with FakeFleet(1, 0, autopilot="generic", boot_scale=0.0) as fleet:
         sdk, mission_raw = mavsdk_ground_station(fleet.ports[0])
         try:
             raw = [
@@ -142,7 +143,8 @@ def test_mavproxy_loads_our_waypoints_into_our_vehicle(compiled: Path, tmp_path:
         pytest.skip(f"MAVProxy is not installed ({MAVPROXY} missing)")
     path = compiled / "drones" / "drone_010.waypoints"
     mission = read_waypoints(path)
-    with FakeFleet(10, 0) as fleet:
+    # generic: compares exact storage (the ArduPilot profile rewrites what it stores)
+    with FakeFleet(10, 0, autopilot="generic", boot_scale=0.0) as fleet:
         proc = subprocess.Popen(
             [
                 sys.executable,
@@ -188,7 +190,7 @@ def test_mavproxy_loads_our_waypoints_into_our_vehicle(compiled: Path, tmp_path:
 
 
 def test_mavsdk_qgc_importer_reads_our_plan_as_our_waypoints(compiled: Path) -> None:
-    with FakeFleet(1, 0) as fleet:
+    with FakeFleet(1, 0, boot_scale=0.0) as fleet:  # an ArduPilot vehicle: MAVSDK adds home
         sdk, mission_raw = mavsdk_ground_station(fleet.ports[0])
         try:
             for drone in ("drone_001", "drone_016"):

@@ -12,7 +12,7 @@ from typer.testing import CliRunner
 from showc.cli import app
 from showc.compiled.show import read_compiled
 from showc.flown import deviation_from_plan
-from showc.mavlink.fake_vehicle import FakeFleet, Limits, homes_for_show
+from showc.mavlink.fake import FakeFleet, homes_for_show
 from showc.mavlink.recording import FleetRecorder, align_to_plan
 from showc.mcaplog.flight import write_flight_log
 from showc.mcaplog.reader import read_log
@@ -33,8 +33,9 @@ def test_fleet_recording_agrees_with_what_fly_received(compiled: Path, tmp_path:
         show.n_drones,
         base,
         homes=homes_for_show(show.origin, show.heading_deg, show.homes_m),
-        limits=Limits.of_show(show.limits),
+        limits=show.limits,
         recorder=recorder,
+        autopilot="generic",  # until fly requests streams
     )
     for vehicle in fleet.vehicles:  # a brisk climb and landing keep the test short
         vehicle.params["WPNAV_SPEED_UP"] = 300.0

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +14,7 @@ from showc.cli import app
 from showc.compiled.mission import read_waypoints
 from showc.compiled.show import read_compiled
 from showc.errors import InputError
-from showc.mavlink.fake_vehicle import FakeFleet, Faults
+from showc.mavlink.fake import FakeFleet, Faults
 from showc.mavlink.fleet_file import load_fleet
 from showc.mavlink.protocol import read_signing_key
 from showc.mavlink.upload import upload_fleet
@@ -34,7 +35,8 @@ def missions_of(compiled: Path, count: int) -> list:
 
 def test_clean_upload_verifies_every_mission(compiled: Path) -> None:
     missions = missions_of(compiled, 16)
-    with FakeFleet(16, 0) as fleet:
+    # generic: until upload compares at ArduPilot storage (the ArduPilot profile rewrites what it stores)
+    with FakeFleet(16, 0, autopilot="generic", boot_scale=0.0) as fleet:
         results = upload_fleet(endpoints_for(fleet), missions)
         stored = [fleet.vehicles[i].mission_items() for i in range(16)]
     assert all(r.ok for r in results), [r.message for r in results if not r.ok]
@@ -45,7 +47,8 @@ def test_clean_upload_verifies_every_mission(compiled: Path) -> None:
 def test_lossy_duplicating_reordering_links_still_verify(compiled: Path) -> None:
     missions = missions_of(compiled, 4)
     faults = Faults(loss=0.2, duplicate=0.2, reorder=0.2, latency_s=0.002, seed=11)
-    with FakeFleet(4, 0, faults=faults) as fleet:
+    # generic: until upload compares at ArduPilot storage (the ArduPilot profile rewrites what it stores)
+    with FakeFleet(4, 0, faults=faults, autopilot="generic", boot_scale=0.0) as fleet:
         results = upload_fleet(endpoints_for(fleet), missions)
         stored = [fleet.vehicles[i].mission_items() for i in range(4)]
     assert all(r.ok for r in results), [r.message for r in results if not r.ok]
@@ -55,7 +58,10 @@ def test_lossy_duplicating_reordering_links_still_verify(compiled: Path) -> None
 
 def test_legacy_mission_request_is_answered(compiled: Path) -> None:
     missions = missions_of(compiled, 2)
-    with FakeFleet(2, 0, faults=Faults(legacy_requests=True)) as fleet:
+    # generic: until upload compares at ArduPilot storage (the ArduPilot profile rewrites what it stores)
+    with FakeFleet(
+        2, 0, faults=Faults(legacy_requests=True), autopilot="generic", boot_scale=0.0
+    ) as fleet:
         results = upload_fleet(endpoints_for(fleet), missions)
     assert all(r.ok for r in results)
 
@@ -63,7 +69,8 @@ def test_legacy_mission_request_is_answered(compiled: Path) -> None:
 def test_no_space_and_reboot_are_reported_per_drone(compiled: Path) -> None:
     missions = missions_of(compiled, 4)
     faults = [Faults(), Faults(no_space_after=4), Faults(reboot_after=3, reboot_s=0.6), Faults()]
-    with FakeFleet(4, 0, faults=faults) as fleet:
+    # generic: until upload compares at ArduPilot storage (the ArduPilot profile rewrites what it stores)
+    with FakeFleet(4, 0, faults=faults, autopilot="generic", boot_scale=0.0) as fleet:
         # drone 3 already holds a mission: a failed upload must leave it intact
         old = missions[0].items
         fleet.vehicles[2].missions[0] = list(old)
@@ -86,11 +93,17 @@ def test_signed_upload_and_signing_failures(compiled: Path, tmp_path: Path) -> N
     wrong = read_signing_key(_write(tmp_path / "wrong.hex", "ab" * 32))
     assert len(key) == 32 and len(wrong) == 32 and key != wrong
     missions = missions_of(compiled, 1)
-    with FakeFleet(1, 0, faults=Faults(signing_key=key)) as fleet:
+    # generic: until upload compares at ArduPilot storage (the ArduPilot profile rewrites what it stores)
+    with FakeFleet(
+        1, 0, faults=Faults(signing_key=key), autopilot="generic", boot_scale=0.0, tcp_base_port=0
+    ) as fleet:
         ok = upload_fleet(endpoints_for(fleet), missions, signing_key=key)[0]
         fleet.vehicles[0].missions[0] = []
-        unsigned = upload_fleet(endpoints_for(fleet), missions)[0]
-        wrongly = upload_fleet(endpoints_for(fleet), missions, signing_key=wrong)[0]
+        # Over UDP an unsigned sender never becomes the vehicle's peer (it hears nothing);
+        # over TCP the vehicle talks on the connection, so the uploader sees signed messages.
+        tcp = [replace(endpoints_for(fleet)[0], connection=f"tcp:127.0.0.1:{fleet.tcp_ports[0]}")]
+        unsigned = upload_fleet(tcp, missions)[0]
+        wrongly = upload_fleet(tcp, missions, signing_key=wrong)[0]
         assert fleet.vehicles[0].mission_items() == ()
     assert ok.ok, ok.message
     assert not unsigned.ok and "signs its messages and ignores unsigned ones" in unsigned.message
@@ -105,19 +118,28 @@ def _write(path: Path, text: str) -> Path:
 def test_cli_upload_table_and_exit_code(compiled: Path) -> None:
     runner = CliRunner()
     base = 23100
-    with FakeFleet(16, base, faults=[Faults()] * 15 + [Faults(no_space_after=3)]):
+    # generic: until upload compares at ArduPilot storage (the ArduPilot profile rewrites what it stores)
+    with FakeFleet(
+        16,
+        base,
+        faults=[Faults()] * 15 + [Faults(no_space_after=3)],
+        autopilot="generic",
+        boot_scale=0.0,
+    ):
         result = runner.invoke(app, ["upload", str(compiled), "--base-port", str(base)])
     assert result.exit_code == 7, result.output
     assert "drone_016" in result.output and "NO_SPACE" in result.output
     assert "1 of 16 drones failed" in result.output
-    with FakeFleet(16, base):
+    # generic: until upload compares at ArduPilot storage (the ArduPilot profile rewrites what it stores)
+    with FakeFleet(16, base, autopilot="generic", boot_scale=0.0):
         result = runner.invoke(app, ["upload", str(compiled), "--base-port", str(base)])
     assert result.exit_code == 0, result.output
     assert "every mission read back identical on 16 drones" in result.output
 
 
 def test_cli_upload_with_fleet_file_over_udp_and_tcp(compiled: Path, tmp_path: Path) -> None:
-    with FakeFleet(16, 0, tcp_base_port=0) as fleet:
+    # generic: until upload compares at ArduPilot storage (the ArduPilot profile rewrites what it stores)
+    with FakeFleet(16, 0, tcp_base_port=0, autopilot="generic", boot_scale=0.0) as fleet:
         # even drones over UDP, odd ones over TCP, as a mixed field fleet would be
         links = [
             f"udpout:127.0.0.1:{u}" if i % 2 == 0 else f"tcp:127.0.0.1:{t}"
@@ -174,7 +196,7 @@ def test_fleet_file_must_match_the_show(tmp_path: Path) -> None:
 
 def test_ardupilot_home_at_seq0_is_skipped_and_reported(compiled: Path) -> None:
     from showc import geo
-    from showc.mavlink.fake_vehicle import homes_for_show
+    from showc.mavlink.fake import homes_for_show
 
     show = read_compiled(compiled)
     homes = homes_for_show(show.origin, show.heading_deg, show.homes_m)[:2]
@@ -182,7 +204,8 @@ def test_ardupilot_home_at_seq0_is_skipped_and_reported(compiled: Path) -> None:
     homes[1] = (float(moved[0]), float(moved[1]), float(moved[2]))
     missions = missions_of(compiled, 2)
     faults = Faults(legacy_requests=True, home_at_seq0=True)  # as ArduPilot does both
-    with FakeFleet(2, 0, homes=homes, faults=faults) as fleet:
+    # generic: until upload compares at ArduPilot storage (the ArduPilot profile rewrites what it stores)
+    with FakeFleet(2, 0, homes=homes, faults=faults, autopilot="generic", boot_scale=0.0) as fleet:
         results = upload_fleet(endpoints_for(fleet), missions)
         stored = [v.mission_items() for v in fleet.vehicles]
     assert all(r.ok for r in results), [r.message for r in results]

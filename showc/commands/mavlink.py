@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 from typing import Annotated, Any
 
+import click
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
@@ -146,12 +147,32 @@ def fake_vehicles(
     reboot_after: Annotated[
         int | None, typer.Option(help="reboot once, K items into an upload")
     ] = None,
+    autopilot: Annotated[
+        str,
+        typer.Option(
+            "--autopilot",
+            click_type=click.Choice(["ardupilot", "generic"]),
+            help="ardupilot: behave like ArduCopter 4.7 (as measured on SITL); generic: PX4-like",
+        ),
+    ] = "ardupilot",
+    boot_scale: Annotated[
+        float,
+        typer.Option(
+            "--boot-scale",
+            min=0.0,
+            help="scale the profile's boot timings (ardupilot: home 20 s, arming 45 s); 0: ready at once",
+        ),
+    ] = 1.0,
     legacy_requests: Annotated[
-        bool, typer.Option(help="request items with MISSION_REQUEST (as ArduPilot)")
-    ] = False,
+        bool | None,
+        typer.Option(help="request items with MISSION_REQUEST (default: the autopilot's way)"),
+    ] = None,
     home_at_seq0: Annotated[
-        bool, typer.Option(help="keep the vehicle's own home as mission item 0 (as ArduPilot)")
-    ] = False,
+        bool | None,
+        typer.Option(
+            help="keep the vehicle's own home as mission item 0 (default: the autopilot's)"
+        ),
+    ] = None,
     signing_key_file: Annotated[
         Path | None,
         typer.Option("--signing-key-file", help="require MAVLink 2 signing with this key"),
@@ -180,12 +201,12 @@ def fake_vehicles(
     included.
     """
     from showc.compiled.show import read_compiled
-    from showc.mavlink.fake_vehicle import FakeFleet, Faults, Limits, homes_for_show
+    from showc.mavlink.fake import DEFAULT_LIMITS, FakeFleet, Faults, homes_for_show
     from showc.mavlink.protocol import read_signing_key
     from showc.mavlink.recording import FleetRecorder
 
     homes = None
-    limits = Limits()
+    limits = DEFAULT_LIMITS
     recorder = None
     if record is not None and show is None:
         raise LinkError(
@@ -195,7 +216,7 @@ def fake_vehicles(
         compiled = read_compiled(show)
         count = compiled.n_drones
         homes = homes_for_show(compiled.origin, compiled.heading_deg, compiled.homes_m)
-        limits = Limits.of_show(compiled.limits)
+        limits = compiled.limits
         if record is not None:
             recorder = FleetRecorder(count, compiled.origin, compiled.heading_deg)
     faults = Faults(
@@ -219,11 +240,13 @@ def fake_vehicles(
         telemetry_hz=telemetry_hz,
         tcp_base_port=tcp_base_port,
         recorder=recorder,
+        autopilot=autopilot,
+        boot_scale=boot_scale,
     ) as fleet:
         tcp = f", tcp {tcp_base_port}-{tcp_base_port + count - 1}" if tcp_base_port else ""
         stdout.print(
             f"{count} fake vehicles on udp 127.0.0.1:{base_port}-{base_port + count - 1}{tcp} "
-            f"(system ids 1-{count}); Ctrl-C stops",
+            f"(system ids 1-{count}, {fleet.profile.name}); Ctrl-C stops",
             highlight=False,
         )
         deadline = None if duration_s is None else time.monotonic() + duration_s

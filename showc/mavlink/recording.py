@@ -20,7 +20,7 @@ from showc.telemetry import FlownTelemetry, TelemetrySample
 from showc.trajectory import ShowTrajectory
 
 if TYPE_CHECKING:
-    from showc.mavlink.fake_vehicle import FakeVehicle
+    from showc.mavlink.fake.vehicle import FakeVehicle
 
 Origin = tuple[float, float, float]
 

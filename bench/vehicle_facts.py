@@ -1,0 +1,414 @@
+"""What a vehicle does on the MAVLink facts the fake vehicles imitate: prints one line per fact.
+
+Runs the same probe against ArduCopter SITL (`--sitl`, started here in its own folder) or
+against one fake vehicle (`--fake ardupilot|generic`), so that the fake's `ardupilot` profile
+can be compared line by line with the real autopilot it imitates. The SITL binds every
+interface: run it only in a network namespace with loopback alone.
+
+Run:
+  unshare -rn sh -c 'ip link set lo up && .venv/bin/python bench/vehicle_facts.py --sitl'
+  unshare -rn sh -c 'ip link set lo up && .venv/bin/python bench/vehicle_facts.py --fake ardupilot'
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import subprocess
+import tempfile
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+from showc.mavlink import mavlink, mavutil
+
+SITL = Path(__file__).resolve().parent.parent.parent.parent / "shared" / "sitl"
+HOME = (47.397742, 8.545594, 488.0)
+GUIDED, AUTO, LOITER, BRAKE = 4, 3, 5, 17
+
+
+class Probe:
+    def __init__(self, connection: str, system: int) -> None:
+        self.t0 = time.monotonic()
+        self.system = system
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                self.conn = mavutil.mavlink_connection(
+                    connection, source_system=255, source_component=190, autoreconnect=False
+                )
+                break
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.2)
+        self.t0 = time.monotonic()  # the SITL boots when we connect
+        self.seen: Counter[str] = Counter()
+        self.statustext: list[tuple[float, str]] = []
+        self.next_beat = 0.0
+        self.last: dict[str, Any] = {}
+        self.alive = lambda: True
+
+    def t(self) -> float:
+        return time.monotonic() - self.t0
+
+    def pump(self, seconds: float, want: str | None = None, cond=lambda m: True) -> Any:
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            if time.monotonic() >= self.next_beat:
+                self.next_beat = time.monotonic() + 1.0
+                self.conn.mav.heartbeat_send(
+                    mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0
+                )
+            msg = self.conn.recv_match(blocking=True, timeout=0.05)
+            if msg is None:
+                continue
+            kind = msg.get_type()
+            if kind == "BAD_DATA":
+                continue
+            self.seen[kind] += 1
+            self.last[kind] = msg
+            if kind == "STATUSTEXT":
+                self.statustext.append((self.t(), msg.text))
+            if want is not None and kind == want and cond(msg):
+                return msg
+        return None
+
+    def command(self, cmd: int, *params: float, timeout_s: float = 2.0) -> int | None:
+        p = [*params, 0, 0, 0, 0, 0, 0, 0][:7]
+        self.conn.mav.command_long_send(self.system, 1, cmd, 0, *p)
+        ack = self.pump(timeout_s, "COMMAND_ACK", lambda m: m.command == cmd)
+        return None if ack is None else int(ack.result)
+
+
+def fact(name: str, value: object) -> None:
+    print(f"{name}: {value}", flush=True)
+
+
+def item(seq: int, cmd: int, frame: int, p: tuple[float, ...], x: int, y: int, z: float) -> Any:
+    return mavlink.MAVLink_mission_item_int_message(
+        1, 1, seq, frame, cmd, 0, 1, p[0], p[1], p[2], p[3], x, y, z, 0
+    )
+
+
+def describe(m: Any) -> str:
+    return (
+        f"{m.get_type()} seq {m.seq} cmd {m.command} frame {m.frame} "
+        f"p {m.param1:g},{m.param2:g},{m.param3:g},{m.param4:g} x {m.x} y {m.y} z {m.z!r}"
+    )
+
+
+def run(probe: Probe) -> None:
+    """One linear script of measurements."""
+    mav = probe.conn.mav
+    # 1. What arrives before anything is requested.
+    probe.pump(0.3)
+    # 2. Mission store and home while booting.
+    no_space_until = None
+    first_home = None
+    while probe.t() < 120:
+        mav.mission_count_send(probe.system, 1, 2, 0)
+        reply = probe.pump(0.5, "MISSION_ACK")
+        if reply is None:
+            req = probe.last.get("MISSION_REQUEST") or probe.last.get("MISSION_REQUEST_INT")
+            if req is not None:
+                fact("first MISSION_COUNT answered with a request at (s)", round(probe.t(), 2))
+                # silence: when is the request repeated, when is the transaction cancelled?
+                start, repeats = probe.t(), []
+                probe.last.pop("MISSION_REQUEST", None)
+                probe.last.pop("MISSION_REQUEST_INT", None)
+                while probe.t() - start < 12:
+                    probe.pump(0.06)
+                    m = probe.last.pop("MISSION_ACK", None)
+                    for kind in ("MISSION_REQUEST", "MISSION_REQUEST_INT"):
+                        if probe.last.pop(kind, None) is not None:
+                            repeats.append(round(probe.t() - start, 2))
+                    if m is not None:
+                        fact("silent upload: ack", f"{m.type} at {probe.t() - start:.2f} s")
+                        break
+                fact("silent upload: requests repeated at (s)", repeats)
+                break
+        elif reply.type == mavlink.MAV_MISSION_NO_SPACE:
+            no_space_until = probe.t()
+        if first_home is None:
+            mav.command_long_send(
+                probe.system,
+                1,
+                mavlink.MAV_CMD_REQUEST_MESSAGE,
+                0,
+                mavlink.MAVLINK_MSG_ID_HOME_POSITION,
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+            )
+            if probe.pump(0.5, "HOME_POSITION") is not None:
+                first_home = probe.t()
+    fact("MISSION_COUNT answered NO_SPACE until (s after connect)", no_space_until)
+    fact("messages in the first seconds, before any stream request", dict(probe.seen))
+    probe.last.pop("HOME_POSITION", None)
+    while first_home is None and probe.t() < 120:
+        ack = probe.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION)
+        if probe.pump(0.5, "HOME_POSITION") is not None:
+            first_home = probe.t()
+        else:
+            fact(f"  REQUEST_MESSAGE(HOME_POSITION) at {probe.t():.1f} s ack", ack)
+    fact("first HOME_POSITION (s after connect)", first_home)
+    home = probe.last.get("HOME_POSITION")
+    if home is not None:
+        fact("HOME_POSITION", f"lat {home.latitude} lon {home.longitude} alt_mm {home.altitude}")
+    # 3. Telemetry on request: SET_MESSAGE_INTERVAL per message.
+    for msg_id in (
+        mavlink.MAVLINK_MSG_ID_SYS_STATUS,
+        mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT,
+        mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+    ):
+        fact(
+            f"SET_MESSAGE_INTERVAL({msg_id}, 0.2 s) ack",
+            probe.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 200_000),
+        )
+    before = Counter(probe.seen)
+    probe.pump(2.0)
+    fact("2 s after SET_MESSAGE_INTERVAL", dict(probe.seen - before))
+    # 4. Arming while not ready: result, reasons, sensor health, EKF flags over time.
+    fact("DO_SET_MODE GUIDED", probe.command(mavlink.MAV_CMD_DO_SET_MODE, 1, GUIDED))
+    armed_at = None
+    while probe.t() < 150:
+        sys_status = probe.last.get("SYS_STATUS")
+        ekf = probe.last.get("EKF_STATUS_REPORT")
+        texts = len(probe.statustext)
+        result = probe.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        probe.pump(0.5)
+        reasons = [t for _, t in probe.statustext[texts:]]
+        fact(
+            f"  arm at {probe.t():.1f} s",
+            f"result {result} texts {reasons} "
+            + (
+                f"present {sys_status.onboard_control_sensors_present:#x} "
+                f"enabled {sys_status.onboard_control_sensors_enabled:#x} "
+                f"health {sys_status.onboard_control_sensors_health:#x}"
+                if sys_status
+                else "no SYS_STATUS"
+            )
+            + (f" ekf flags {ekf.flags:#x}" if ekf else " no EKF_STATUS_REPORT"),
+        )
+        if result == 0:
+            armed_at = probe.t()
+            break
+        probe.pump(4.0)
+    fact("arming accepted (s after connect)", armed_at)
+    if armed_at is not None:
+        fact("disarm", probe.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0))
+    # 5. Mission upload: request kind, repeated and out-of-sequence items.
+    lat, lon = round(HOME[0] * 1e7), round(HOME[1] * 1e7)
+    items = [
+        item(0, 16, 0, (0, 0, 0, 0), lat + 5, lon + 5, 123.456),
+        item(1, 22, 3, (0, 0, 0, 0), lat, lon, 10.4374847),
+        item(2, 178, 3, (1, 2.5, -1, 0), 0, 0, 0),
+        item(3, 16, 3, (1.5, 2.7, 3.2, 45.5), lat + 1000, lon, 10.4374847),
+        item(4, 178, 0, (1, 3.0, -1, 0), 0, 0, 0),
+        item(5, 16, 3, (0, 0, 0, 0), lat + 1000, lon + 1000, 12.123456),
+        item(6, 21, 3, (1, 2, 3, 0), lat + 20, lon + 20, 0.0),
+    ]
+    mav.mission_count_send(probe.system, 1, len(items), 0)
+    request = probe.pump(2.0, "MISSION_REQUEST") or probe.last.get("MISSION_REQUEST_INT")
+    fact("MISSION_COUNT answered with", request.get_type() if request else None)
+    if request is not None:
+        fact("first request seq", request.seq)
+    mav.send(items[0])
+    r = probe.pump(1.0, "MISSION_REQUEST", lambda m: m.seq == 1)
+    mav.send(items[0])  # a repeat
+    ack = probe.pump(1.0, "MISSION_ACK")
+    fact("repeated item 0 answered", f"MISSION_ACK {ack.type}" if ack else "nothing")
+    mav.send(items[2])  # out of sequence
+    ack = probe.pump(1.0, "MISSION_ACK")
+    fact("out-of-sequence item 2 answered", f"MISSION_ACK {ack.type}" if ack else "nothing")
+    fact("request for 1 seen before", r is not None)
+    done = None
+    for it in items[1:]:
+        mav.send(it)
+        done = probe.pump(1.0, "MISSION_ACK")
+    fact("upload final ack", done.type if done else None)
+    # 6. Download: what is stored.
+    mav.mission_request_list_send(probe.system, 1, 0)
+    count = probe.pump(2.0, "MISSION_COUNT")
+    fact("downloaded count", count.count if count else None)
+    for seq in range(count.count if count else 0):
+        mav.mission_request_int_send(probe.system, 1, seq, 0)
+        m = probe.pump(1.0, "MISSION_ITEM_INT", lambda m, s=seq: m.seq == s)
+        fact(f"  stored {seq}", describe(m) if m else None)
+        if m is not None and m.command == 16 and seq in (1, 3):
+            fact(
+                f"  stored {seq} z as float32 of cm/100",
+                m.z == float(f"{round(10.4374847 * 100) / 100:.9g}"),
+            )
+    mav.mission_request_send(probe.system, 1, 1, 0)
+    legacy = probe.pump(1.0, "MISSION_ITEM") or probe.last.get("MISSION_ITEM_INT")
+    fact("legacy MISSION_REQUEST answered with", legacy.get_type() if legacy else None)
+    mav.mission_ack_send(probe.system, 1, 0, 0)
+    probe.pump(1.0)
+    fact("alive after the download's ACK", probe.alive())
+    # NAV_LAND variants: which parameters are rewritten?
+    lands = [(0, 0, 0, 0), (5, 1, 7, 9), (0, 2, 0, 45), (0, 0, 0, math.nan)]
+    mav.mission_count_send(probe.system, 1, 1 + len(lands), 0)
+    probe.pump(1.0, "MISSION_REQUEST")
+    mav.send(items[0])
+    for k, p in enumerate(lands):
+        probe.pump(1.0, "MISSION_REQUEST", lambda m, s=k + 1: m.seq == s)
+        mav.send(item(k + 1, 21, 3, p, lat, lon, 3.0))
+    done = probe.pump(1.0, "MISSION_ACK")
+    fact("land upload ack", done.type if done else None)
+    for k, p in enumerate(lands):
+        mav.mission_request_int_send(probe.system, 1, k + 1, 0)
+        m = probe.pump(1.0, "MISSION_ITEM_INT", lambda m, s=k + 1: m.seq == s)
+        fact(f"  NAV_LAND sent p {p}", describe(m) if m else None)
+    mav.mission_ack_send(probe.system, 1, 0, 0)
+    # 8. Fly: GUIDED takeoff, AUTO mission (reached / current), BRAKE and LOITER.
+    if armed_at is None:
+        return
+    fact("DO_SET_MODE GUIDED", probe.command(mavlink.MAV_CMD_DO_SET_MODE, 1, GUIDED))
+    fact("arm", probe.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1))
+    fact("NAV_TAKEOFF 10 m", probe.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 10))
+    probe.pump(1.0)
+    fact(
+        "NAV_TAKEOFF while flying", probe.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 10)
+    )
+    up = probe.pump(30.0, "GLOBAL_POSITION_INT", lambda m: m.relative_alt > 9500)
+    fact("climbed to 9.5 m at (s after connect)", None if up is None else round(probe.t(), 1))
+    # GUIDED setpoint: 10 m north.
+    mav.set_position_target_local_ned_send(
+        0, probe.system, 1, mavlink.MAV_FRAME_LOCAL_NED, 0xDF8, 10, 0, -10, 0, 0, 0, 0, 0, 0, 0, 0
+    )
+    probe.pump(3.0)
+    g = probe.last["GLOBAL_POSITION_INT"]
+    fact("  3 s after a setpoint 10 m north", f"lat {g.lat} rel alt {g.relative_alt} mm")
+    for mode in (BRAKE, LOITER):
+        fact(f"DO_SET_MODE {mode}", probe.command(mavlink.MAV_CMD_DO_SET_MODE, 1, mode))
+        probe.pump(5.0)
+        g = probe.last["GLOBAL_POSITION_INT"]
+        fact(
+            f"  after 5 s in {mode}",
+            f"rel alt {g.relative_alt} mm, v {g.vx},{g.vy},{g.vz} cm/s, mode {probe.last['HEARTBEAT'].custom_mode}",
+        )
+    mav.mission_count_send(probe.system, 1, len(items), 0)
+    for k, it in enumerate(items):
+        probe.pump(1.0, "MISSION_REQUEST", lambda m, s=k: m.seq == s)
+        mav.send(it)
+    done = probe.pump(1.0, "MISSION_ACK")
+    fact("flight mission upload ack", done.type if done else None)
+    fact("MISSION_START", probe.command(mavlink.MAV_CMD_MISSION_START, 0, 0))
+    reached: list[tuple[float, int]] = []
+    current: list[int] = []
+    start = probe.t()
+    while probe.t() - start < 60:
+        m = probe.pump(0.5)
+        for kind in ("MISSION_ITEM_REACHED", "MISSION_CURRENT"):
+            msg = probe.last.pop(kind, None)
+            if msg is None:
+                continue
+            if kind == "MISSION_ITEM_REACHED":
+                reached.append((round(probe.t() - start, 1), msg.seq))
+            elif not current or current[-1] != msg.seq:
+                current.append(msg.seq)
+        hb = probe.last.get("HEARTBEAT")
+        if (
+            hb is not None
+            and not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+            and probe.t() - start > 5
+        ):
+            break
+        del m
+    fact("MISSION_ITEM_REACHED (t, seq)", reached)
+    fact("MISSION_CURRENT sequence", current)
+    fact("messages seen in all", dict(probe.seen))
+    fact("STATUSTEXT", probe.statustext[-15:])
+    hostile(probe)
+    if probe.alive():
+        probe.conn.mav.set_position_target_local_ned_send(
+            0,
+            probe.system,
+            1,
+            mavlink.MAV_FRAME_LOCAL_NED,
+            0xDF8,
+            math.nan,
+            0,
+            -10,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+        )
+        before = Counter(probe.seen)
+        probe.pump(3.0)
+        fact("3 s after a NaN setpoint: messages", dict(probe.seen - before))
+        fact("  alive", probe.alive())
+
+
+def hostile(probe: Probe) -> None:
+    """Hostile COMMAND_LONG parameters, each followed by a liveness check."""
+    nan = math.nan
+    for name, cmd, params in (
+        ("SET_MESSAGE_INTERVAL(NaN)", mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, (nan, 1e5)),
+        ("DO_SET_MODE(1, NaN)", mavlink.MAV_CMD_DO_SET_MODE, (1, nan)),
+        ("NAV_TAKEOFF(alt NaN)", mavlink.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, nan)),
+        ("REQUEST_MESSAGE(NaN)", mavlink.MAV_CMD_REQUEST_MESSAGE, (nan,)),
+    ):
+        fact(name, probe.command(cmd, *params))
+        probe.pump(1.0)
+        fact("  alive", probe.alive())
+        if not probe.alive():
+            return
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sitl", action="store_true", help="start ArduCopter SITL here")
+    parser.add_argument("--fake", choices=("ardupilot", "generic"), help="one fake vehicle")
+    parser.add_argument("--boot-scale", type=float, default=1.0, help="the fake's boot timings x")
+    args = parser.parse_args()
+    if args.sitl:
+        with tempfile.TemporaryDirectory() as folder:
+            (Path(folder) / "extra.parm").write_text("SIM_SPEEDUP 1\n")
+            proc = subprocess.Popen(
+                [
+                    str(SITL / "arducopter"),
+                    "--model",
+                    "+",
+                    "--speedup",
+                    "1",
+                    "-I",
+                    "0",
+                    "--defaults",
+                    f"{SITL / 'copter.parm'},{Path(folder) / 'extra.parm'}",
+                    "--home",
+                    f"{HOME[0]},{HOME[1]},{HOME[2]},0",
+                ],
+                cwd=folder,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
+            try:
+                probe = Probe("tcp:127.0.0.1:5760", 1)
+                probe.alive = lambda: proc.poll() is None
+                run(probe)
+            finally:
+                proc.terminate()
+                proc.wait(10)
+    elif args.fake:
+        from showc.mavlink.fake import FakeFleet
+
+        with FakeFleet(1, 0, autopilot=args.fake, boot_scale=args.boot_scale) as fleet:
+            run(Probe(f"udpout:127.0.0.1:{fleet.ports[0]}", 1))
+    else:
+        parser.error("--sitl or --fake")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,256 @@
+"""The fake vehicles' flight: a point mass in the NED frame of the vehicle's home.
+
+AUTO flies each leg straight with the leg model of `showc.legs` (speed changed at the fleet's
+acceleration limit toward the leg's cruise speed, stopping where the mission stops); GUIDED
+tracks position + velocity + acceleration setpoints with a PD law on top of the acceleration
+feed-forward; holding modes brake to a point and stay there. No MAVLink here: the vehicle
+turns messages into calls of `PointMass`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from showc.legs import direction_speed_limit
+from showc.show.schema import Limits
+
+POSITION_GAIN = 4.0  # 1/s^2: with the velocity gain, a critically damped 2 rad/s loop
+VELOCITY_GAIN = 4.0  # 1/s
+GUIDED_STALE_S = 0.5  # a setpoint older than this is held, not extrapolated
+MIN_CRUISE_MPS = 0.05
+
+# The paper scenario's fleet: what a fake vehicle flies like when no show gives its limits.
+DEFAULT_LIMITS = Limits(
+    max_speed_xy_mps=8.0,
+    max_speed_up_mps=3.0,
+    max_speed_down_mps=2.0,
+    max_accel_mps2=6.0,
+    min_altitude_m=0.0,
+    max_altitude_m=120.0,
+)
+
+
+@dataclass
+class Setpoint:
+    """A GUIDED target (SET_POSITION_TARGET_LOCAL_NED), NED, with what its type mask ignores."""
+
+    position_m: np.ndarray  # (3,)
+    velocity_mps: np.ndarray  # (3,)
+    accel_mps2: np.ndarray  # (3,)
+    type_mask: int
+    received_s: float  # wall clock (setpoints age on it)
+
+    @property
+    def uses_position(self) -> bool:
+        return not self.type_mask & 0x7
+
+    @property
+    def uses_velocity(self) -> bool:
+        return not self.type_mask & 0x38
+
+    @property
+    def uses_accel(self) -> bool:
+        return not self.type_mask & 0x1C0
+
+    def finite(self) -> bool:
+        """Every field the mask uses is a finite number."""
+        used = [
+            v
+            for v, on in (
+                (self.position_m, self.uses_position),
+                (self.velocity_mps, self.uses_velocity),
+                (self.accel_mps2, self.uses_accel),
+            )
+            if on
+        ]
+        return all(bool(np.all(np.isfinite(v))) for v in used)
+
+
+@dataclass
+class LegMotion:
+    """Straight-line motion to a target with the missions module's speed model."""
+
+    start_m: np.ndarray  # (3,) NED
+    target_m: np.ndarray  # (3,) NED
+    cruise_mps: float
+    stop: bool
+    speed_mps: float  # current speed along the leg
+    travelled_m: float = 0.0
+    leftover_s: float = 0.0  # of the last step, after arriving: the next item's to use
+
+    @property
+    def length_m(self) -> float:
+        return float(np.linalg.norm(self.target_m - self.start_m))
+
+    def step(self, dt: float, accel: float) -> tuple[np.ndarray, np.ndarray, bool]:
+        """Advance dt exactly (piecewise-constant acceleration): (position, velocity, arrived)."""
+        length = self.length_m
+        if length < 1e-6:
+            return self.target_m.copy(), np.zeros(3), True
+        direction = (self.target_m - self.start_m) / length
+        a, left = accel, dt
+        s, u = self.travelled_m, self.speed_mps
+        arrived = False
+        for _ in range(4):  # at most: change speed, cruise, brake
+            if left <= 1e-12:
+                break
+            remaining = length - s
+            if self.stop and u * u / (2 * a) >= remaining - 1e-9:
+                # On the braking curve: decelerate at a, reaching rest at the target.
+                if u / a <= left or remaining <= 1e-9:
+                    s, u, arrived, left = length, 0.0, True, max(left - u / a, 0.0)
+                    break
+                s, u, left = s + u * left - 0.5 * a * left * left, u - a * left, 0.0
+                break
+            rate = (
+                a if u < self.cruise_mps - 1e-12 else (-a if u > self.cruise_mps + 1e-12 else 0.0)
+            )
+            phase = left if rate == 0 else min(left, abs(self.cruise_mps - u) / a)
+            if self.stop:
+                phase = min(phase, _time_to_braking(remaining, u, rate, a))
+            else:
+                reach = _time_to_cover(remaining, u, rate)
+                if reach <= phase:
+                    s, u, arrived, left = length, u + rate * reach, True, left - reach
+                    break
+            s, u, left = s + u * phase + 0.5 * rate * phase * phase, u + rate * phase, left - phase
+        self.travelled_m, self.speed_mps = s, max(u, 0.0)
+        self.leftover_s = left if arrived else 0.0
+        if arrived:
+            return self.target_m.copy(), direction * self.speed_mps, True
+        return self.start_m + direction * s, direction * self.speed_mps, False
+
+
+def _time_to_braking(remaining: float, u: float, rate: float, a: float) -> float:
+    """Time until the braking distance (u^2 / 2a) equals the distance left, speed changing at rate."""
+    # remaining - (u t + rate t^2 / 2) = (u + rate t)^2 / (2a)  ->  A t^2 + B t + C = 0
+    qa = 0.5 * rate + rate * rate / (2 * a)
+    qb = u + u * rate / a
+    qc = u * u / (2 * a) - remaining
+    if abs(qa) < 1e-12:
+        return -qc / qb if qb > 1e-12 else math.inf
+    disc = qb * qb - 4 * qa * qc
+    if disc < 0:
+        return math.inf
+    roots = [(-qb + sign * math.sqrt(disc)) / (2 * qa) for sign in (1.0, -1.0)]
+    positive = [r for r in roots if r >= 0]
+    return min(positive) if positive else math.inf
+
+
+def _time_to_cover(distance: float, u: float, rate: float) -> float:
+    """Time to travel `distance` starting at speed u with constant acceleration rate."""
+    if abs(rate) < 1e-12:
+        return distance / u if u > 1e-12 else math.inf
+    disc = u * u + 2 * rate * distance
+    if disc < 0:
+        return math.inf
+    return (-u + math.sqrt(disc)) / rate
+
+
+class PointMass:
+    """Position (m) and velocity (m/s) in home NED, flown within the fleet's limits."""
+
+    def __init__(self, limits: Limits) -> None:
+        self.limits = limits
+        self.reset()
+
+    def reset(self) -> None:
+        self.position_ned_m = np.zeros(3)
+        self.velocity_ned_mps = np.zeros(3)
+        self.yaw_rad = 0.0
+        self.leg: LegMotion | None = None
+        self.hold_point_m = np.zeros(3)
+        self.setpoint: Setpoint | None = None
+
+    @property
+    def on_ground(self) -> bool:
+        return bool(self.position_ned_m[2] >= -1e-3)
+
+    def stop_here(self) -> None:
+        """Forget legs and setpoints; hold where the vehicle is."""
+        self.leg = None
+        self.setpoint = None
+        self.hold_point_m = self.position_ned_m.copy()
+
+    def start_leg(self, target_m: np.ndarray, cruise_mps: float, stop: bool) -> None:
+        """Fly straight to target_m (NED) at up to cruise_mps, within the speed limits."""
+        speed_in = float(np.linalg.norm(self.velocity_ned_mps))
+        delta = target_m - self.position_ned_m
+        length = float(np.linalg.norm(delta))
+        if length > 1e-9:  # the fleet's speed limits along this leg (z up for the helper)
+            up = np.array([delta[0], delta[1], -delta[2]]) / length
+            lim = self.limits
+            cruise_mps = min(
+                cruise_mps,
+                direction_speed_limit(
+                    up, lim.max_speed_xy_mps, lim.max_speed_up_mps, lim.max_speed_down_mps
+                ),
+            )
+        self.leg = LegMotion(
+            self.position_ned_m.copy(), target_m, max(cruise_mps, MIN_CRUISE_MPS), stop, speed_in
+        )
+
+    def step_leg(self, dt: float) -> LegMotion | None:
+        """Advance the current leg by dt; the leg when it arrived in this step, else None."""
+        leg = self.leg
+        assert leg is not None
+        self.position_ned_m, self.velocity_ned_mps, arrived = leg.step(
+            dt, self.limits.max_accel_mps2
+        )
+        if not arrived:
+            return None
+        self.leg = None
+        self.hold_point_m = self.position_ned_m.copy()
+        return leg
+
+    def hold(self, dt: float) -> None:
+        """Brake toward the hold point (PD, within the acceleration limit)."""
+        self._integrate(
+            POSITION_GAIN * (self.hold_point_m - self.position_ned_m)
+            - VELOCITY_GAIN * self.velocity_ned_mps,
+            dt,
+        )
+
+    def track(self, now: float, dt: float) -> None:
+        """Follow the GUIDED setpoint, extrapolated by its age; hold once it is stale."""
+        sp = self.setpoint
+        assert sp is not None
+        age = now - sp.received_s
+        if age > GUIDED_STALE_S:
+            self.hold_point_m = (
+                sp.position_m.copy() if sp.uses_position else self.position_ned_m.copy()
+            )
+            self.setpoint = None
+            self.hold(dt)
+            return
+        a_ff = sp.accel_mps2 if sp.uses_accel else np.zeros(3)
+        v_sp = sp.velocity_mps if sp.uses_velocity else np.zeros(3)
+        v_t = v_sp + a_ff * age
+        p_t = sp.position_m + v_sp * age + 0.5 * a_ff * age * age
+        command = a_ff.copy()
+        if sp.uses_position:
+            command += POSITION_GAIN * (p_t - self.position_ned_m)
+        if sp.uses_velocity or sp.uses_position:
+            command += VELOCITY_GAIN * (v_t - self.velocity_ned_mps)
+        self._integrate(command, dt)
+
+    def _integrate(self, accel_mps2: np.ndarray, dt: float) -> None:
+        limits = self.limits
+        norm = float(np.linalg.norm(accel_mps2))
+        if not math.isfinite(norm):
+            accel_mps2, norm = np.zeros(3), 0.0  # never integrate a non-number into the state
+        if norm > limits.max_accel_mps2:
+            accel_mps2 = accel_mps2 * (limits.max_accel_mps2 / norm)
+        v_new = self.velocity_ned_mps + accel_mps2 * dt
+        horizontal = float(np.hypot(v_new[0], v_new[1]))
+        if horizontal > limits.max_speed_xy_mps:
+            v_new[:2] *= limits.max_speed_xy_mps / horizontal
+        v_new[2] = float(np.clip(v_new[2], -limits.max_speed_up_mps, limits.max_speed_down_mps))
+        self.position_ned_m = self.position_ned_m + 0.5 * (self.velocity_ned_mps + v_new) * dt
+        self.velocity_ned_mps = v_new
+        if self.position_ned_m[2] > 0:  # the ground
+            self.position_ned_m[2] = 0.0
+            self.velocity_ned_mps[2] = min(self.velocity_ned_mps[2], 0.0)
