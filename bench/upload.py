@@ -62,6 +62,12 @@ def main() -> None:
     parser.add_argument("--items", type=int, default=100)
     parser.add_argument("--base-port", type=int, default=25000)
     parser.add_argument("--loss", type=float, default=0.0, help="fake link loss, each way")
+    parser.add_argument(
+        "--autopilot",
+        choices=("ardupilot", "generic"),
+        default="generic",  # until upload compares at ArduPilot storage
+        help="the fake vehicles' profile",
+    )
     args = parser.parse_args()
     missions = [mission(i, args.items) for i in range(args.drones)]
     fleet = subprocess.Popen(
@@ -74,6 +80,10 @@ def main() -> None:
             str(args.base_port),
             "--loss",
             str(args.loss),
+            "--autopilot",
+            args.autopilot,
+            "--boot-scale",
+            "0",
             "--duration",
             "300",
         ],

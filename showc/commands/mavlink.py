@@ -7,10 +7,10 @@ ShowcErrors, printed (and turned into exit codes) by the CLI's one handler.
 from __future__ import annotations
 
 import time
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any
 
-import click
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
@@ -122,6 +122,13 @@ def upload(
     )
 
 
+class AutopilotName(StrEnum):
+    """The fake vehicles' profiles (showc.mavlink.fake.PROFILES), for the command line."""
+
+    ardupilot = "ardupilot"
+    generic = "generic"
+
+
 @app.command("fake-vehicles")
 def fake_vehicles(
     count: Annotated[int, typer.Option("--count", min=1, help="number of vehicles")] = 16,
@@ -148,13 +155,12 @@ def fake_vehicles(
         int | None, typer.Option(help="reboot once, K items into an upload")
     ] = None,
     autopilot: Annotated[
-        str,
+        AutopilotName,
         typer.Option(
             "--autopilot",
-            click_type=click.Choice(["ardupilot", "generic"]),
             help="ardupilot: behave like ArduCopter 4.7 (as measured on SITL); generic: PX4-like",
         ),
-    ] = "ardupilot",
+    ] = AutopilotName.ardupilot,
     boot_scale: Annotated[
         float,
         typer.Option(
@@ -240,7 +246,7 @@ def fake_vehicles(
         telemetry_hz=telemetry_hz,
         tcp_base_port=tcp_base_port,
         recorder=recorder,
-        autopilot=autopilot,
+        autopilot=autopilot.value,
         boot_scale=boot_scale,
     ) as fleet:
         tcp = f", tcp {tcp_base_port}-{tcp_base_port + count - 1}" if tcp_base_port else ""
