@@ -49,6 +49,8 @@ class Probe:
         self.next_beat = 0.0
         self.last: dict[str, Any] = {}
         self.alive = lambda: True
+        self.reached: list[tuple[float, int]] = []
+        self.current: list[int] = []
 
     def t(self) -> float:
         return time.monotonic() - self.t0
@@ -71,6 +73,10 @@ class Probe:
             self.last[kind] = msg
             if kind == "STATUSTEXT":
                 self.statustext.append((self.t(), msg.text))
+            if kind == "MISSION_ITEM_REACHED":
+                self.reached.append((round(self.t(), 1), msg.seq))
+            if kind == "MISSION_CURRENT" and (not self.current or self.current[-1] != msg.seq):
+                self.current.append(msg.seq)
             if want is not None and kind == want and cond(msg):
                 return msg
         return None
@@ -300,29 +306,17 @@ def run(probe: Probe) -> None:
     done = probe.pump(1.0, "MISSION_ACK")
     fact("flight mission upload ack", done.type if done else None)
     fact("MISSION_START", probe.command(mavlink.MAV_CMD_MISSION_START, 0, 0))
-    reached: list[tuple[float, int]] = []
-    current: list[int] = []
     start = probe.t()
+    probe.reached.clear()
+    probe.current.clear()
     while probe.t() - start < 60:
-        m = probe.pump(0.5)
-        for kind in ("MISSION_ITEM_REACHED", "MISSION_CURRENT"):
-            msg = probe.last.pop(kind, None)
-            if msg is None:
-                continue
-            if kind == "MISSION_ITEM_REACHED":
-                reached.append((round(probe.t() - start, 1), msg.seq))
-            elif not current or current[-1] != msg.seq:
-                current.append(msg.seq)
+        probe.pump(0.5)
         hb = probe.last.get("HEARTBEAT")
-        if (
-            hb is not None
-            and not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-            and probe.t() - start > 5
-        ):
+        armed = hb is not None and hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        if not armed and probe.t() - start > 5:
             break
-        del m
-    fact("MISSION_ITEM_REACHED (t, seq)", reached)
-    fact("MISSION_CURRENT sequence", current)
+    fact("MISSION_ITEM_REACHED (t, seq)", [(round(t - start, 1), q) for t, q in probe.reached])
+    fact("MISSION_CURRENT sequence (unrequested)", probe.current)
     fact("messages seen in all", dict(probe.seen))
     fact("STATUSTEXT", probe.statustext[-15:])
     hostile(probe)

@@ -205,9 +205,13 @@ def upload_and_arm(fleet: FakeFleet, missions: list) -> list:
     The ArduPilot profile stores what ArduCopter stores (home at 0, cm altitudes, ...):
     check that, not the uploader's read-back (which compares exactly until upload knows it).
     """
-    upload_fleet(endpoints_for(fleet), missions)
+    results = upload_fleet(endpoints_for(fleet), missions)
+    if fleet.profile.name == "generic":
+        assert all(r.ok for r in results), [r.message for r in results]
     for vehicle, mission in zip(fleet.vehicles, missions, strict=True):
-        expected = [home_item(vehicle.home)] + [ardupilot_stored(it) for it in mission.items[1:]]
+        expected = list(mission.items)
+        if fleet.profile.name == "ardupilot":
+            expected = [home_item(vehicle.home)] + [ardupilot_stored(it) for it in expected[1:]]
         assert list(vehicle.mission_items()) == expected
     conns = [ground_station(port) for port in fleet.ports]
     for i, conn in enumerate(conns):
@@ -246,10 +250,14 @@ def test_auto_flight_lands_every_drone_on_its_own_home(compiled: Path) -> None:
         for conn in conns:
             conn.close()
     assert not any(armed), "some drones are still flying"
-    waypoints = [k for k, it in enumerate(missions[0].items) if k > 0 and it.command == 16]
-    assert reached >= set(
-        waypoints
-    )  # MISSION_ITEM_REACHED for every waypoint, as ArduPilot reports
+    # ArduCopter reports each completed waypoint, or the DO item completed right after it
+    items = missions[0].items
+    for k, it in enumerate(items):
+        if k > 0 and it.command == 16:
+            reported = k
+            while reported + 1 < len(items) and items[reported + 1].command == 178:
+                reported += 1  # the last of the DO items that complete with it
+            assert reported in reached, f"no MISSION_ITEM_REACHED for seq {k} (or {reported})"
     assert np.all(highest > 9.5)  # they flew the show at its 10 m altitude
     for position in landed:
         assert np.linalg.norm(position) < 0.05  # on its own home (NED origin), on the ground
@@ -281,7 +289,11 @@ def test_auto_arrivals_follow_the_planned_times(tmp_path: Path) -> None:
     missions = [read_waypoints(out / "drones" / f"drone_{i + 1:03d}.waypoints") for i in range(4)]
     speedup = 4.0
     homes = homes_for_show(show.origin, show.heading_deg, show.homes_m)
-    with FakeFleet(4, 0, homes=homes, limits=show.limits, speedup=speedup, boot_scale=0.0) as fleet:
+    # generic: one MISSION_ITEM_REACHED per waypoint on arrival (ArduCopter reports an item
+    # when it completes, after its hold, and only the last of a waypoint and its DO items)
+    with FakeFleet(
+        4, 0, homes=homes, limits=show.limits, speedup=speedup, autopilot="generic"
+    ) as fleet:
         conns = upload_and_arm(fleet, missions)
         started = time.monotonic()
         for i, conn in enumerate(conns):

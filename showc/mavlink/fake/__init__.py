@@ -66,9 +66,10 @@ Flight
 - BRAKE (17) stops and holds: after 5 s, 10.03 m up, 0.1 m/s. LOITER (5) with no RC input
   does not hold altitude: the throttle reads low, it descended at 1.3 m/s and landed within
   5 s. The fake's LOITER descends at LAND_SPEED and disarms on the ground.
-- AUTO: MISSION_ITEM_REACHED for TAKEOFF, for each DO item when it runs and for each
-  waypoint ("Mission: 2 ChangeSpeed", "Reached command #3" ...), none for NAV_LAND (the
-  vehicle disarms on the ground instead).
+- AUTO: MISSION_ITEM_REACHED is sent when an item completes (a waypoint after its hold, a
+  DO item at once), with only the last index of items completed together: for home, TAKEOFF,
+  DO_CHANGE_SPEED, WP (1 s hold), DO_CHANGE_SPEED, WP, LAND the SITL sent seq 2, 4, 5 (never 1
+  or 3, none for NAV_LAND: it disarms on the ground). MISSION_CURRENT is not sent unasked.
 
 Hostile input (the fake differs on purpose)
 - A NaN in SET_MESSAGE_INTERVAL or REQUEST_MESSAGE, or a NaN setpoint, ended the SITL

@@ -48,9 +48,12 @@ ARDUPILOT_FRAMES = {
 
 
 def centimetres(z_m: float) -> float:
-    """An altitude as ArduPilot returns it: float32 of whole centimetres (truncated) / 100."""
+    """An altitude as ArduPilot returns it: whole centimetres (truncated) times 0.01f.
+
+    float32 arithmetic as on the vehicle: 10.4374847 m -> 1043 cm -> 10.429999351501465.
+    """
     cm = int(np.float32(z_m) * np.float32(100.0))  # int32 conversion truncates toward zero
-    return float(np.float32(cm) / np.float32(100.0))
+    return float(np.float32(cm) * np.float32(0.01))
 
 
 def ardupilot_stored(item: MissionItem) -> MissionItem:

@@ -47,7 +47,9 @@ class Profile:
     honours_cancel: bool  # a MISSION_ACK from the sender ends the upload
     telemetry_by_default: bool  # stream position/attitude/status without being asked
     arming_checks: bool  # refuse to arm (with a STATUSTEXT reason) until position is good
-    reached_for_do_items: bool  # MISSION_ITEM_REACHED also for TAKEOFF and DO items
+    # MISSION_ITEM_REACHED when an item completes (after its hold; DO items too; of items
+    # completed together only the last), else for each waypoint on arrival
+    reached_on_completion: bool
     mission_current_on_change: bool  # MISSION_CURRENT unasked when the item changes
     sysid_param: str  # the system id parameter
     boot: Boot
@@ -68,10 +70,10 @@ ARDUPILOT = Profile(
     honours_cancel=False,
     telemetry_by_default=False,
     arming_checks=True,
-    reached_for_do_items=True,
+    reached_on_completion=True,
     mission_current_on_change=False,
     sysid_param="MAV_SYSID",
-    boot=Boot(mission_store_s=0.0, home_s=20.0, position_s=45.0),
+    boot=Boot(mission_store_s=3.0, home_s=20.0, position_s=45.0),
 )
 
 GENERIC = Profile(
@@ -89,7 +91,7 @@ GENERIC = Profile(
     honours_cancel=True,
     telemetry_by_default=True,
     arming_checks=False,
-    reached_for_do_items=False,
+    reached_on_completion=False,
     mission_current_on_change=True,
     sysid_param="SYSID_THISMAV",
     boot=Boot(),

@@ -221,6 +221,7 @@ class FakeVehicle:
             "descent": self.params["LAND_SPEED"] / 100,
         }
         self.landing_phase: str | None = None
+        self._reached: int | None = None  # MISSION_ITEM_REACHED waiting to be sent
         self.next_heartbeat = now
 
     def position_ready(self, now: float) -> bool:
@@ -327,7 +328,9 @@ class FakeVehicle:
             messages = self.mav.parse_buffer(data) or []
         except Exception:  # pymavlink raises many kinds on garbage
             self.rejected += 1
-            return False
+            messages = []
+        if not isinstance(sender, socket.socket):
+            self._end_datagram()
         valid = False
         for msg in messages:
             if msg.get_type() == "BAD_DATA":
@@ -338,6 +341,17 @@ class FakeVehicle:
             valid = True
             self.handle(msg, now)
         return valid
+
+    def _end_datagram(self) -> None:
+        """A datagram holds whole messages: what is left of it is garbage, not the start of the
+        next one (parsed as a stream, one bad datagram would swallow the good ones after it)."""
+        mav = self.mav
+        if len(mav.buf) - mav.buf_index:
+            self.rejected += 1
+        mav.buf = bytearray()
+        mav.buf_index = 0
+        mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+        mav.have_prefix_error = False
 
     # --- messages ------------------------------------------------------------------------
     def handle(self, msg: Any, now: float) -> None:
@@ -380,13 +394,12 @@ class FakeVehicle:
         return True
 
     def _brake_point(self) -> None:
-        """Hold where braking at the acceleration limit stops the vehicle."""
+        """Brake in a straight line at the acceleration limit, then hold where it stopped."""
         f, v = self.flight, self.flight.velocity_ned_mps
         speed = float(np.linalg.norm(v))
-        if speed > 1e-6:
-            f.hold_point_m = f.position_ned_m + v / speed * (
-                speed * speed / (2 * self.limits.max_accel_mps2)
-            )
+        if speed > 1e-3:
+            stop = f.position_ned_m + v / speed * (speed * speed / (2 * self.limits.max_accel_mps2))
+            f.start_leg(stop, speed, stop=True)
 
     # --- periodic messages ---------------------------------------------------------------
     def heartbeat(self) -> None:
@@ -545,8 +558,8 @@ class FakeVehicle:
                 )
                 if item.param2 > 0:
                     self.speeds[key] = item.param2
-                if self.profile.reached_for_do_items:
-                    self.send(mavlink.MAVLink_mission_item_reached_message(seq))
+                if self.profile.reached_on_completion:
+                    self._reached = seq  # a DO item completes at once
                 self.mission.current_seq += 1
                 continue
             if item.command == MAV_CMD_NAV_TAKEOFF:
@@ -570,10 +583,25 @@ class FakeVehicle:
             else:
                 self.mission.current_seq += 1  # commands this model does not fly are skipped
                 continue
+            self._send_reached()
             if self.profile.mission_current_on_change:
                 self.mission_current()
             return
+        self._send_reached()
         f.stop_here()  # mission done: hover (LOITER-like)
+
+    def _complete(self, now: float) -> None:
+        """The current NAV item is done (arrived, its hold over): on to the next."""
+        if self.profile.reached_on_completion:
+            self._reached = self.mission.current_seq
+        self._next_auto_item(now)
+
+    def _send_reached(self) -> None:
+        """ArduCopter queues MISSION_ITEM_REACHED with the index of the last item completed:
+        of a waypoint and the DO items completed right after it, only the last is reported."""
+        if self._reached is not None:
+            self.send(mavlink.MAVLink_mission_item_reached_message(self._reached))
+            self._reached = None
 
     def _physics(self, now: float, dt: float, sim_now: float, depth: int = 0) -> None:
         f = self.flight
@@ -588,17 +616,15 @@ class FakeVehicle:
             if leg is not None and self.mode == self.modes["AUTO"]:
                 seq = self.mission.current_seq
                 item = self.missions[0][seq]
-                if item.command == MAV_CMD_NAV_WAYPOINT or (
-                    item.command == MAV_CMD_NAV_TAKEOFF and self.profile.reached_for_do_items
-                ):
-                    self.send(mavlink.MAVLink_mission_item_reached_message(seq))
+                if item.command == MAV_CMD_NAV_WAYPOINT and not self.profile.reached_on_completion:
+                    self.send(mavlink.MAVLink_mission_item_reached_message(seq))  # on arrival
                 if item.command == MAV_CMD_NAV_LAND:
                     self.landing_phase = "descent"
                 elif item.command == MAV_CMD_NAV_WAYPOINT and item.param1 > 0:
                     # the hold runs from the moment of arrival, inside this step
                     self.hold_until = sim_now - leg.leftover_s + item.param1
                 else:
-                    self._next_auto_item(now)
+                    self._complete(now)
                 if leg.leftover_s > 1e-9 and depth < 8:
                     # the rest of this step belongs to what comes next
                     self._physics(now, leg.leftover_s, sim_now, depth + 1)
@@ -608,7 +634,7 @@ class FakeVehicle:
             if sim_now >= self.hold_until:
                 late = min(sim_now - self.hold_until, dt)  # the hold ended inside this step
                 self.hold_until = None
-                self._next_auto_item(now)
+                self._complete(now)
                 if late > 1e-9 and depth < 8:
                     self._physics(now, late, sim_now, depth + 1)
             return
