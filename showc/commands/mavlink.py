@@ -185,7 +185,12 @@ def fake_vehicles(
     ] = None,
     seed: int = 0,
     telemetry_hz: Annotated[
-        float, typer.Option("--telemetry-hz", min=0.1, help="telemetry rate")
+        float,
+        typer.Option(
+            "--telemetry-hz",
+            min=0.1,
+            help="generic: the rate it streams at (ardupilot streams what is requested)",
+        ),
     ] = 10.0,
     tcp_base_port: Annotated[
         int | None, typer.Option("--tcp-base-port", help="also listen on tcp 127.0.0.1:(PORT + i)")
