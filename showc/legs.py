@@ -1,44 +1,151 @@
-"""The point-mass leg model of a mission flown in AUTO: straight legs at a cruise speed, speed
-changed at a constant acceleration. The mission builder solves leg speeds with it, the fake
-vehicles fly it, and the verifier checks the path it gives.
+"""The leg model of a mission flown in AUTO: straight legs at a cruise speed, each speed change
+an S-curve limited by acceleration, jerk and snap, as ArduCopter's waypoint navigation flies
+it (its `SCurve`: raised-cosine jerk ramps of duration tj = pi J / (2 S), constant jerk, then
+constant acceleration). The mission builder solves leg speeds with it, the fake vehicles fly
+it, and the verifier checks the path it gives.
+
+Every speed change of the S-curve is symmetric in time, so over its duration T the distance
+covered is (v0 + v1) T / 2, exactly as for a constant acceleration (v1 - v0) / T. The model
+therefore keeps the point mass's form: each change is a phase of that constant acceleration
+whose duration is the S-curve's (`Kinematics.ramp_s`). Times of arrival and the distance of
+every phase are the S-curve's; positions inside a phase differ from it by a few centimetres.
+With an infinite jerk (the default) the model is the plain point mass at `accel_mps2`.
+
+Units: metres, seconds; speeds along the leg.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
 MIN_LEG_SPEED_MPS = 0.1
+_BISECTIONS = 60
+
+
+@dataclass(frozen=True)
+class Kinematics:
+    """Limits of a speed change along a leg."""
+
+    accel_mps2: float
+    jerk_mps3: float = math.inf
+    snap_mps4: float = math.inf
+
+    def ramp_s(self, dv_mps: float) -> float:
+        """Duration (s) of an S-curve speed change by |dv_mps|, starting and ending at zero
+        acceleration: raised-cosine jerk ramps, constant jerk, constant acceleration."""
+        dv = abs(dv_mps)
+        a, j, s = self.accel_mps2, self.jerk_mps3, self.snap_mps4
+        if dv <= 0.0:
+            return 0.0
+        if not math.isfinite(j):
+            return dv / a
+        tj = j * math.pi / (2.0 * s) if math.isfinite(s) else 0.0
+        if tj > 0.0 and a < j * tj:  # the ramps alone exceed the acceleration: shorter ramps
+            tj = math.sqrt(a * math.pi / (2.0 * s))
+            j = a / tj
+        if dv >= a * (tj + a / j):  # reaches the acceleration limit
+            return tj + a / j + dv / a
+        if dv >= 2.0 * j * tj * tj:  # constant-jerk stretches t2 shorter than a / j - tj
+            t2 = 0.5 * (-3.0 * tj + math.sqrt(tj * tj + 4.0 * dv / j))
+            return 4.0 * tj + 2.0 * t2
+        if tj == 0.0:
+            return 2.0 * math.sqrt(dv / j)
+        # a small change: the raised-cosine ramps alone, shortened to fit (snap-limited)
+        return 4.0 * (dv * math.pi / (4.0 * s)) ** (1.0 / 3.0)
+
+
+@dataclass(frozen=True)
+class Phase:
+    """A stretch of a leg at constant (equivalent) acceleration along it."""
+
+    duration_s: float
+    v_start_mps: float
+    v_end_mps: float
+
+    @property
+    def length_m(self) -> float:
+        return 0.5 * (self.v_start_mps + self.v_end_mps) * self.duration_s
+
+
+def _kinematics(accel: float | Kinematics) -> Kinematics:
+    return accel if isinstance(accel, Kinematics) else Kinematics(float(accel))
+
+
+def _change(kin: Kinematics, v0: float, v1: float) -> Phase:
+    return Phase(kin.ramp_s(v1 - v0), v0, v1)
+
+
+def _reach(kin: Kinematics, v0: float, target: float, length: float) -> float:
+    """End speed of a change from v0 toward target that covers exactly `length` (bisection;
+    the distance grows monotonically as the end speed moves from v0 toward target)."""
+    lo, hi = v0, target
+    for _ in range(_BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        if _change(kin, v0, mid).length_m > length:
+            hi = mid
+        else:
+            lo = mid
+    return 0.5 * (lo + hi)
+
+
+def leg_phases(
+    length_m: float,
+    v_in_mps: float,
+    cruise_mps: float,
+    stop_at_end: bool,
+    accel: float | Kinematics,
+) -> list[Phase]:
+    """The phases of a straight leg flown from speed `v_in_mps` toward `cruise_mps` and, when
+    `stop_at_end`, brought to rest at its end. Their lengths add up to the leg's (except a
+    leg too short to stop in, which is braked along its whole length and overshot)."""
+    kin = _kinematics(accel)
+    v0, v, length = max(v_in_mps, 0.0), max(cruise_mps, 1e-6), max(length_m, 0.0)
+    if length <= 0.0:
+        return []
+    if not stop_at_end:
+        change = _change(kin, v0, v)
+        if change.length_m >= length:  # never reaches the cruise speed within the leg
+            return [_change(kin, v0, _reach(kin, v0, v, length))]
+        return [change, Phase((length - change.length_m) / v, v, v)]
+    brake = _change(kin, v0, 0.0)
+    if brake.length_m >= length:  # cannot stop in time: brake the whole leg (and overshoot)
+        return [_change(kin, v0, _reach(kin, v0, 0.0, length))]
+
+    def both(peak: float) -> tuple[Phase, Phase]:
+        return _change(kin, v0, peak), _change(kin, peak, 0.0)
+
+    up, down = both(v)
+    if up.length_m + down.length_m <= length:
+        cruise = Phase((length - up.length_m - down.length_m) / v, v, v)
+        return [p for p in (up, cruise, down) if p.duration_s > 0]
+    # the peak speed that just fits: between v0 (or 0) and the cruise speed
+    lo, hi = (min(v0, v), v) if v >= v0 else (v, v0)
+    for _ in range(_BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        a, b = both(mid)
+        if a.length_m + b.length_m > length:
+            hi = mid
+        else:
+            lo = mid
+    return [p for p in both(0.5 * (lo + hi)) if p.duration_s > 0]
 
 
 def leg_motion(
-    length_m: float, v_in_mps: float, cruise_mps: float, stop_at_end: bool, accel_mps2: float
+    length_m: float,
+    v_in_mps: float,
+    cruise_mps: float,
+    stop_at_end: bool,
+    accel: float | Kinematics,
 ) -> tuple[float, float]:
-    """Time to fly a straight leg and the speed at its end, for a point mass that changes speed
-    at `accel_mps2` toward `cruise_mps` and, when `stop_at_end`, arrives at rest.
-
-    The speed carried into the leg is `v_in_mps` (the previous leg's end speed).
-    """
-    a, v0, v, length = accel_mps2, max(v_in_mps, 0.0), max(cruise_mps, 1e-6), max(length_m, 0.0)
-    if length <= 0.0:
-        return 0.0, (0.0 if stop_at_end else v0)
-    if not stop_at_end:
-        change_m = abs(v * v - v0 * v0) / (2 * a)
-        if change_m >= length:  # never reaches the cruise speed within the leg
-            v_end = math.sqrt(max(v0 * v0 + (2 * a * length if v > v0 else -2 * a * length), 0.0))
-            return abs(v_end - v0) / a, v_end
-        return abs(v - v0) / a + (length - change_m) / v, v
-    braking_m = v0 * v0 / (2 * a)
-    if braking_m >= length:  # cannot stop in time: brake the whole leg (and overshoot)
-        v_end = math.sqrt(max(v0 * v0 - 2 * a * length, 0.0))
-        return (v0 - v_end) / a, v_end
-    peak = math.sqrt(a * length + v0 * v0 / 2)
-    if peak <= v:  # triangular profile
-        return (peak - v0) / a + peak / a, 0.0
-    change_m = abs(v * v - v0 * v0) / (2 * a)
-    stop_m = v * v / (2 * a)
-    return abs(v - v0) / a + (length - change_m - stop_m) / v + v / a, 0.0
+    """Time to fly a straight leg and the speed at its end (see `leg_phases`); `accel` is an
+    acceleration limit (a point mass) or the full `Kinematics`."""
+    phases = leg_phases(length_m, v_in_mps, cruise_mps, stop_at_end, accel)
+    if not phases:
+        return 0.0, (0.0 if stop_at_end else max(v_in_mps, 0.0))
+    return sum(p.duration_s for p in phases), phases[-1].v_end_mps
 
 
 def solve_leg_speed(
@@ -46,20 +153,20 @@ def solve_leg_speed(
     duration_s: float,
     v_in_mps: float,
     stop_at_end: bool,
-    accel_mps2: float,
+    accel: float | Kinematics,
     max_speed_mps: float,
 ) -> float:
     """Cruise speed that makes `leg_motion` take `duration_s` (clamped to the speed limits)."""
     low, high = MIN_LEG_SPEED_MPS, max(max_speed_mps, MIN_LEG_SPEED_MPS)
     if duration_s <= 0:
         return high
-    if leg_motion(length_m, v_in_mps, high, stop_at_end, accel_mps2)[0] >= duration_s:
+    if leg_motion(length_m, v_in_mps, high, stop_at_end, accel)[0] >= duration_s:
         return high
-    if leg_motion(length_m, v_in_mps, low, stop_at_end, accel_mps2)[0] <= duration_s:
+    if leg_motion(length_m, v_in_mps, low, stop_at_end, accel)[0] <= duration_s:
         return low
-    for _ in range(60):  # the leg time falls monotonically with the cruise speed
+    for _ in range(_BISECTIONS):  # the leg time falls monotonically with the cruise speed
         mid = 0.5 * (low + high)
-        if leg_motion(length_m, v_in_mps, mid, stop_at_end, accel_mps2)[0] > duration_s:
+        if leg_motion(length_m, v_in_mps, mid, stop_at_end, accel)[0] > duration_s:
             low = mid
         else:
             high = mid
@@ -69,7 +176,8 @@ def solve_leg_speed(
 def direction_speed_limit(
     direction: np.ndarray, max_xy_mps: float, max_up_mps: float, max_down_mps: float
 ) -> float:
-    """Largest speed along a unit direction (show frame, z up) within the fleet's limits."""
+    """Largest speed along a unit direction (show frame, z up) within the fleet's limits (the
+    rule ArduCopter applies to WPNAV_SPEED, WPNAV_SPEED_UP and WPNAV_SPEED_DN)."""
     horizontal = float(np.hypot(direction[0], direction[1]))
     vertical = float(direction[2])
     limits = [
@@ -79,3 +187,88 @@ def direction_speed_limit(
         else math.inf,
     ]
     return min(limits)
+
+
+def direction_accel_limit(
+    direction: np.ndarray, accel_xy_mps2: float, accel_z_mps2: float
+) -> float:
+    """Largest acceleration along a unit direction from horizontal and vertical limits."""
+    return direction_speed_limit(direction, accel_xy_mps2, accel_z_mps2, accel_z_mps2)
+
+
+@dataclass(frozen=True)
+class MissionLegs:
+    """One drone's mission as the leg model flies it (show frame, z up): from `start_m` at show
+    time `start_s`, straight to each target in turn at its cruise speed along the leg, stopping
+    where `stop` says (and always before a hold), then holding `hold_s`."""
+
+    start_s: float
+    start_m: np.ndarray  # (3,)
+    targets_m: np.ndarray  # (m, 3)
+    cruise_mps: np.ndarray  # (m,) along each leg
+    stop: np.ndarray  # (m,) bool
+    hold_s: np.ndarray  # (m,) at each target, after arriving
+    kinematics: tuple[Kinematics, ...]  # (m,) limits of each leg's speed changes
+    seq: tuple[int, ...]  # (m,) the mission item (NAV command) each leg flies to
+
+
+@dataclass(frozen=True)
+class Motion:
+    """Piecewise constant-acceleration motion: piece k starts at times_s[k] from positions_m[k]
+    with velocities_mps[k] and accelerations_mps2[k]; the last time ends the motion."""
+
+    times_s: np.ndarray  # (p+1,)
+    positions_m: np.ndarray  # (p, 3)
+    velocities_mps: np.ndarray  # (p, 3)
+    accelerations_mps2: np.ndarray  # (p, 3)
+    leg: np.ndarray  # (p,) index of the leg each piece belongs to
+    arrivals_s: np.ndarray  # (m,) when each leg reaches its target
+
+    def state_at(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Positions, velocities (len(t), 3) and the piece index (len(t),) at times t_s
+        (before the start: the start; after the end: at rest at the end)."""
+        k = np.clip(np.searchsorted(self.times_s, t_s, side="right") - 1, 0, len(self.leg) - 1)
+        tau = np.clip(t_s - self.times_s[k], 0.0, self.times_s[k + 1] - self.times_s[k])[:, None]
+        a = self.accelerations_mps2[k]
+        p = self.positions_m[k] + self.velocities_mps[k] * tau + 0.5 * a * tau * tau
+        v = self.velocities_mps[k] + a * tau
+        v = np.where(((t_s < self.times_s[0]) | (t_s >= self.times_s[-1]))[:, None], 0.0, v)
+        return p, v, k
+
+
+def mission_motion(legs: MissionLegs) -> Motion:
+    """The motion the leg model gives a mission (a hold is a piece at rest)."""
+    t = float(legs.start_s)
+    position = np.asarray(legs.start_m, dtype=float)
+    speed = 0.0
+    times: list[float] = [t]
+    rows: list[tuple[np.ndarray, np.ndarray, np.ndarray, int]] = []
+    arrivals = np.zeros(len(legs.targets_m))
+    for k, target in enumerate(legs.targets_m):
+        delta = target - position
+        length = float(np.linalg.norm(delta))
+        unit = delta / length if length > 0 else np.zeros(3)
+        stop = bool(legs.stop[k]) or legs.hold_s[k] > 0
+        at = position
+        for phase in leg_phases(length, speed, float(legs.cruise_mps[k]), stop, legs.kinematics[k]):
+            if phase.duration_s <= 0:
+                continue
+            accel = (phase.v_end_mps - phase.v_start_mps) / phase.duration_s
+            rows.append((at, unit * phase.v_start_mps, unit * accel, k))
+            at = at + unit * phase.length_m
+            t += phase.duration_s
+            times.append(t)
+            speed = phase.v_end_mps
+        if stop:
+            speed = 0.0
+        position = np.asarray(target, dtype=float)
+        arrivals[k] = t
+        if legs.hold_s[k] > 0:
+            rows.append((position, np.zeros(3), np.zeros(3), k))
+            t += float(legs.hold_s[k])
+            times.append(t)
+    if not rows:  # nothing to fly: at rest at the start for no time
+        rows.append((position, np.zeros(3), np.zeros(3), max(len(legs.targets_m) - 1, 0)))
+        times.append(t)
+    p, v, a, leg = zip(*rows, strict=True)
+    return Motion(np.array(times), np.array(p), np.array(v), np.array(a), np.array(leg), arrivals)

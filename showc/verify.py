@@ -25,12 +25,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
 
+from showc.legs import MissionLegs, Motion, mission_motion
 from showc.names import drone_name
 from showc.show.model import CylinderZone, Show, zone_clearance
 from showc.trajectory import Segment, ShowTrajectory
@@ -1069,4 +1070,133 @@ def _result(
         violation_count=len(found),
         pairs_checked=separation.pairs_checked,
         violation_counts={kind: counts[kind] for kind in KIND_ORDER if kind in counts},
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# The missions: what the stored mission files fly under the leg model
+
+
+MISSION_CLEARANCE_TOL_M = 0.02  # zone and fence: the resolution of a mission's stored position
+# (1e-7 degree of latitude and longitude, whole centimetres of altitude) plus the chord of one
+# plan step where the legs follow the plan sample by sample
+
+
+@dataclass(frozen=True)
+class MissionVerification:
+    """The mission check: separation, no-fly zones and geofence of the missions' own flown
+    path model (`showc.legs.mission_motion` over the stored, quantised mission numbers), from
+    the mission start through the landing."""
+
+    passed: bool
+    min_separation_m: float
+    min_separation_drones: tuple[int, int]
+    min_separation_t_s: float
+    min_obstacle_clearance_m: float | None
+    min_fence_clearance_m: float | None
+    start_s: float
+    end_s: float
+    violations: list[Violation]
+    violation_count: int
+
+    def to_report(self) -> dict[str, Any]:
+        i, j = self.min_separation_drones
+        return {
+            "passed": self.passed,
+            "model": "straight legs at the missions' speeds (S-curve leg model), takeoff to "
+            "touchdown, positions as stored (1e-7 degree, whole centimetres)",
+            "start_s": _json(self.start_s),
+            "end_s": _json(self.end_s),
+            "min_separation_m": _json(self.min_separation_m),
+            "min_separation_at": {
+                "drones": [_drone(i), _drone(j)] if i != j else [],
+                "t_s": _json(self.min_separation_t_s),
+            },
+            "min_obstacle_clearance_m": _json(self.min_obstacle_clearance_m),
+            "min_fence_clearance_m": _json(self.min_fence_clearance_m),
+            "clearance_tolerance_m": MISSION_CLEARANCE_TOL_M,
+            "violation_count": self.violation_count,
+            "violations": [v.to_report() for v in self.violations],
+        }
+
+    def failure_message(self) -> str:
+        if self.passed:
+            return "mission check passed"
+        lines = [f"mission check failed: {self.violation_count} violation(s)"]
+        for kind in KIND_ORDER:
+            found = [v for v in self.violations if v.kind == kind]
+            if found:
+                worst = max(found, key=_severity)
+                more = len(found) - 1
+                lines.append(worst.message + (f" ({more} more like it)" if more > 0 else ""))
+        return "\n".join(lines)
+
+
+def _mission_window(motions: list[Motion], t: np.ndarray) -> tuple[ShowTrajectory, np.ndarray]:
+    """The motions on the grid t as a ZOH trajectory (exact: no piece starts inside an
+    interval), and each drone's leg index per interval (n, len(t) - 1)."""
+    n = len(motions)
+    positions = np.empty((n, len(t), 3))
+    velocities = np.empty((n, len(t), 3))
+    accelerations = np.zeros((n, max(len(t) - 1, 0), 3))
+    legs = np.zeros((n, max(len(t) - 1, 0)), dtype=int)
+    mid = 0.5 * (t[:-1] + t[1:])
+    for i, motion in enumerate(motions):
+        positions[i], velocities[i], _ = motion.state_at(t)
+        _, _, piece = motion.state_at(mid)
+        moving = (mid >= motion.times_s[0]) & (mid < motion.times_s[-1])
+        accelerations[i] = np.where(moving[:, None], motion.accelerations_mps2[piece], 0.0)
+        legs[i] = motion.leg[piece]
+    colors = np.zeros_like(positions)
+    return ShowTrajectory(t, positions, velocities, accelerations, colors, ()), legs
+
+
+def verify_missions(show: Show, missions: list[MissionLegs]) -> MissionVerification:
+    """Check what the missions fly, all drones together, in continuous time: the same exact
+    separation, zone and fence checks as the plan's, on the leg model's motion (a piecewise
+    constant acceleration, so exact on the grid of every drone's phase boundaries)."""
+    if len(missions) != show.n_drones:
+        raise ValueError(f"{len(missions)} missions for a show of {show.n_drones} drones")
+    motions = [mission_motion(m) for m in missions]
+    grid = np.unique(np.concatenate([m.times_s for m in motions]))
+    grid = grid[np.concatenate([[True], np.diff(grid) > 1e-9])]
+    if len(grid) < 2:
+        grid = np.array([grid[0], grid[0]])
+    n = len(motions)
+    width = max(2, CHUNK_ELEMENTS // max(n, 1))
+    separation = _Separation(math.inf, (0, 0), math.nan, 0)
+    zones: float | None = None
+    fence: float | None = None
+    found: list[Violation] = []
+    for start in range(0, len(grid) - 1, width):
+        t = grid[start : start + width + 1]
+        traj, legs = _mission_window(motions, t)
+        ctx = _Context(show, traj, np.diff(t), np.full(len(t) - 1, -1))
+        part = _check_separation(ctx)
+        if part.min_m < separation.min_m:
+            separation = part
+        z, f = _check_zones(ctx), _check_fence(ctx)
+        zones = z if zones is None else min(zones, z) if z is not None else zones
+        fence = f if fence is None else min(fence, f) if f is not None else fence
+        for v in ctx.violations:
+            if v.kind in ("no_fly_zone", "geofence") and v.value >= -MISSION_CLEARANCE_TOL_M:
+                continue
+            k = int(np.clip(np.searchsorted(t, v.t_s, side="right") - 1, 0, len(t) - 2))
+            where = ", ".join(
+                f"{_drone(d)} on its leg to mission item {missions[d].seq[legs[d, k]]}"
+                for d in v.drones
+            )
+            found.append(replace(v, message=f"mission: {v.message} ({where})"))
+    found.sort(key=lambda v: (v.t_s, v.drones))
+    return MissionVerification(
+        passed=not found,
+        min_separation_m=separation.min_m,
+        min_separation_drones=separation.drones,
+        min_separation_t_s=separation.t_s,
+        min_obstacle_clearance_m=zones,
+        min_fence_clearance_m=fence,
+        start_s=float(grid[0]),
+        end_s=float(grid[-1]),
+        violations=found[:MAX_VIOLATIONS],
+        violation_count=len(found),
     )

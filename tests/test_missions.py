@@ -8,6 +8,7 @@ import pytest
 from test_missions_fixtures import paper_show, straight_show
 
 from showc import geo
+from showc.compiled import mission as cm
 from showc.emit import missions as ms
 from showc.errors import InputError
 from showc.trajectory import Segment, ShowTrajectory, integrate_zoh
@@ -19,9 +20,15 @@ def show():
 
 
 def circle_trajectory(
-    show, radius_m: float = 10.0, speed_mps: float = 3.0, laps: float = 1.0, dt_s: float = 0.1
+    show,
+    radius_m: float = 10.0,
+    speed_mps: float = 3.0,
+    laps: float = 1.0,
+    dt_s: float = 0.1,
+    spread: float = 1.0,
 ) -> ShowTrajectory:
-    """Every drone flies its own circle at constant speed (ZOH centripetal acceleration)."""
+    """Every drone flies its own circle at constant speed (ZOH centripetal acceleration), the
+    circles `spread` times as far apart as the homes."""
     n = show.n_drones
     omega = speed_mps / radius_m
     steps = round(laps * 2 * math.pi / omega / dt_s)
@@ -32,7 +39,7 @@ def circle_trajectory(
         -(omega**2) * radius_m * np.stack([np.cos(angle), np.sin(angle), 0 * angle], axis=-1)
     )
     accel = np.repeat(accel_one[None], n, axis=0)
-    start = show.homes_m + np.array([radius_m, 0.0, 10.0])
+    start = spread * show.homes_m + np.array([radius_m, 0.0, 10.0])
     p, v = integrate_zoh(start, np.tile([0.0, speed_mps, 0.0], (n, 1)), accel, dt_s)
     times = np.arange(steps + 1) * dt_s
     return ShowTrajectory(
@@ -71,7 +78,8 @@ def dense_distance_to_polyline(
 
 
 def test_circle_legs_stay_within_tolerance_with_few_waypoints(show) -> None:
-    trajectory = circle_trajectory(show)
+    # circles far apart: the separation margin leaves the whole tolerance to the fit
+    trajectory = circle_trajectory(show, spread=10.0)
     built = ms.build_mission(show, trajectory, 0, tolerance_m=0.2)
     vertices = item_points_show(built.mission, show)
     # The greedy fit starts at the first sample, which the mission reaches first.
@@ -158,7 +166,7 @@ def replay_arrivals(mission: ms.Mission, show, accel: float) -> list[float]:
 def test_waypoint_files_replay_to_planned_times(show, tmp_path: Path) -> None:
     trajectory = straight_show(show, hold_s=1.5)
     ms.write_missions(show, trajectory, tmp_path)
-    mission = ms.read_waypoints(tmp_path / "drones" / "drone_005.waypoints")
+    mission = cm.read_waypoints(tmp_path / "drones" / "drone_005.waypoints")
     arrivals = replay_arrivals(mission, show, show.limits.max_accel_mps2)
     # Hold 1.5 s at the first point, then one straight leg that the plan flies in 5 s.
     assert arrivals[0] == pytest.approx(1.5 + 5.0, abs=0.02)
@@ -203,7 +211,7 @@ def test_waypoints_round_trip_and_precision(show, tmp_path: Path) -> None:
     assert lines[0] == "QGC WPL 110"
     lat = lines[1].split("\t")[8]
     assert len(lat.split(".")[1]) >= 7
-    parsed = ms.parse_waypoints(text, "x.waypoints")
+    parsed = cm.parse_waypoints(text, "x.waypoints")
     assert parsed == built.mission
 
 
@@ -235,7 +243,7 @@ def test_waypoints_reader_rejects_bad_files(tmp_path: Path, text: str, match: st
     path = tmp_path / "bad.waypoints"
     path.write_text(text)
     with pytest.raises(InputError, match=match):
-        ms.read_waypoints(path)
+        cm.read_waypoints(path)
 
 
 def test_plan_file_matches_waypoints(show, tmp_path: Path) -> None:
@@ -245,7 +253,7 @@ def test_plan_file_matches_waypoints(show, tmp_path: Path) -> None:
     assert section["tolerance_m"] == 0.2 and len(section["drones"]) == show.n_drones
     for i in (0, 15):
         name = f"drone_{i + 1:03d}"
-        mission = ms.read_waypoints(tmp_path / "drones" / f"{name}.waypoints")
+        mission = cm.read_waypoints(tmp_path / "drones" / f"{name}.waypoints")
         plan = json.loads((tmp_path / "drones" / f"{name}.plan").read_text())
         assert (
             plan["fileType"] == "Plan" and plan["version"] == 1 and plan["mission"]["version"] == 2
@@ -269,7 +277,7 @@ def test_plan_file_matches_waypoints(show, tmp_path: Path) -> None:
 def test_setpoints_are_local_ned_of_home(show, tmp_path: Path) -> None:
     trajectory = straight_show(show, takeoff=True)
     ms.write_missions(show, trajectory, tmp_path)
-    table = ms.read_setpoints(tmp_path / "drones" / "drone_004.setpoints.csv")
+    table = cm.read_setpoints(tmp_path / "drones" / "drone_004.setpoints.csv")
     assert table.shape == (len(trajectory.times_s), 14)
     assert np.allclose(table[:, 0], trajectory.times_s, atol=1e-6)
     # Heading 90: the show frame is ENU, so NED of home is (y, x, -z) relative to the home.
@@ -287,7 +295,7 @@ def test_setpoints_reader_rejects_bad_files(tmp_path: Path) -> None:
     path = tmp_path / "s.setpoints.csv"
     path.write_text("t,x\n1,2\n")
     with pytest.raises(InputError, match=r"s\.setpoints\.csv"):
-        ms.read_setpoints(path)
+        cm.read_setpoints(path)
 
 
 def test_planned_paper_show_legs_stay_within_tolerance(tmp_path: Path) -> None:
@@ -302,7 +310,7 @@ def test_planned_paper_show_legs_stay_within_tolerance(tmp_path: Path) -> None:
     assert section["tolerance_m"] == 0.2 and len(section["drones"]) == 16
     assert any("no takeoff" in note for note in section["notes"])
     for drone in range(16):
-        mission = ms.read_waypoints(out / "drones" / f"drone_{drone + 1:03d}.waypoints")
+        mission = cm.read_waypoints(out / "drones" / f"drone_{drone + 1:03d}.waypoints")
         origin = (show.latitude_deg, show.longitude_deg, show.altitude_amsl_m)
         home_alt = mission.home.z
         # the path the mission flies along the show: from the takeoff point, then the waypoints
@@ -358,7 +366,7 @@ def test_plan_text_is_the_plan_document_as_json_writes_it(show) -> None:
     missions.append(ms.Mission((missions[0].home, odd)))
     missions.append(ms.Mission((missions[0].home,)))  # no items after home
     for mission in missions:
-        expected = json.dumps(ms.plan_document(mission, 2.5, 1e-7), indent=2, allow_nan=False)
+        expected = json.dumps(cm.plan_document(mission, 2.5, 1e-7), indent=2, allow_nan=False)
         assert ms.plan_text(mission, 2.5, 1e-7) == expected + "\n"
     infinite = ms.Mission((missions[0].home, ms.MissionItem(16, 3, math.inf)))
     with pytest.raises(ValueError, match="not JSON compliant"):

@@ -26,11 +26,13 @@ controller differs, so the report's arrival errors are what to expect from that 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from showc import geo
 from showc.compiled.mission import (
@@ -53,9 +55,17 @@ from showc.compiled.mission import (
     waypoint_hold_s,
 )
 from showc.emit.compiled import accel_row_table, csv_bytes, fleet_part
-from showc.legs import direction_speed_limit, leg_motion, solve_leg_speed
+from showc.legs import (
+    Kinematics,
+    MissionLegs,
+    direction_accel_limit,
+    direction_speed_limit,
+    leg_motion,
+    mission_motion,
+    solve_leg_speed,
+)
 from showc.names import drone_name
-from showc.show.model import Show
+from showc.show.model import Show, fence_clearance, zone_clearance
 from showc.trajectory import ShowTrajectory
 
 DEFAULT_TOLERANCE_M = 0.2
@@ -132,12 +142,18 @@ def _path(trajectory: ShowTrajectory, drone: int) -> tuple[_Path, float]:
     return _Path(p, mids), arc
 
 
-def fit_legs(path: _Path, start: int, stop: int, tolerance_m: float) -> list[int]:
-    """Sample indices start..stop (both kept) whose chords stay within tolerance of the path.
+def fit_legs(path: _Path, start: int, stop: int, tolerance_m: float | np.ndarray) -> list[int]:
+    """Sample indices start..stop (both kept) whose chords stay within tolerance of the path;
+    `tolerance_m` is one figure or one per interval (K,), a chord keeping the least of its own.
 
     Greedy longest reach: gallop then bisect for the farthest valid end. The chosen legs are
     always checked; only minimality rests on validity being (nearly) monotonic in the end.
     """
+    local = np.broadcast_to(np.asarray(tolerance_m, dtype=float), (len(path.mids_m),))
+
+    def fits(a: int, b: int) -> bool:
+        return path.deviation(a, b) <= float(local[a:b].min())
+
     chosen = [start]
     a = start
     while a < stop:
@@ -145,7 +161,7 @@ def fit_legs(path: _Path, start: int, stop: int, tolerance_m: float) -> list[int
         bad = None
         while True:
             probe = min(a + step, stop)
-            if path.deviation(a, probe) <= tolerance_m:
+            if fits(a, probe):
                 good = probe
                 if probe == stop:
                     break
@@ -156,7 +172,7 @@ def fit_legs(path: _Path, start: int, stop: int, tolerance_m: float) -> list[int
         if bad is not None:
             while bad - good > 1:
                 mid = (good + bad) // 2
-                if path.deviation(a, mid) <= tolerance_m:
+                if fits(a, mid):
                     good = mid
                 else:
                     bad = mid
@@ -180,12 +196,19 @@ class DroneMission:
     waypoints: int  # NAV_WAYPOINTs along the show
     max_arrival_error_s: float  # modelled arrival time minus planned, largest magnitude
     max_deviation_m: float  # straight legs from the exact path, largest
-    speeds_mps: tuple[float, ...]  # cruise speed per leg
+    speeds_mps: tuple[float, ...]  # cruise speed along each leg between takeoff and landing
     arrivals: tuple[tuple[int, float], ...] = ()  # (seq, planned time s) of each planned arrival
+    arrival_table: tuple[dict[str, Any], ...] = ()  # per NAV item: seq, planned/predicted times
+    legs: MissionLegs | None = None  # what the stored mission flies, for the verifier
+    landing_spot_m: tuple[float, float] = (0.0, 0.0)  # show frame, where NAV_LAND touches down
 
 
 def _plan_legs(
-    trajectory: ShowTrajectory, path: _Path, first: int, last: int, tolerance_m: float
+    trajectory: ShowTrajectory,
+    path: _Path,
+    first: int,
+    last: int,
+    tolerance_m: float | np.ndarray,
 ) -> list[_Leg]:
     """Legs from sample `first` to `last`: fitted within moving stretches, holds merged."""
     segments = [s for s in trajectory.segments if s.stop > first and s.start < last]
@@ -239,38 +262,241 @@ def _wheres(show: Show, positions_m: np.ndarray, homes_m: np.ndarray) -> list[_W
     ]
 
 
+@dataclass(frozen=True)
+class VehicleSettings:
+    """The ArduCopter parameters the missions rely on (written to OUT/ardupilot.parm, set on
+    each vehicle at upload) and the kinematics the arrival model derives from them.
+
+    ArduCopter 4.7 flies AUTO legs as S-curves: speed along a leg limited by WPNAV_SPEED (or
+    the mission's DO_CHANGE_SPEED), WPNAV_SPEED_UP/DN; acceleration by WPNAV_ACCEL and
+    WPNAV_ACCEL_Z; jerk by WPNAV_JERK; snap by jerk * pi / (2 * ATC_INPUT_TC) and the attitude
+    controller's ATC_ACC_R_MAX * g, both halved. The attitude parameters are the vehicle's own
+    tuning and are not set here: the model assumes ArduCopter's defaults (ATC_INPUT_TC 0.15 s,
+    ATC_ACC_R_MAX 110000 cdeg/s^2). NAV_TAKEOFF and NAV_LAND use the vertical position
+    controller (jerk PSC_JERK_D, default 5 m/s^3); NAV_LAND descends at LAND_SPEED_HIGH down
+    to LAND_ALT_LOW, then at LAND_SPEED: both are set to one landing speed.
+    """
+
+    speed_xy_mps: float
+    speed_up_mps: float
+    speed_down_mps: float
+    accel_xy_mps2: float
+    accel_z_mps2: float
+    jerk_mps3: float
+    radius_m: float
+    land_speed_mps: float
+
+    @property
+    def snap_mps4(self) -> float:
+        snap = self.jerk_mps3 * math.pi / (2.0 * max(ATC_INPUT_TC_S, 0.1))
+        return 0.5 * min(snap, math.radians(ATC_ACC_R_MAX_CDEG / 100.0) * GRAVITY_MPS2)
+
+    def leg_kinematics(self, unit: np.ndarray) -> Kinematics:
+        accel = direction_accel_limit(unit, self.accel_xy_mps2, self.accel_z_mps2)
+        return Kinematics(accel, self.jerk_mps3, self.snap_mps4)
+
+    @property
+    def vertical_kinematics(self) -> Kinematics:
+        return Kinematics(self.accel_z_mps2, PSC_JERK_D_MPS3)
+
+    def parameters(self) -> list[tuple[str, float, str]]:
+        """(name, value, comment) of each parameter, in ArduCopter's units."""
+        return [
+            ("WPNAV_SPEED", round(self.speed_xy_mps * 100), "cm/s, fleet max_speed_xy_mps"),
+            ("WPNAV_SPEED_UP", round(self.speed_up_mps * 100), "cm/s, fleet max_speed_up_mps"),
+            ("WPNAV_SPEED_DN", round(self.speed_down_mps * 100), "cm/s, max_speed_down_mps"),
+            ("WPNAV_ACCEL", round(self.accel_xy_mps2 * 100), "cm/s/s, fleet max_accel_mps2"),
+            ("WPNAV_ACCEL_Z", round(self.accel_z_mps2 * 100), "cm/s/s, fleet max_accel_mps2"),
+            ("WPNAV_JERK", self.jerk_mps3, "m/s/s/s: short S-curve ramps"),
+            ("WPNAV_RADIUS", round(self.radius_m * 100), "cm: corners cut at most this much"),
+            ("LAND_SPEED", round(self.land_speed_mps * 100), "cm/s, the verified descent"),
+            ("LAND_SPEED_HIGH", round(self.land_speed_mps * 100), "cm/s, the same speed"),
+        ]
+
+
+ATC_INPUT_TC_S = 0.15  # ArduCopter's default attitude input time constant (not set by showc)
+ATC_ACC_R_MAX_CDEG = 110000.0  # ArduCopter's default roll acceleration limit, cdeg/s^2
+GRAVITY_MPS2 = 9.80665
+PSC_JERK_D_MPS3 = 5.0  # ArduCopter's default vertical jerk limit (takeoff, landing)
+WPNAV_JERK_MPS3 = 20.0  # the largest WPNAV_JERK: S-curve ramps of about 0.2-0.3 s
+MAX_LAND_SPEED_MPS = 1.0
+
+
+def _clamp(value: float, low: float, high: float) -> float:
+    return min(max(value, low), high)
+
+
+def vehicle_settings(show: Show, tolerance_m: float = DEFAULT_TOLERANCE_M) -> VehicleSettings:
+    """The parameters for a show's fleet, clamped to the ranges ArduCopter accepts."""
+    limits = show.limits
+    return VehicleSettings(
+        speed_xy_mps=_clamp(limits.max_speed_xy_mps, 0.1, 20.0),
+        speed_up_mps=_clamp(limits.max_speed_up_mps, 0.1, 10.0),
+        speed_down_mps=_clamp(limits.max_speed_down_mps, 0.1, 5.0),
+        accel_xy_mps2=_clamp(limits.max_accel_mps2, 0.5, 5.0),
+        accel_z_mps2=_clamp(limits.max_accel_mps2, 0.5, 5.0),
+        jerk_mps3=WPNAV_JERK_MPS3,
+        radius_m=_clamp(tolerance_m, 0.05, 10.0),
+        land_speed_mps=_clamp(min(limits.max_speed_down_mps, MAX_LAND_SPEED_MPS), 0.3, 2.0),
+    )
+
+
+def parm_text(settings: VehicleSettings, show_name: str) -> str:
+    """OUT/ardupilot.parm: ArduPilot's defaults-file format, `NAME VALUE` per line."""
+    lines = [
+        f"# showc: ArduCopter parameters the missions of '{show_name}' are timed for",
+        "# (set on every vehicle before flying the missions in AUTO)",
+    ]
+    for name, value, comment in settings.parameters():
+        lines.append(f"{name} {_format_value(value)}  # {comment}")
+    return "\n".join(lines) + "\n"
+
+
+def _format_value(value: float) -> str:
+    return str(int(value)) if float(value).is_integer() else f"{value:g}"
+
+
+def altitude_cm(altitude_m: float) -> float:
+    """An altitude as ArduPilot stores it: whole centimetres."""
+    return round(altitude_m * 100.0) / 100.0
+
+
+@dataclass(frozen=True)
+class StartPlan:
+    """How the missions of a show without a takeoff reach the first formation point: a
+    vertical NAV_TAKEOFF above home, then a straight leg, every drone arriving at the first
+    point `lead_s` after the mission start (show time 0)."""
+
+    climb_s: float  # every drone's climb takes this long
+    lead_s: float  # mission start to show time 0
+
+
+def start_plan(show: Show, trajectory: ShowTrajectory, settings: VehicleSettings) -> StartPlan:
+    """The common climb and transfer times of the fleet (its slowest drone at half speed)."""
+    first = trajectory.positions_m[:, 0]
+    homes = show.homes_m
+    heights = np.maximum(first[:, 2] - homes[:, 2], 0.0)
+    climb_speed = settings.speed_up_mps / 2
+    climb_s = max(
+        leg_motion(float(h), 0.0, climb_speed, True, settings.vertical_kinematics)[0]
+        for h in heights
+    )
+    transfer_s = 0.0
+    for drone in range(show.n_drones):
+        delta = first[drone] - np.array([homes[drone, 0], homes[drone, 1], first[drone, 2]])
+        length = float(np.linalg.norm(delta))
+        if length > 0:
+            unit = delta / length
+            limit = direction_speed_limit(
+                unit, settings.speed_xy_mps, settings.speed_up_mps, settings.speed_down_mps
+            )
+            kin = settings.leg_kinematics(unit)
+            transfer_s = max(transfer_s, leg_motion(length, 0.0, limit / 2, True, kin)[0])
+    # whole tenths of a second, so the show clock starts on a round figure
+    return StartPlan(climb_s, math.ceil((climb_s + transfer_s) * 10.0) / 10.0)
+
+
+def landing_in_place_problem(show: Show, trajectory: ShowTrajectory) -> str | None:
+    """Why a show without a landing cannot land in place (vertically below its last
+    points), or None. Landing columns whose horizontal distances are at least the safety
+    distance never come closer than that whatever their timing; closer ones might."""
+    if any(s.kind == "descent" for s in trajectory.segments) or show.n_drones < 2:
+        return None
+    last = trajectory.positions_m[:, -1, :2]
+    pairs = cKDTree(last).query_pairs(show.safety_distance_m * (1 - 1e-9), output_type="ndarray")
+    if len(pairs) == 0:
+        return None
+    i, j = (int(x) for x in pairs[0])
+    distance = float(np.linalg.norm(last[i] - last[j]))
+    return (
+        f"the show has no landing, so each drone would land vertically below its last point; "
+        f"{len(pairs)} pair(s) of those points are closer horizontally than the safety distance "
+        f"{show.safety_distance_m:g} m ({drone_name(i)} and {drone_name(j)}: {distance:.2f} m), "
+        "so their descents could collide"
+    )
+
+
 def build_mission(
-    show: Show, trajectory: ShowTrajectory, drone: int, tolerance_m: float = DEFAULT_TOLERANCE_M
+    show: Show,
+    trajectory: ShowTrajectory,
+    drone: int,
+    tolerance_m: float = DEFAULT_TOLERANCE_M,
+    start: StartPlan | None = None,
 ) -> DroneMission:
     """The mission of one drone; see the module docstring for its layout."""
+    settings = vehicle_settings(show, tolerance_m)
+    start = start or start_plan(show, trajectory, settings)
     where = _where(show, trajectory, drone, show.homes_m[drone])
-    return _build_mission(show, trajectory, drone, where, tolerance_m)
+    margin = separation_margins(show, trajectory)[drone]
+    return _build_mission(show, trajectory, drone, where, tolerance_m, settings, start, margin)
+
+
+def separation_margins(show: Show, trajectory: ShowTrajectory) -> np.ndarray:
+    """Each drone's margin over the safety distance at each interval (n, K): half of how much
+    farther than the safety distance its nearest neighbour is at the interval's two samples
+    (at most DEFAULT_TOLERANCE_M ... inf where no drone is near). Two drones' legs that each
+    stray less than this from the plan cannot, by geometry alone, close the gap."""
+    n, samples = trajectory.positions_m.shape[:2]
+    nearest = np.full((n, samples), np.inf)
+    if n >= 2:
+        for k in range(samples):
+            distance, _ = cKDTree(trajectory.positions_m[:, k]).query(
+                trajectory.positions_m[:, k], k=2
+            )
+            nearest[:, k] = distance[:, 1]
+    margin = 0.5 * (nearest - show.safety_distance_m)
+    return np.minimum(margin[:, :-1], margin[:, 1:])
+
+
+def _local_tolerance(
+    show: Show,
+    samples_m: np.ndarray,
+    mids_m: np.ndarray,
+    tolerance_m: float,
+    margin_m: np.ndarray | None = None,
+) -> np.ndarray:
+    """The fit tolerance at each interval (K,): never more than the plan's clearance from a
+    no-fly zone or the geofence there (at both samples and the midpoint), nor than the
+    drone's separation margin `margin_m` (K,) there."""
+    tol = np.full(len(mids_m), tolerance_m)
+    if margin_m is not None:
+        tol = np.minimum(tol, np.maximum(margin_m, 0.0))
+    points = [samples_m[:-1], samples_m[1:], mids_m]
+    for zone in show.zones:
+        clearance = np.minimum.reduce([zone_clearance(zone, p) for p in points])
+        tol = np.minimum(tol, np.maximum(clearance, 0.0))
+    if show.fence is not None:
+        clearance = np.minimum.reduce([fence_clearance(show.fence, p) for p in points])
+        tol = np.minimum(tol, np.maximum(clearance, 0.0))
+    return tol
 
 
 def _build_mission(
-    show: Show, trajectory: ShowTrajectory, drone: int, where: _Where, tolerance_m: float
+    show: Show,
+    trajectory: ShowTrajectory,
+    drone: int,
+    where: _Where,
+    tolerance_m: float,
+    settings: VehicleSettings,
+    start: StartPlan,
+    margin_m: np.ndarray | None = None,
 ) -> DroneMission:
     """The mission of drone `drone` of `trajectory` (which may hold a part of the fleet: its
-    home and geodetic samples come in `where`)."""
+    home and geodetic samples come in `where`; its separation margins in `margin_m` (K,))."""
     origin = (show.latitude_deg, show.longitude_deg, show.altitude_amsl_m)
-    limits = show.limits
-    accel = limits.max_accel_mps2
     times = trajectory.times_s
     path, arc_m = _path(trajectory, drone)
-    budget_m = tolerance_m - arc_m - QUANTIZATION_M
-    if budget_m <= 0:
-        budget_m = tolerance_m / 2  # very coarse steps: keep some margin rather than none
-    home_show = where.home_m
+    local = _local_tolerance(show, path.samples_m, path.mids_m, tolerance_m, margin_m)
+    budget = local - arc_m - QUANTIZATION_M
+    budget = np.where(budget <= 0, np.minimum(local, tolerance_m) / 2, budget)
     home_geo = where.home_geo
     home_alt = float(home_geo[2])
-
-    def relative_alt(geodetic: np.ndarray) -> float:
-        return float(geodetic[2]) - home_alt
-
     samples = path.samples_m
     samples_geo = where.samples_geo
-    # The first sample high enough to be airborne: the end of a vertical takeoff, or sample 0
-    # when the show starts in its first formation.
+
+    def relative_alt(geodetic: np.ndarray) -> float:
+        return altitude_cm(float(geodetic[2]) - home_alt)
+
     takeoff = next((s for s in trajectory.segments if s.kind == "takeoff"), None)
     first = takeoff.stop if takeoff is not None else 0
     descent = next((s for s in trajectory.segments if s.kind == "descent"), None)
@@ -282,39 +508,50 @@ def _build_mission(
             MAV_FRAME_GLOBAL,
             x=deg_to_int(float(home_geo[0])),
             y=deg_to_int(float(home_geo[1])),
-            z=home_alt,
+            z=altitude_cm(home_alt),
             current=1,
         ),
     ]
-    errors: list[float] = []
-    speeds: list[float] = []
-    arrivals: list[tuple[int, float]] = []
+    # (item, along-leg cruise speed, stop, hold, kinematics, planned arrival) of every NAV item
+    # after home, in order; the flown times come from the leg model over the stored numbers
+    navs: list[tuple[int, float, bool, float, Kinematics, float | None]] = []
+    vertical = settings.vertical_kinematics
     takeoff_alt = relative_alt(samples_geo[first])
-    climb_time = float(times[first] - times[0]) if takeoff is not None else 0.0
-    climb = (
-        solve_leg_speed(takeoff_alt, climb_time, 0.0, True, accel, limits.max_speed_up_mps)
-        if climb_time > 0
-        else limits.max_speed_up_mps / 2
-    )
+    height = max(float(samples[first, 2] - where.home_m[2]), 0.0)
+    if takeoff is not None:
+        climb_time = float(times[first] - times[0])
+        t0 = float(times[0])
+    else:
+        climb_time = start.climb_s
+        t0 = float(times[0]) - start.lead_s
+    climb = solve_leg_speed(height, climb_time, 0.0, True, vertical, settings.speed_up_mps)
+    climb = round(climb, 2)
     items.append(change_speed(SPEED_TYPE_CLIMB, climb))
     items.append(
         positioned(MAV_CMD_NAV_TAKEOFF, MAV_FRAME_GLOBAL_RELATIVE_ALT, home_geo, takeoff_alt)
     )
-    legs = _plan_legs(trajectory, path, first, last, budget_m)
+    navs.append(
+        (len(items) - 1, climb, True, 0.0, vertical, float(times[first]) if takeoff else None)
+    )
+    # later legs climb within the fleet's limit again
+    items.append(change_speed(SPEED_TYPE_CLIMB, settings.speed_up_mps))
+    legs = _plan_legs(trajectory, path, first, last, budget)
     initial_hold = waypoint_hold_s(legs[0].hold_s) if legs and legs[0].target == first else 0.0
     if legs and legs[0].target == first:
         legs = legs[1:]
-    if takeoff is not None:
-        climbed = leg_motion(takeoff_alt, 0.0, climb, True, accel)[0]
-        errors.append(climbed - climb_time)
-        clock = float(times[0]) + climbed
-    else:
-        clock = float(times[first])  # without a takeoff the show clock starts at the first point
-    position = np.array([home_show[0], home_show[1], samples[first, 2]])
-    transfer = float(np.linalg.norm(position - samples[first])) > budget_m
-    if transfer or initial_hold:
-        # Without a planned takeoff: climb above home, then fly straight to the first point.
-        items.append(change_speed(SPEED_TYPE_GROUND, limits.max_speed_xy_mps / 2))
+    position = np.array([where.home_m[0], where.home_m[1], samples[first, 2]])
+    clock = t0 + leg_motion(height, 0.0, climb, True, vertical)[0]
+    if takeoff is None or initial_hold:
+        # the first formation point: straight from above home, arriving at show time 0
+        delta = samples[first] - position
+        length = float(np.linalg.norm(delta))
+        unit = delta / length if length > 0 else np.array([1.0, 0.0, 0.0])
+        limit = direction_speed_limit(
+            unit, settings.speed_xy_mps, settings.speed_up_mps, settings.speed_down_mps
+        )
+        kin = settings.leg_kinematics(unit)
+        speed = solve_leg_speed(length, float(times[first]) - clock, 0.0, True, kin, limit)
+        speed = _ground_speed_item(items, unit, speed, settings)
         items.append(
             positioned(
                 MAV_CMD_NAV_WAYPOINT,
@@ -324,8 +561,8 @@ def _build_mission(
                 initial_hold,
             )
         )
-        arrivals.append((len(items) - 1, float(times[first])))
-        clock += initial_hold
+        navs.append((len(items) - 1, speed, True, initial_hold, kin, float(times[first])))
+        clock = float(times[first]) + initial_hold
     position = samples[first]
     speed_in = 0.0
     deviation = 0.0
@@ -334,23 +571,19 @@ def _build_mission(
         target = samples[leg.target]
         delta = target - position
         length = float(np.linalg.norm(delta))
+        unit = delta / max(length, 1e-12)
         hold = waypoint_hold_s(leg.hold_s)
-        # The vehicle's rule, not the plan's speed: it stops only to hold or before landing.
+        # the vehicle's rule, not the plan's speed: it stops only to hold or before landing
         stop = hold > 0 or j == len(legs) - 1
         limit = direction_speed_limit(
-            delta / max(length, 1e-12),
-            limits.max_speed_xy_mps,
-            limits.max_speed_up_mps,
-            limits.max_speed_down_mps,
+            unit, settings.speed_xy_mps, settings.speed_up_mps, settings.speed_down_mps
         )
+        kin = settings.leg_kinematics(unit)
         planned = float(times[leg.target])
-        speed = solve_leg_speed(length, planned - clock, speed_in, stop, accel, limit)
-        duration, speed_in = leg_motion(length, speed_in, speed, stop, accel)
-        clock += duration
-        errors.append(clock - planned)
-        clock += hold  # the next leg's speed absorbs what the whole-second hold left out
-        speeds.append(speed)
-        items.append(change_speed(SPEED_TYPE_GROUND, speed))
+        speed = solve_leg_speed(length, planned - clock, speed_in, stop, kin, limit)
+        speed = _ground_speed_item(items, unit, speed, settings)
+        duration, speed_in = leg_motion(length, speed_in, speed, stop, kin)
+        clock += duration + hold  # the next leg's speed absorbs what the whole-second hold left out
         items.append(
             positioned(
                 MAV_CMD_NAV_WAYPOINT,
@@ -360,37 +593,110 @@ def _build_mission(
                 hold,
             )
         )
-        arrivals.append((len(items) - 1, planned))
+        navs.append((len(items) - 1, speed, stop, hold, kin, planned))
         deviation = max(deviation, path.deviation(previous, leg.target) + arc_m)
         previous = leg.target
         position = target
-    if descent is not None:
-        down_time = float(times[descent.stop] - times[descent.start])
-        height = float(samples[descent.start, 2] - samples[descent.stop, 2])
-        down = solve_leg_speed(height, down_time, 0.0, True, accel, limits.max_speed_down_mps)
-        errors.append(
-            clock + leg_motion(height, 0.0, down, True, accel)[0] - float(times[descent.stop])
-        )
-    else:
-        down = limits.max_speed_down_mps / 2
-        if np.linalg.norm(position[:2] - home_show[:2]) > budget_m:
-            # NAV_LAND flies home at the last leg's speed; the show did not plan this return.
-            items.append(change_speed(SPEED_TYPE_GROUND, limits.max_speed_xy_mps / 2))
-    items.append(change_speed(SPEED_TYPE_DESCENT, down))
-    # A planned landing ends on the drone's spot of the home grid (its own home unless the
-    # script lands on "any" home); without one, NAV_LAND returns it to its own home.
-    landing = show.timeline.landing
-    land_geo = home_geo
-    if descent is not None and landing is not None and landing.homes == "any":
-        spot = trajectory.positions_m[drone, descent.stop]
-        land_geo = geo.show_to_geodetic(spot, origin, show.heading_deg)
+    # NAV_LAND: straight down at the landing speed, onto the planned spot of a planned
+    # descent (its own home, or with landing homes "any" its assigned spot), else in place
+    # below the last formation point
+    spot = trajectory.positions_m[drone, descent.stop] if descent is not None else position
+    land_geo = geo.show_to_geodetic(spot, origin, show.heading_deg)
+    land = settings.land_speed_mps
+    items.append(change_speed(SPEED_TYPE_DESCENT, land))
     items.append(positioned(MAV_CMD_NAV_LAND, MAV_FRAME_GLOBAL_RELATIVE_ALT, land_geo, 0.0))
-    if descent is not None:
-        arrivals.append((len(items) - 1, float(times[descent.stop])))  # touchdown
+    touchdown = float(times[descent.stop]) if descent is not None else None
+    navs.append((len(items) - 1, land, True, 0.0, vertical, touchdown))
+    mission = Mission(tuple(items))
+    flown = mission_legs(mission, navs, t0, show)
+    motion = mission_motion(flown)
+    arrivals: list[dict[str, Any]] = []
+    planned_arrivals: list[tuple[int, float]] = []
+    errors = []
+    for k, (seq, _speed, _stop, hold, _kin, due) in enumerate(navs):
+        predicted = float(motion.arrivals_s[k])
+        if due is not None:
+            errors.append(predicted - due)
+            planned_arrivals.append((seq, due))
+        arrivals.append(
+            {
+                "seq": seq,
+                "command": items[seq].command,
+                "planned_s": None if due is None else round(due, 3),
+                "predicted_s": round(predicted, 3),
+                # ArduCopter reports the item reached when its hold is over
+                "reached_s": round(predicted + hold, 3),
+            }
+        )
     worst = max((abs(e) for e in errors), default=0.0)
     waypoints = sum(1 for it in items[1:] if it.command == MAV_CMD_NAV_WAYPOINT)
     return DroneMission(
-        Mission(tuple(items)), waypoints, worst, deviation, tuple(speeds), tuple(arrivals)
+        mission,
+        waypoints,
+        worst,
+        deviation,
+        tuple(n[1] for n in navs[1:-1]),
+        tuple(planned_arrivals),
+        tuple(arrivals),
+        flown,
+        (float(flown.targets_m[-1][0]), float(flown.targets_m[-1][1])),
+    )
+
+
+def _ground_speed_item(
+    items: list[MissionItem], unit: np.ndarray, speed_mps: float, settings: VehicleSettings
+) -> float:
+    """Append the DO_CHANGE_SPEED that makes ArduCopter fly `speed_mps` along a leg of
+    direction `unit` (it takes the ground speed as the horizontal limit and scales it along
+    the leg, as `direction_speed_limit` does); return the along-leg speed the stored value
+    gives. A vertical leg's speed is its climb or descent limit instead."""
+    horizontal = float(np.hypot(unit[0], unit[1]))
+    if horizontal < VERTICAL_LEG:
+        kind = SPEED_TYPE_CLIMB if unit[2] > 0 else SPEED_TYPE_DESCENT
+        items.append(change_speed(kind, speed_mps))
+        stored = items[-1].param2
+        limits = (settings.speed_xy_mps, stored, stored)
+    else:
+        items.append(change_speed(SPEED_TYPE_GROUND, max(speed_mps * horizontal, MIN_DO_SPEED)))
+        stored = items[-1].param2
+        limits = (stored, settings.speed_up_mps, settings.speed_down_mps)
+    return direction_speed_limit(unit, *limits)
+
+
+VERTICAL_LEG = 1e-3  # horizontal share of a leg's direction below which it is vertical
+MIN_DO_SPEED = 0.2  # m/s: ArduCopter ignores slower DO_CHANGE_SPEED ground speeds
+
+
+def mission_legs(
+    mission: Mission,
+    navs: list[tuple[int, float, bool, float, Kinematics, float | None]],
+    start_s: float,
+    show: Show,
+) -> MissionLegs:
+    """The legs the mission's stored numbers fly (positions from the quantised items, back in
+    the show frame): what the verifier checks and the arrival model times."""
+    origin = (show.latitude_deg, show.longitude_deg, show.altitude_amsl_m)
+    home = mission.home
+    rows = []
+    for seq, *_ in navs:
+        it = mission.items[seq]
+        rows.append((it.latitude_deg, it.longitude_deg, home.z + it.z))
+    rows.append((home.latitude_deg, home.longitude_deg, home.z))
+    points = geo.geodetic_to_show(np.array(rows), origin, show.heading_deg)
+    home_m = points[-1]
+    targets = points[:-1].copy()
+    # NAV_TAKEOFF climbs above home; NAV_LAND descends to the ground (home's altitude)
+    targets[0, :2] = home_m[:2]
+    targets[-1, 2] = home_m[2]
+    return MissionLegs(
+        start_s=start_s,
+        start_m=home_m,
+        targets_m=targets,
+        cruise_mps=np.array([n[1] for n in navs]),
+        stop=np.array([n[2] for n in navs]),
+        hold_s=np.array([n[3] for n in navs]),
+        kinematics=tuple(n[4] for n in navs),
+        seq=tuple(n[0] for n in navs),
     )
 
 
@@ -422,16 +728,24 @@ def _setpoint_table(
 
 
 def write_drone_missions(
-    show: Show, part: ShowTrajectory, first: int, folder: Path, tolerance_m: float
+    show: Show,
+    part: ShowTrajectory,
+    first: int,
+    folder: Path,
+    tolerance_m: float,
+    start: StartPlan,
+    margins_m: np.ndarray | None = None,
 ) -> list[dict[str, Any]]:
     """Write drone_NNN.waypoints, .plan and .setpoints.csv of the drones of `part` (a part of
     the fleet: fleet drones first, first + 1, ...) into folder; return their entries of the
-    report's missions section."""
+    report's missions section (each with its flown legs under "_legs", for the verifier)."""
+    settings = vehicle_settings(show, tolerance_m)
     homes_m = show.homes_m[first : first + part.n_drones]
     entries = []
     for i, where in enumerate(_wheres(show, part.positions_m, homes_m)):
         name = drone_name(first + i)
-        built = _build_mission(show, part, i, where, tolerance_m)
+        margin = None if margins_m is None else margins_m[i]
+        built = _build_mission(show, part, i, where, tolerance_m, settings, start, margin)
         (folder / f"{name}.waypoints").write_text(format_waypoints(built.mission), encoding="utf-8")
         cruise = max(built.speeds_mps, default=show.limits.max_speed_xy_mps / 2)
         plan = plan_text(built.mission, cruise, cruise)
@@ -445,38 +759,59 @@ def write_drone_missions(
                 "waypoints": built.waypoints,
                 "max_arrival_error_s": round(built.max_arrival_error_s, 4),
                 "max_deviation_m": round(built.max_deviation_m, 4),
-                # Where it touches down, in show metres: the ground crew's pick-up spot.
-                "landing_spot_m": part.positions_m[i, -1, :2].round(3).tolist(),
+                # Where NAV_LAND touches down, in show metres: the ground crew's pick-up spot.
+                "landing_spot_m": [round(v, 3) for v in built.landing_spot_m],
+                "arrivals": list(built.arrival_table),
+                "_legs": built.legs,
             }
         )
     return entries
 
 
 def missions_section(
-    trajectory: ShowTrajectory, drones: list[dict[str, Any]], tolerance_m: float
+    show: Show,
+    trajectory: ShowTrajectory,
+    drones: list[dict[str, Any]],
+    tolerance_m: float,
+    start: StartPlan,
 ) -> dict[str, Any]:
-    """The report.json section {"missions": {...}} over the drones' entries."""
+    """The report.json section {"missions": {...}} over the drones' entries (without their
+    "_legs")."""
     has_takeoff = any(s.kind == "takeoff" for s in trajectory.segments)
     has_descent = any(s.kind == "descent" for s in trajectory.segments)
+    settings = vehicle_settings(show, tolerance_m)
     notes = []
     if not has_takeoff:
         notes.append(
-            "the show has no takeoff: each mission climbs above its home and flies straight "
-            "to its first formation point; that transfer is not part of the verified plan"
+            "the show has no takeoff: each mission climbs vertically above its home "
+            f"(NAV_TAKEOFF, {start.climb_s:.1f} s) and flies straight to its first formation "
+            f"point, every drone arriving there {start.lead_s:.1f} s after the mission starts "
+            "(show time 0); both are checked with the missions"
         )
     if not has_descent:
         notes.append(
-            "the show has no landing: NAV_LAND flies each drone straight home at its last "
-            "altitude; that return is not part of the verified plan"
+            "the show has no landing: each mission lands in place, vertically below its last "
+            f"formation point at {settings.land_speed_mps:g} m/s (NAV_LAND, LAND_SPEED); "
+            "those descents are checked with the missions"
         )
+    notes.append(
+        "arrival times are predicted for ArduCopter with OUT/ardupilot.parm set; "
+        "ArduCopter reports a waypoint reached when its hold is over (reached_s)"
+    )
     return {
         "missions": {
             "tolerance_m": tolerance_m,
             "frame": "MAV_FRAME_GLOBAL_RELATIVE_ALT",
-            "arrival_model": "point mass, fleet max_accel_mps2, DO_CHANGE_SPEED as speed along each leg",
+            "arrival_model": (
+                "ArduCopter S-curve legs: speed along each leg from DO_CHANGE_SPEED, "
+                f"acceleration {settings.accel_xy_mps2:g} m/s^2 (WPNAV_ACCEL), jerk "
+                f"{settings.jerk_mps3:g} m/s^3 (WPNAV_JERK), snap {settings.snap_mps4:.1f} m/s^4"
+            ),
+            "parameters": "ardupilot.parm",
+            "start_s": -start.lead_s if not has_takeoff else 0.0,
             "max_arrival_error_s": max((d["max_arrival_error_s"] for d in drones), default=0.0),
             "notes": notes,
-            "drones": drones,
+            "drones": [{k: v for k, v in d.items() if k != "_legs"} for d in drones],
         }
     }
 
@@ -484,12 +819,20 @@ def missions_section(
 def write_missions(
     show: Show, trajectory: ShowTrajectory, out_dir: Path, tolerance_m: float = DEFAULT_TOLERANCE_M
 ) -> dict[str, Any]:
-    """Write drone_NNN.waypoints, .plan and .setpoints.csv into out_dir/drones, in process;
-    return the report.json section {"missions": {...}}."""
+    """Write drone_NNN.waypoints, .plan and .setpoints.csv into out_dir/drones and
+    ardupilot.parm into out_dir, in process; return the report.json section
+    {"missions": {...}} (unverified: compile checks the missions, see emit/drones.py)."""
     folder = Path(out_dir) / "drones"
     folder.mkdir(parents=True, exist_ok=True)
+    settings = vehicle_settings(show, tolerance_m)
+    start = start_plan(show, trajectory, settings)
+    (Path(out_dir) / "ardupilot.parm").write_text(parm_text(settings, show.name), encoding="utf-8")
+    margins = separation_margins(show, trajectory)
     drones = []
-    for start in range(0, trajectory.n_drones, MISSIONS_PER_BATCH):
-        part = fleet_part(trajectory, start, start + MISSIONS_PER_BATCH)
-        drones += write_drone_missions(show, part, start, folder, tolerance_m)
-    return missions_section(trajectory, drones, tolerance_m)
+    for first in range(0, trajectory.n_drones, MISSIONS_PER_BATCH):
+        stop = first + MISSIONS_PER_BATCH
+        part = fleet_part(trajectory, first, stop)
+        drones += write_drone_missions(
+            show, part, first, folder, tolerance_m, start, margins[first:stop]
+        )
+    return missions_section(show, trajectory, drones, tolerance_m, start)

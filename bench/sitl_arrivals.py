@@ -1,0 +1,242 @@
+"""Fly compiled missions in AUTO on ArduCopter SITL and print predicted vs flown arrival times.
+
+    unshare -rn sh -c 'ip link set lo up && .venv/bin/python bench/sitl_arrivals.py \
+        sitl_tests/four_drones.yaml [--sitl ../shared/sitl/arducopter] [--out DIR]'
+
+Compiles the script (missions and OUT/ardupilot.parm), starts one SITL per drone at its home
+(each in its own temporary folder, with copter.parm, OUT/ardupilot.parm and its MAV_SYSID),
+uploads every mission with the plain mission protocol, arms, flies AUTO and records every
+MISSION_ITEM_REACHED in the simulator's own clock (time_boot_ms of the latest
+GLOBAL_POSITION_INT). Prints, per drone and waypoint, the arrival time the report predicts,
+the time flown (both from the first show waypoint) and their difference, and where each
+drone landed against its report landing_spot_m. Run it only inside a network namespace
+that has loopback alone: the simulator binds every interface.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from showc import geo
+from showc.compile import compile_show
+from showc.compiled.mission import MAV_CMD_NAV_WAYPOINT, read_waypoints
+from showc.compiled.show import read_compiled
+from showc.mavlink import mavlink, mavutil
+from showc.names import drone_name
+
+ROOT = Path(__file__).resolve().parents[1]
+SITL = ROOT.parent.parent / "shared" / "sitl" / "arducopter"
+if not SITL.exists():
+    SITL = Path("/work/shared/sitl/arducopter")
+BASE_PORT = 5760
+ARRIVED_M = 0.1  # a waypoint is arrived at when the drone is this close to it
+
+
+def wait_heartbeat(conn, system: int, timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        msg = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=1.0)
+        if msg is not None and msg.get_srcSystem() == system:
+            return
+    raise SystemExit(f"system {system}: no heartbeat within {timeout_s:.0f} s")
+
+
+def command(conn, system: int, cmd: int, *params: float, timeout_s: float = 3.0) -> int:
+    p = [*params, 0, 0, 0, 0, 0, 0, 0][:7]
+    conn.mav.command_long_send(system, 1, cmd, 0, *p)
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.2)
+        if ack is not None and ack.command == cmd:
+            return int(ack.result)
+    return -1
+
+
+def upload(conn, system: int, mission, timeout_s: float = 120.0) -> None:
+    """The plain mission protocol; NO_SPACE while booting is retried."""
+    items = mission.items
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        conn.mav.mission_count_send(system, 1, len(items), 0)
+        last = time.monotonic()
+        while time.monotonic() - last < 3.0:
+            msg = conn.recv_match(
+                type=["MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"],
+                blocking=True,
+                timeout=0.5,
+            )
+            if msg is None:
+                continue
+            last = time.monotonic()
+            if msg.get_type() == "MISSION_ACK":
+                if msg.type == 0:
+                    return
+                break  # NO_SPACE while booting, or another refusal: start over
+            it = items[msg.seq]
+            conn.mav.mission_item_int_send(
+                system, 1, msg.seq, it.frame, it.command, it.current, it.autocontinue,
+                it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z, 0,
+            )  # fmt: skip
+        time.sleep(2.0)
+    raise SystemExit(f"system {system}: mission upload did not complete")
+
+
+def set_param(conn, system: int, name: str, value: float) -> None:
+    conn.mav.param_set_send(system, 1, name.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("script", type=Path)
+    parser.add_argument("--sitl", type=Path, default=SITL)
+    parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--json", type=Path, default=None, help="write the measurements here")
+    args = parser.parse_args()
+    if {name for _i, name in socket.if_nameindex()} != {"lo"}:
+        raise SystemExit("run inside a network namespace with only loopback (unshare -rn)")
+    work = Path(tempfile.mkdtemp(prefix="sitl_arrivals_"))
+    out = args.out or work / "out"
+    compile_show(args.script, out)
+    compiled = read_compiled(out)
+    report = json.loads((out / "report.json").read_text())
+    entries = report["missions"]["drones"]
+    parm = (out / "ardupilot.parm").read_text() if (out / "ardupilot.parm").exists() else ""
+    n = compiled.n_drones
+    homes = geo.show_to_geodetic(compiled.homes_m, compiled.origin, compiled.heading_deg)
+    defaults = args.sitl.parent / "copter.parm"
+    procs = []
+    try:
+        for k in range(n):
+            folder = work / f"i{k}"
+            folder.mkdir()
+            (folder / "extra.parm").write_text(parm + f"\nMAV_SYSID {k + 1}\n")
+            lat, lon, alt = homes[k]
+            cmd = [
+                str(args.sitl), "--model", "+", "--speedup", "1", "-I", str(k),
+                "--defaults", f"{defaults},{folder / 'extra.parm'}",
+                "--home", f"{lat:.8f},{lon:.8f},{alt:.2f},0",
+            ]  # fmt: skip
+            log = (folder / "sitl.log").open("w")
+            procs.append(subprocess.Popen(cmd, cwd=folder, stdout=log, stderr=subprocess.STDOUT))
+        time.sleep(1.0)
+        conns = []
+        for k in range(n):
+            for _ in range(30):
+                try:
+                    conn = mavutil.mavlink_connection(
+                        f"tcp:127.0.0.1:{BASE_PORT + 10 * k}", source_system=255
+                    )
+                    break
+                except OSError:
+                    time.sleep(1.0)
+            conns.append(conn)
+        for k, conn in enumerate(conns):
+            wait_heartbeat(conn, k + 1, 120.0)
+        for k, conn in enumerate(conns):
+            for msg_id, rate_hz in ((33, 50.0), (32, 50.0), (24, 2.0), (1, 2.0)):
+                command(conn, k + 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / rate_hz)
+        missions = [read_waypoints(out / "drones" / f"{drone_name(k)}.waypoints") for k in range(n)]
+        for k, conn in enumerate(conns):
+            upload(conn, k + 1, missions[k])
+        print(f"uploaded {n} missions", file=sys.stderr)
+        for k, conn in enumerate(conns):
+            deadline = time.monotonic() + 180
+            while True:
+                command(conn, k + 1, mavlink.MAV_CMD_DO_SET_MODE, 1, 4)
+                if command(conn, k + 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0:
+                    break
+                if time.monotonic() > deadline:
+                    raise SystemExit(f"system {k + 1} would not arm")
+                time.sleep(2.0)
+        print("armed", file=sys.stderr)
+        for k, conn in enumerate(conns):
+            command(conn, k + 1, mavlink.MAV_CMD_DO_SET_MODE, 1, 3)
+            command(conn, k + 1, mavlink.MAV_CMD_MISSION_START)
+        reached: list[dict[int, float]] = [{} for _ in range(n)]
+        clock = [0.0] * n
+        where = [np.zeros(3)] * n
+        track: list[list[tuple[float, float, float, float]]] = [[] for _ in range(n)]
+        armed = [True] * n
+        deadline = time.monotonic() + 400
+        while any(armed) and time.monotonic() < deadline:
+            for k, conn in enumerate(conns):
+                msg = conn.recv_match(blocking=False)
+                while msg is not None:
+                    kind = msg.get_type()
+                    if kind == "GLOBAL_POSITION_INT" and msg.get_srcSystem() == k + 1:
+                        clock[k] = msg.time_boot_ms / 1000.0
+                        where[k] = np.array([msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000.0])
+                        ned = geo.geodetic_to_ned(where[k], tuple(homes[k]))
+                        track[k].append((clock[k], float(ned[0]), float(ned[1]), float(ned[2])))
+                    elif kind == "MISSION_ITEM_REACHED":
+                        reached[k].setdefault(int(msg.seq), clock[k])
+                    elif kind == "HEARTBEAT" and msg.get_srcSystem() == k + 1:
+                        armed[k] = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+                    elif kind == "STATUSTEXT":
+                        print(f"{drone_name(k)}: {msg.text}", file=sys.stderr)
+                    msg = conn.recv_match(blocking=False)
+            time.sleep(0.005)
+        results = []
+        origin = compiled.origin
+        for k in range(n):
+            entry = entries[k]
+            items = missions[k].items
+            landed = geo.geodetic_to_show(where[k], origin, compiled.heading_deg)
+            spot = entry["landing_spot_m"]
+            miss = math.hypot(landed[0] - spot[0], landed[1] - spot[1])
+            print(f"{drone_name(k)}: landed {miss:.2f} m from landing_spot_m {spot}")
+            tr = np.array(track[k])
+            rows = []
+            arrivals = entry["arrivals"]
+            for a, after in zip(arrivals, [*arrivals[1:], None], strict=True):
+                seq = a["seq"]
+                # ArduCopter completes the DO items after a NAV item at once: the last one
+                # reported before the next NAV item is the NAV item's MISSION_ITEM_REACHED
+                stop = after["seq"] if after is not None else len(items)
+                seen = [reached[k][s] for s in range(seq, stop) if s in reached[k]]
+                target = geo.geodetic_to_ned(
+                    np.array([items[seq].latitude_deg, items[seq].longitude_deg,
+                              homes[k][2] + items[seq].z]), tuple(homes[k]))  # fmt: skip
+                close = np.linalg.norm(tr[:, 1:] - target, axis=1) < ARRIVED_M
+                arrived = float(tr[np.argmax(close), 0]) if close.any() else math.nan
+                rows.append((a, max(seen) if seen else math.nan, arrived))
+            first = next(r for r in rows if r[0]["command"] == MAV_CMD_NAV_WAYPOINT)
+            for a, seen, arrived in rows:
+                pred = a["predicted_s"] - first[0]["predicted_s"]
+                reach = a["reached_s"] - first[0]["reached_s"]
+                print(
+                    f"  seq {a['seq']:2d} cmd {a['command']:3d}: arrival predicted {pred:7.2f} s "
+                    f"flown {arrived - first[2]:7.2f} s ({arrived - first[2] - pred:+.2f}); "
+                    f"reached predicted {reach:7.2f} s flown {seen - first[1]:7.2f} s "
+                    f"({seen - first[1] - reach:+.2f})"
+                )
+            results.append(
+                {"drone": drone_name(k), "reached": reached[k], "landed_miss_m": miss,
+                 "track": track[k]}
+            )  # fmt: skip
+        if args.json:
+            args.json.write_text(json.dumps(results))
+    finally:
+        for proc in procs:
+            proc.terminate()
+        for proc in procs:
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+        shutil.rmtree(work, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
