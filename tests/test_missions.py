@@ -11,6 +11,7 @@ from showc import geo
 from showc.compiled import mission as cm
 from showc.emit import missions as ms
 from showc.errors import InputError
+from showc.legs import direction_speed_limit, leg_motion
 from showc.trajectory import Segment, ShowTrajectory, integrate_zoh
 
 
@@ -113,7 +114,9 @@ def test_mission_layout_and_timing(show) -> None:
         )
         assert takeoff.z == pytest.approx(5.0, abs=1e-3)  # the end of the planned climb
         land = items[-1]
-        assert land.command == ms.MAV_CMD_NAV_LAND and (land.x, land.y) == (items[0].x, items[0].y)
+        last = [it for it in items if it.command == ms.MAV_CMD_NAV_WAYPOINT][-1]
+        # no planned landing: NAV_LAND in place, below the last formation point
+        assert land.command == ms.MAV_CMD_NAV_LAND and (land.x, land.y) == (last.x, last.y)
         for k, it in enumerate(items):
             if (
                 it.command in (ms.MAV_CMD_NAV_WAYPOINT, ms.MAV_CMD_NAV_TAKEOFF, ms.MAV_CMD_NAV_LAND)
@@ -130,8 +133,11 @@ def test_mission_layout_and_timing(show) -> None:
         assert all(0 < s <= show.limits.max_speed_xy_mps for s in built.speeds_mps)
 
 
-def replay_arrivals(mission: ms.Mission, show, accel: float) -> list[float]:
-    """Modelled arrival times at each NAV_WAYPOINT, from the file's items only."""
+def replay_arrivals(mission: cm.Mission, show) -> list[float]:
+    """Arrival times at each NAV_WAYPOINT after the first, from the file's items only, as
+    ArduCopter flies them: DO_CHANGE_SPEED is the horizontal speed limit (scaled along the
+    leg), each leg an S-curve with the limits of OUT/ardupilot.parm."""
+    settings = ms.vehicle_settings(show)
     origin = (show.latitude_deg, show.longitude_deg, show.altitude_amsl_m)
     home_alt = mission.home.z
     clock, speed_in, ground, position = 0.0, 0.0, 1.0, None
@@ -151,10 +157,15 @@ def replay_arrivals(mission: ms.Mission, show, accel: float) -> list[float]:
                 clock = it.param1 if it.command == ms.MAV_CMD_NAV_WAYPOINT else 0.0
                 position = None if it.command == ms.MAV_CMD_NAV_TAKEOFF else here
                 continue
+            delta = here - position
+            unit = delta / np.linalg.norm(delta)
+            speed = direction_speed_limit(
+                unit, ground, settings.speed_up_mps, settings.speed_down_mps
+            )
             nxt = [i for i in items[k + 1 :] if i.command != ms.MAV_CMD_DO_CHANGE_SPEED]
             stop = it.param1 > 0 or nxt[0].command != ms.MAV_CMD_NAV_WAYPOINT
-            duration, speed_in = ms.leg_motion(
-                float(np.linalg.norm(here - position)), speed_in, ground, stop, accel
+            duration, speed_in = leg_motion(
+                float(np.linalg.norm(delta)), speed_in, speed, stop, settings.leg_kinematics(unit)
             )
             clock += duration
             arrivals.append(clock)
@@ -167,7 +178,7 @@ def test_waypoint_files_replay_to_planned_times(show, tmp_path: Path) -> None:
     trajectory = straight_show(show, hold_s=1.5)
     ms.write_missions(show, trajectory, tmp_path)
     mission = cm.read_waypoints(tmp_path / "drones" / "drone_005.waypoints")
-    arrivals = replay_arrivals(mission, show, show.limits.max_accel_mps2)
+    arrivals = replay_arrivals(mission, show)
     # Hold 1.5 s at the first point, then one straight leg that the plan flies in 5 s.
     assert arrivals[0] == pytest.approx(1.5 + 5.0, abs=0.02)
 
@@ -301,7 +312,7 @@ def test_setpoints_reader_rejects_bad_files(tmp_path: Path) -> None:
 def test_planned_paper_show_legs_stay_within_tolerance(tmp_path: Path) -> None:
     from test_missions_fixtures import PAPER, compile_with_missions
 
-    from showc.emit.compiled import read_compiled
+    from showc.compiled.show import read_compiled
 
     out = compile_with_missions(PAPER, tmp_path / "paper")
     compiled = read_compiled(out)
@@ -326,7 +337,9 @@ def test_planned_paper_show_legs_stay_within_tolerance(tmp_path: Path) -> None:
         )
         assert dense_distance_to_polyline(compiled.trajectory, drone, vertices) <= 0.2
         assert section["drones"][drone]["max_deviation_m"] <= 0.2
-        assert section["drones"][drone]["max_arrival_error_s"] < 0.05
+        # the short legs near the pylons (fit tightened to the plan's clearance) are too short
+        # for ArduCopter's S-curves to follow the plan's speeds: about a second late at worst
+        assert section["drones"][drone]["max_arrival_error_s"] < 1.5
 
 
 def test_landing_on_any_home_lands_each_mission_on_its_assigned_spot(write_script) -> None:
@@ -371,3 +384,170 @@ def test_plan_text_is_the_plan_document_as_json_writes_it(show) -> None:
     infinite = ms.Mission((missions[0].home, ms.MissionItem(16, 3, math.inf)))
     with pytest.raises(ValueError, match="not JSON compliant"):
         ms.plan_text(infinite, 2.5, 2.5)
+
+
+# --- missions that keep the plan's guarantees ----------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def compiled_paper(tmp_path_factory):
+    from test_missions_fixtures import PAPER
+
+    from showc.compile import compile_show
+
+    out = tmp_path_factory.mktemp("paper") / "out"
+    compile_show(PAPER, out)
+    return out
+
+
+def test_no_landing_show_lands_in_place_verified(compiled_paper: Path) -> None:
+    """The paper show has no landing: every mission ends with NAV_LAND straight below its
+    last formation point, at the report's landing_spot_m, and the mission check (takeoff to
+    touchdown) passed."""
+    from showc.compiled.show import read_compiled
+
+    compiled = read_compiled(compiled_paper)
+    report = json.loads(compiled.report_json_text)
+    section = report["missions"]
+    assert section["verification"]["passed"] is True
+    # the checked motion spans the climb before show time 0 and the descents after the show
+    assert section["verification"]["start_s"] < 0
+    assert section["verification"]["end_s"] > compiled.duration_s + 5.0
+    for drone in range(compiled.n_drones):
+        mission = cm.read_waypoints(compiled_paper / "drones" / f"drone_{drone + 1:03d}.waypoints")
+        land = mission.items[-1]
+        last = [it for it in mission.items if it.command == ms.MAV_CMD_NAV_WAYPOINT][-1]
+        assert land.command == ms.MAV_CMD_NAV_LAND and (land.x, land.y) == (last.x, last.y)
+        spot = geo.geodetic_to_show(
+            np.array([land.latitude_deg, land.longitude_deg, mission.home.z]),
+            compiled.origin,
+            compiled.heading_deg,
+        )
+        assert np.hypot(*(spot[:2] - compiled.landing_spots_m[drone])) < 0.01
+        # ... which is where the plan ends, not home (5-10 m away on this show)
+        end = compiled.trajectory.positions_m[drone, -1, :2]
+        assert np.hypot(*(spot[:2] - end)) < 0.02
+        assert np.hypot(*(spot[:2] - compiled.homes_m[drone, :2])) > 3.0
+    parm = (compiled_paper / "ardupilot.parm").read_text()
+    assert "LAND_SPEED 100" in parm and "WPNAV_ACCEL 500" in parm
+
+
+def test_a_final_formation_that_cannot_land_in_place_is_refused(write_script) -> None:
+    from typer.testing import CliRunner
+
+    from showc.cli import app
+    from tests.conftest import base_script
+
+    data = base_script()
+    # drones stacked 4 m apart vertically at the end: their descents would meet
+    data["formations"].append(
+        {"name": "tower", "shape": {"points_m": [[0, 0, 8], [0, 0, 12], [8, 0, 8], [8, 0, 12]]}}
+    )
+    data["timeline"]["keyframes"].append({"formation": "tower", "transition_s": 8.0})
+    data["timeline"].pop("landing", None)
+    script = write_script(data)
+    out = script.parent / "out"
+    result = CliRunner().invoke(app, ["compile", str(script), "-o", str(out)])
+    assert result.exit_code == 5, result.output
+    assert "timeline.landing" in result.output and "land vertically" in result.output
+    assert not out.exists()
+
+
+def test_mission_keeps_out_of_zones_where_the_plain_fit_would_enter(compiled_paper: Path) -> None:
+    """On the paper show the plan passes the pylons with millimetres to spare; a straight-leg
+    fit at the flat 0.2 m tolerance cuts into them, the zone-aware fit does not."""
+    from showc.compiled.show import read_compiled
+    from showc.show.model import zone_clearance
+
+    compiled = read_compiled(compiled_paper)
+    show = paper_show()
+    trajectory = compiled.trajectory
+    report = json.loads(compiled.report_json_text)
+    assert report["verification"]["min_obstacle_clearance_m"] < 0.05  # the plan's, tight
+    plain_worst = math.inf
+    for drone in range(show.n_drones):
+        path, _arc = ms._path(trajectory, drone)
+        chosen = ms.fit_legs(path, 0, len(trajectory.times_s) - 1, 0.2)
+        for a, b in itertools.pairwise(chosen):
+            chord = np.linspace(path.samples_m[a], path.samples_m[b], 200)
+            for zone in show.zones:
+                plain_worst = min(plain_worst, float(zone_clearance(zone, chord).min()))
+    assert plain_worst < -0.05  # the plain fit enters a zone
+    mission = report["missions"]["verification"]
+    assert mission["min_obstacle_clearance_m"] >= -cm_tolerance()
+
+
+def cm_tolerance() -> float:
+    from showc.verify import MISSION_CLEARANCE_TOL_M
+
+    return MISSION_CLEARANCE_TOL_M
+
+
+def test_verifier_catches_a_planted_mission_that_enters_a_zone(show) -> None:
+    from showc.verify import verify_missions
+
+    trajectory = straight_show(show)
+    built = [ms.build_mission(show, trajectory, d) for d in range(show.n_drones)]
+    legs = [b.legs for b in built]
+    assert all(leg is not None for leg in legs)
+    # (the synthetic show is not planned around the zones: only drone_004's record matters)
+    before = verify_missions(show, legs)  # type: ignore[arg-type]
+    assert not [v for v in before.violations if v.kind == "no_fly_zone" and v.drones == (3,)]
+    # move drone 3's last show waypoint into the west pylon
+    planted = legs[3]
+    assert planted is not None
+    zone = show.zones[0]
+    targets = planted.targets_m.copy()
+    k = len(targets) - 2
+    targets[k, :2] = zone.center_xy_m
+    legs[3] = replace_legs(planted, targets)
+    checked = verify_missions(show, legs)  # type: ignore[arg-type]
+    assert not checked.passed and checked.min_obstacle_clearance_m < -0.5
+    messages = [
+        v.message for v in checked.violations if v.kind == "no_fly_zone" and v.drones == (3,)
+    ]
+    assert messages and all("drone_004" in m for m in messages)
+    # the legs to and from the planted waypoint are inside the zone
+    named = (f"mission item {planted.seq[k]})", f"mission item {planted.seq[k + 1]})")
+    assert any(name in messages[0] for name in named) and "t = " in messages[0]
+
+
+def replace_legs(legs, targets: np.ndarray):
+    from dataclasses import replace
+
+    return replace(legs, targets_m=targets)
+
+
+def test_missions_are_quantised_to_what_ardupilot_stores(compiled_paper: Path) -> None:
+    for drone in range(16):
+        mission = cm.read_waypoints(compiled_paper / "drones" / f"drone_{drone + 1:03d}.waypoints")
+        for it in mission.items:
+            # whole centimetres (held as float32, as the vehicle returns them)
+            assert abs(it.z * 100 - round(it.z * 100)) < 1e-3 * max(1.0, abs(it.z))
+            assert isinstance(it.x, int) and isinstance(it.y, int)
+            assert float(np.float32(round(it.z * 100) / 100)) == it.z
+
+
+# Measured on ArduCopter 4.7.0-dev SITL (../shared/sitl/arducopter, copter.parm plus
+# OUT/ardupilot.parm), four instances, sitl_tests/four_drones.yaml flown in AUTO:
+#   unshare -rn sh -c 'ip link set lo up && .venv/bin/python bench/sitl_arrivals.py \
+#       sitl_tests/four_drones.yaml'
+# MISSION_ITEM_REACHED of the circle waypoint (seq 7, hold 3 s) after that of the first
+# formation point (seq 5, hold 3 s), in the simulator's clock, per drone:
+SITL_REACHED_SEQ7_AFTER_SEQ5_S = (13.30, 13.22, 13.24, 13.30)
+
+
+def test_arrival_model_agrees_with_arducopter_sitl(tmp_path: Path) -> None:
+    from showc.compile import compile_show
+
+    script = Path(__file__).resolve().parent.parent / "sitl_tests" / "four_drones.yaml"
+    compile_show(script, tmp_path / "out")
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    for drone, measured in enumerate(SITL_REACHED_SEQ7_AFTER_SEQ5_S):
+        arrivals = {a["seq"]: a for a in report["missions"]["drones"][drone]["arrivals"]}
+        predicted = arrivals[7]["reached_s"] - arrivals[5]["reached_s"]
+        assert abs(predicted - measured) < 0.5
+        # the point mass at the fleet's acceleration (the old model) was 13.0 s flat; SITL
+        # flew the old missions (no parameters) 0.94 s late
+    parm = (tmp_path / "out" / "ardupilot.parm").read_text()
+    assert "WPNAV_JERK 20" in parm and "WPNAV_ACCEL 200" in parm

@@ -70,6 +70,7 @@ from showc.trajectory import ShowTrajectory
 
 DEFAULT_TOLERANCE_M = 0.2
 QUANTIZATION_M = 0.012  # 1e-7 degree of latitude is 1.1 cm
+MIN_FIT_TOLERANCE_M = 0.001
 MISSIONS_PER_BATCH = 64  # drones converted to geodetic in one pymap3d call (8 MB at 1,341 samples)
 
 
@@ -487,8 +488,9 @@ def _build_mission(
     times = trajectory.times_s
     path, arc_m = _path(trajectory, drone)
     local = _local_tolerance(show, path.samples_m, path.mids_m, tolerance_m, margin_m)
-    budget = local - arc_m - QUANTIZATION_M
-    budget = np.where(budget <= 0, np.minimum(local, tolerance_m) / 2, budget)
+    # what the chord may stray: the local tolerance less the arc between check points and
+    # the position quantisation; never below a millimetre, so straight stretches stay one leg
+    budget = np.maximum(local - arc_m - QUANTIZATION_M, MIN_FIT_TOLERANCE_M)
     home_geo = where.home_geo
     home_alt = float(home_geo[2])
     samples = path.samples_m
