@@ -49,10 +49,11 @@ def test_pool_writes_the_files_the_serial_writers_write(tmp_path: Path, takeoff:
     expected = missions.write_missions(show, trajectory, serial)
     with EmitPool(show, workers=2, min_pool_values=0) as pool:
         assert pool.processes(trajectory.positions_m.size) == 2
-        section = write_drone_files(show, trajectory, pooled / "drones", pool)
+        # a synthetic trajectory, not a verified plan: the files only, no mission check
+        section = write_drone_files(show, trajectory, pooled / "drones", pool, check=False)
     assert section == expected
     written = files_of(pooled)
-    assert len(written) == 4 * show.n_drones
+    assert len(written) == 4 * show.n_drones + 1  # and ardupilot.parm
     assert written == files_of(serial)
 
 

@@ -544,8 +544,11 @@ def test_arrival_model_agrees_with_arducopter_sitl(tmp_path: Path) -> None:
     compile_show(script, tmp_path / "out")
     report = json.loads((tmp_path / "out" / "report.json").read_text())
     for drone, measured in enumerate(SITL_REACHED_SEQ7_AFTER_SEQ5_S):
-        arrivals = {a["seq"]: a for a in report["missions"]["drones"][drone]["arrivals"]}
-        predicted = arrivals[7]["reached_s"] - arrivals[5]["reached_s"]
+        # the first formation point and the circle point: the mission's two NAV_WAYPOINTs
+        first, circle = [
+            a for a in report["missions"]["drones"][drone]["arrivals"] if a["command"] == 16
+        ]
+        predicted = circle["reached_s"] - first["reached_s"]
         assert abs(predicted - measured) < 0.5
         # the point mass at the fleet's acceleration (the old model) was 13.0 s flat; SITL
         # flew the old missions (no parameters) 0.94 s late

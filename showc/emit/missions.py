@@ -648,21 +648,41 @@ def _build_mission(
 def _ground_speed_item(
     items: list[MissionItem], unit: np.ndarray, speed_mps: float, settings: VehicleSettings
 ) -> float:
-    """Append the DO_CHANGE_SPEED that makes ArduCopter fly `speed_mps` along a leg of
-    direction `unit` (it takes the ground speed as the horizontal limit and scales it along
-    the leg, as `direction_speed_limit` does); return the along-leg speed the stored value
-    gives. A vertical leg's speed is its climb or descent limit instead."""
+    """Append the DO_CHANGE_SPEED items that make ArduCopter fly `speed_mps` along a leg of
+    direction `unit`; return the along-leg speed the stored values give.
+
+    ArduCopter takes the ground speed as the horizontal limit and the climb and descent
+    speeds as the vertical ones, and flies a leg at the largest speed within all three
+    (`direction_speed_limit`). A leg whose ground speed would be too slow to set (steep or
+    vertical legs) is timed by its vertical limit instead, which the next leg restores."""
     horizontal = float(np.hypot(unit[0], unit[1]))
-    if horizontal < VERTICAL_LEG:
-        kind = SPEED_TYPE_CLIMB if unit[2] > 0 else SPEED_TYPE_DESCENT
-        items.append(change_speed(kind, speed_mps))
+    kind = SPEED_TYPE_CLIMB if unit[2] > 0 else SPEED_TYPE_DESCENT
+    if horizontal < VERTICAL_LEG or speed_mps * horizontal < MIN_DO_SPEED:
+        vertical = max(speed_mps * abs(float(unit[2])), MIN_DO_SPEED)
+        items.append(change_speed(SPEED_TYPE_GROUND, settings.speed_xy_mps))
+        items.append(change_speed(kind, vertical))
         stored = items[-1].param2
-        limits = (settings.speed_xy_mps, stored, stored)
-    else:
-        items.append(change_speed(SPEED_TYPE_GROUND, max(speed_mps * horizontal, MIN_DO_SPEED)))
-        stored = items[-1].param2
-        limits = (stored, settings.speed_up_mps, settings.speed_down_mps)
-    return direction_speed_limit(unit, *limits)
+        up, down = settings.speed_up_mps, settings.speed_down_mps
+        up, down = (stored, down) if unit[2] > 0 else (up, stored)
+        return direction_speed_limit(unit, items[-2].param2, up, down)
+    # the vertical limits back at the fleet's where a steep leg before changed them
+    for speed_type, fleet in (
+        (SPEED_TYPE_CLIMB, settings.speed_up_mps),
+        (SPEED_TYPE_DESCENT, settings.speed_down_mps),
+    ):
+        last = next(
+            (
+                it
+                for it in reversed(items)
+                if it.command == MAV_CMD_DO_CHANGE_SPEED and it.param1 == speed_type
+            ),
+            None,
+        )
+        if last is not None and abs(last.param2 - float(np.float32(fleet))) > 1e-6:
+            items.append(change_speed(speed_type, fleet))
+    items.append(change_speed(SPEED_TYPE_GROUND, speed_mps * horizontal))
+    stored = items[-1].param2
+    return direction_speed_limit(unit, stored, settings.speed_up_mps, settings.speed_down_mps)
 
 
 VERTICAL_LEG = 1e-3  # horizontal share of a leg's direction below which it is vertical
