@@ -124,7 +124,7 @@ def _item(item: MissionItem, seq: int, mission_type: int = 0):
 
 
 def test_mission_types_clear_and_download() -> None:
-    from showc.emit.missions import Mission
+    from showc.compiled.mission import Mission
 
     with FakeFleet(1, 0) as fleet:
         link = MissionLink(endpoints_for(fleet)[0])

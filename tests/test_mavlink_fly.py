@@ -183,7 +183,7 @@ def test_fly_a_show_with_takeoff_and_landing(tmp_path: Path) -> None:
     with show_fleet(out) as fleet:
         result = fly_show(show, endpoints_for(fleet), options=FlyOptions(rate_hz=20.0))
         landed = [v.position_ned_m.copy() for v in fleet.vehicles]
-    from showc.emit.missions import read_setpoints
+    from showc.compiled.mission import read_setpoints
 
     start = show_start_s(
         [read_setpoints(out / "drones" / f"drone_{i + 1:03d}.setpoints.csv") for i in range(4)]

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 from test_missions_fixtures import paper_show, straight_show
 
-from showc import geo
+from showc import geo, legs
+from showc.compiled import mission as mission_files
 from showc.emit import missions as ms
 from showc.errors import InputError
 from showc.trajectory import Segment, ShowTrajectory, integrate_zoh
@@ -40,14 +41,14 @@ def circle_trajectory(
     )
 
 
-def item_points_show(mission: ms.Mission, show) -> np.ndarray:
+def item_points_show(mission: mission_files.Mission, show) -> np.ndarray:
     """NAV_WAYPOINT positions of a mission back in the show frame (m, 3)."""
     origin = (show.latitude_deg, show.longitude_deg, show.altitude_amsl_m)
     home_alt = mission.home.z
     rows = [
         (it.latitude_deg, it.longitude_deg, home_alt + it.z)
         for it in mission.items[1:]
-        if it.command == ms.MAV_CMD_NAV_WAYPOINT
+        if it.command == mission_files.MAV_CMD_NAV_WAYPOINT
     ]
     return geo.geodetic_to_show(np.array(rows), origin, show.heading_deg)
 
@@ -96,25 +97,38 @@ def test_mission_layout_and_timing(show) -> None:
             (show.latitude_deg, show.longitude_deg, show.altitude_amsl_m),
             show.heading_deg,
         )
-        assert items[0].frame == ms.MAV_FRAME_GLOBAL and items[0].command == ms.MAV_CMD_NAV_WAYPOINT
+        assert (
+            items[0].frame == mission_files.MAV_FRAME_GLOBAL
+            and items[0].command == mission_files.MAV_CMD_NAV_WAYPOINT
+        )
         assert (items[0].x, items[0].y) == (round(home[0] * 1e7), round(home[1] * 1e7))
         takeoff = items[2]
-        assert takeoff.command == ms.MAV_CMD_NAV_TAKEOFF and (takeoff.x, takeoff.y) == (
+        assert takeoff.command == mission_files.MAV_CMD_NAV_TAKEOFF and (takeoff.x, takeoff.y) == (
             items[0].x,
             items[0].y,
         )
         assert takeoff.z == pytest.approx(5.0, abs=1e-3)  # the end of the planned climb
         land = items[-1]
-        assert land.command == ms.MAV_CMD_NAV_LAND and (land.x, land.y) == (items[0].x, items[0].y)
+        assert land.command == mission_files.MAV_CMD_NAV_LAND and (land.x, land.y) == (
+            items[0].x,
+            items[0].y,
+        )
         for k, it in enumerate(items):
             if (
-                it.command in (ms.MAV_CMD_NAV_WAYPOINT, ms.MAV_CMD_NAV_TAKEOFF, ms.MAV_CMD_NAV_LAND)
+                it.command
+                in (
+                    mission_files.MAV_CMD_NAV_WAYPOINT,
+                    mission_files.MAV_CMD_NAV_TAKEOFF,
+                    mission_files.MAV_CMD_NAV_LAND,
+                )
                 and k > 0
             ):
-                assert items[k - 1].command == ms.MAV_CMD_DO_CHANGE_SPEED
-                assert it.frame == ms.MAV_FRAME_GLOBAL_RELATIVE_ALT
+                assert items[k - 1].command == mission_files.MAV_CMD_DO_CHANGE_SPEED
+                assert it.frame == mission_files.MAV_FRAME_GLOBAL_RELATIVE_ALT
         holds = [
-            it.param1 for it in items if it.command == ms.MAV_CMD_NAV_WAYPOINT and it.param1 > 0
+            it.param1
+            for it in items
+            if it.command == mission_files.MAV_CMD_NAV_WAYPOINT and it.param1 > 0
         ]
         assert holds == [pytest.approx(2.0)]
         # Speed-solved legs: the modelled arrivals follow the plan.
@@ -122,7 +136,7 @@ def test_mission_layout_and_timing(show) -> None:
         assert all(0 < s <= show.limits.max_speed_xy_mps for s in built.speeds_mps)
 
 
-def replay_arrivals(mission: ms.Mission, show, accel: float) -> list[float]:
+def replay_arrivals(mission: mission_files.Mission, show, accel: float) -> list[float]:
     """Modelled arrival times at each NAV_WAYPOINT, from the file's items only."""
     origin = (show.latitude_deg, show.longitude_deg, show.altitude_amsl_m)
     home_alt = mission.home.z
@@ -130,22 +144,28 @@ def replay_arrivals(mission: ms.Mission, show, accel: float) -> list[float]:
     arrivals = []
     items = mission.items
     for k, it in enumerate(items):
-        if it.command == ms.MAV_CMD_DO_CHANGE_SPEED and it.param1 == ms.SPEED_TYPE_GROUND:
+        if (
+            it.command == mission_files.MAV_CMD_DO_CHANGE_SPEED
+            and it.param1 == mission_files.SPEED_TYPE_GROUND
+        ):
             ground = it.param2
-        elif it.command in (ms.MAV_CMD_NAV_TAKEOFF, ms.MAV_CMD_NAV_WAYPOINT) and k > 0:
+        elif (
+            it.command in (mission_files.MAV_CMD_NAV_TAKEOFF, mission_files.MAV_CMD_NAV_WAYPOINT)
+            and k > 0
+        ):
             here = geo.geodetic_to_show(
                 np.array([it.latitude_deg, it.longitude_deg, home_alt + it.z]),
                 origin,
                 show.heading_deg,
             )
-            if it.command == ms.MAV_CMD_NAV_TAKEOFF or position is None:
+            if it.command == mission_files.MAV_CMD_NAV_TAKEOFF or position is None:
                 # No planned takeoff: the show clock starts at the first waypoint, after its hold.
-                clock = it.param1 if it.command == ms.MAV_CMD_NAV_WAYPOINT else 0.0
-                position = None if it.command == ms.MAV_CMD_NAV_TAKEOFF else here
+                clock = it.param1 if it.command == mission_files.MAV_CMD_NAV_WAYPOINT else 0.0
+                position = None if it.command == mission_files.MAV_CMD_NAV_TAKEOFF else here
                 continue
-            nxt = [i for i in items[k + 1 :] if i.command != ms.MAV_CMD_DO_CHANGE_SPEED]
-            stop = it.param1 > 0 or nxt[0].command != ms.MAV_CMD_NAV_WAYPOINT
-            duration, speed_in = ms.leg_motion(
+            nxt = [i for i in items[k + 1 :] if i.command != mission_files.MAV_CMD_DO_CHANGE_SPEED]
+            stop = it.param1 > 0 or nxt[0].command != mission_files.MAV_CMD_NAV_WAYPOINT
+            duration, speed_in = legs.leg_motion(
                 float(np.linalg.norm(here - position)), speed_in, ground, stop, accel
             )
             clock += duration
@@ -158,7 +178,7 @@ def replay_arrivals(mission: ms.Mission, show, accel: float) -> list[float]:
 def test_waypoint_files_replay_to_planned_times(show, tmp_path: Path) -> None:
     trajectory = straight_show(show, hold_s=1.5)
     ms.write_missions(show, trajectory, tmp_path)
-    mission = ms.read_waypoints(tmp_path / "drones" / "drone_005.waypoints")
+    mission = mission_files.read_waypoints(tmp_path / "drones" / "drone_005.waypoints")
     arrivals = replay_arrivals(mission, show, show.limits.max_accel_mps2)
     # Hold 1.5 s at the first point, then one straight leg that the plan flies in 5 s.
     assert arrivals[0] == pytest.approx(1.5 + 5.0, abs=0.02)
@@ -173,7 +193,7 @@ def test_leg_motion_covers_the_leg_in_the_time_it_states() -> None:
         accel = rng.uniform(1, 6)
         if stop and v_in * v_in / (2 * accel) >= length:
             continue  # cannot stop within the leg: modelled as braking through it
-        duration, v_end = ms.leg_motion(length, v_in, cruise, stop, accel)
+        duration, v_end = legs.leg_motion(length, v_in, cruise, stop, accel)
         # The speed profile: toward the cruise speed at `accel`, and under the braking curve
         # that reaches zero at `duration` when stopping; its integral must be the leg length.
         t = np.linspace(0.0, duration, 200_001)
@@ -187,8 +207,8 @@ def test_leg_motion_covers_the_leg_in_the_time_it_states() -> None:
             length, rel=1e-4
         )
         assert v_end == pytest.approx(0.0 if stop else speed[-1], abs=1e-6)
-        solved = ms.solve_leg_speed(length, duration, v_in, stop, accel, 10.0)
-        assert ms.leg_motion(length, v_in, solved, stop, accel)[0] == pytest.approx(
+        solved = legs.solve_leg_speed(length, duration, v_in, stop, accel, 10.0)
+        assert legs.leg_motion(length, v_in, solved, stop, accel)[0] == pytest.approx(
             duration, abs=1e-6
         )
         checked += 1
@@ -198,12 +218,12 @@ def test_leg_motion_covers_the_leg_in_the_time_it_states() -> None:
 def test_waypoints_round_trip_and_precision(show, tmp_path: Path) -> None:
     trajectory = straight_show(show)
     built = ms.build_mission(show, trajectory, 2)
-    text = ms.format_waypoints(built.mission)
+    text = mission_files.format_waypoints(built.mission)
     lines = text.splitlines()
     assert lines[0] == "QGC WPL 110"
     lat = lines[1].split("\t")[8]
     assert len(lat.split(".")[1]) >= 7
-    parsed = ms.parse_waypoints(text, "x.waypoints")
+    parsed = mission_files.parse_waypoints(text, "x.waypoints")
     assert parsed == built.mission
 
 
@@ -235,7 +255,7 @@ def test_waypoints_reader_rejects_bad_files(tmp_path: Path, text: str, match: st
     path = tmp_path / "bad.waypoints"
     path.write_text(text)
     with pytest.raises(InputError, match=match):
-        ms.read_waypoints(path)
+        mission_files.read_waypoints(path)
 
 
 def test_plan_file_matches_waypoints(show, tmp_path: Path) -> None:
@@ -245,7 +265,7 @@ def test_plan_file_matches_waypoints(show, tmp_path: Path) -> None:
     assert section["tolerance_m"] == 0.2 and len(section["drones"]) == show.n_drones
     for i in (0, 15):
         name = f"drone_{i + 1:03d}"
-        mission = ms.read_waypoints(tmp_path / "drones" / f"{name}.waypoints")
+        mission = mission_files.read_waypoints(tmp_path / "drones" / f"{name}.waypoints")
         plan = json.loads((tmp_path / "drones" / f"{name}.plan").read_text())
         assert (
             plan["fileType"] == "Plan" and plan["version"] == 1 and plan["mission"]["version"] == 2
@@ -269,7 +289,7 @@ def test_plan_file_matches_waypoints(show, tmp_path: Path) -> None:
 def test_setpoints_are_local_ned_of_home(show, tmp_path: Path) -> None:
     trajectory = straight_show(show, takeoff=True)
     ms.write_missions(show, trajectory, tmp_path)
-    table = ms.read_setpoints(tmp_path / "drones" / "drone_004.setpoints.csv")
+    table = mission_files.read_setpoints(tmp_path / "drones" / "drone_004.setpoints.csv")
     assert table.shape == (len(trajectory.times_s), 14)
     assert np.allclose(table[:, 0], trajectory.times_s, atol=1e-6)
     # Heading 90: the show frame is ENU, so NED of home is (y, x, -z) relative to the home.
@@ -287,13 +307,13 @@ def test_setpoints_reader_rejects_bad_files(tmp_path: Path) -> None:
     path = tmp_path / "s.setpoints.csv"
     path.write_text("t,x\n1,2\n")
     with pytest.raises(InputError, match=r"s\.setpoints\.csv"):
-        ms.read_setpoints(path)
+        mission_files.read_setpoints(path)
 
 
 def test_planned_paper_show_legs_stay_within_tolerance(tmp_path: Path) -> None:
     from test_missions_fixtures import PAPER, compile_with_missions
 
-    from showc.emit.compiled import read_compiled
+    from showc.compiled.show import read_compiled
 
     out = compile_with_missions(PAPER, tmp_path / "paper")
     compiled = read_compiled(out)
@@ -302,14 +322,14 @@ def test_planned_paper_show_legs_stay_within_tolerance(tmp_path: Path) -> None:
     assert section["tolerance_m"] == 0.2 and len(section["drones"]) == 16
     assert any("no takeoff" in note for note in section["notes"])
     for drone in range(16):
-        mission = ms.read_waypoints(out / "drones" / f"drone_{drone + 1:03d}.waypoints")
+        mission = mission_files.read_waypoints(out / "drones" / f"drone_{drone + 1:03d}.waypoints")
         origin = (show.latitude_deg, show.longitude_deg, show.altitude_amsl_m)
         home_alt = mission.home.z
         # the path the mission flies along the show: from the takeoff point, then the waypoints
         nav = [
             it
             for it in mission.items[1:]
-            if it.command in (ms.MAV_CMD_NAV_TAKEOFF, ms.MAV_CMD_NAV_WAYPOINT)
+            if it.command in (mission_files.MAV_CMD_NAV_TAKEOFF, mission_files.MAV_CMD_NAV_WAYPOINT)
         ]
         vertices = geo.geodetic_to_show(
             np.array([(it.latitude_deg, it.longitude_deg, home_alt + it.z) for it in nav]),
@@ -345,7 +365,7 @@ def test_landing_on_any_home_lands_each_mission_on_its_assigned_spot(write_scrip
         items = ms.build_mission(show, trajectory, drone).mission.items
         spot = geo.show_to_geodetic(trajectory.positions_m[drone, -1], origin, show.heading_deg)
         land = items[-1]
-        assert land.command == ms.MAV_CMD_NAV_LAND
+        assert land.command == mission_files.MAV_CMD_NAV_LAND
         assert (land.x, land.y) == (round(spot[0] * 1e7), round(spot[1] * 1e7))
         moved += (land.x, land.y) != (items[0].x, items[0].y)
     assert moved == show.n_drones
@@ -354,12 +374,16 @@ def test_landing_on_any_home_lands_each_mission_on_its_assigned_spot(write_scrip
 def test_plan_text_is_the_plan_document_as_json_writes_it(show) -> None:
     trajectory = straight_show(show, takeoff=True)
     missions = [ms.build_mission(show, trajectory, drone).mission for drone in (0, 7)]
-    odd = ms.MissionItem(ms.MAV_CMD_DO_CHANGE_SPEED, ms.MAV_FRAME_MISSION, 1.0, math.nan, -1.0)
-    missions.append(ms.Mission((missions[0].home, odd)))
-    missions.append(ms.Mission((missions[0].home,)))  # no items after home
+    odd = mission_files.MissionItem(
+        mission_files.MAV_CMD_DO_CHANGE_SPEED, mission_files.MAV_FRAME_MISSION, 1.0, math.nan, -1.0
+    )
+    missions.append(mission_files.Mission((missions[0].home, odd)))
+    missions.append(mission_files.Mission((missions[0].home,)))  # no items after home
     for mission in missions:
-        expected = json.dumps(ms.plan_document(mission, 2.5, 1e-7), indent=2, allow_nan=False)
-        assert ms.plan_text(mission, 2.5, 1e-7) == expected + "\n"
-    infinite = ms.Mission((missions[0].home, ms.MissionItem(16, 3, math.inf)))
+        expected = json.dumps(
+            mission_files.plan_document(mission, 2.5, 1e-7), indent=2, allow_nan=False
+        )
+        assert mission_files.plan_text(mission, 2.5, 1e-7) == expected + "\n"
+    infinite = mission_files.Mission((missions[0].home, mission_files.MissionItem(16, 3, math.inf)))
     with pytest.raises(ValueError, match="not JSON compliant"):
-        ms.plan_text(infinite, 2.5, 2.5)
+        mission_files.plan_text(infinite, 2.5, 2.5)

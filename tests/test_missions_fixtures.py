@@ -95,8 +95,8 @@ def compile_with_missions(script: Path, out: Path) -> Path:
 
 def endpoints_for(fleet) -> list:
     """Upload endpoints of a FakeFleet bound to free ports."""
-    from showc.emit.compiled import drone_name
     from showc.mavlink.upload import Endpoint
+    from showc.names import drone_name
 
     return [
         Endpoint(i, drone_name(i), f"udpout:127.0.0.1:{port}", i + 1)
