@@ -164,4 +164,4 @@ def _print_summary(report: dict[str, Any], output: Path) -> None:
 
 
 # Commands from the edges register themselves here (one import per module).
-from showc.commands import logs, mavlink  # noqa: E402,F401  (importing registers the commands)
+from showc.commands import logs, mavlink, simulate  # noqa: E402,F401  (importing registers the commands)

@@ -1,0 +1,217 @@
+"""`showc simulate`: fly a compiled show in closed loop in simulation, under wind."""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+from typing import Annotated, Literal
+
+import numpy as np
+import typer
+from pydantic import BaseModel, ConfigDict, Field
+from rich.table import Table
+
+from showc.cli import app, stdout
+from showc.errors import InputError, Problem
+from showc.names import drone_name
+from showc.wind import Gust, Turbulence, WindSpec
+
+Finite = Annotated[float, Field(allow_inf_nan=False, strict=True)]
+Speed = Annotated[float, Field(ge=0, le=60, allow_inf_nan=False, strict=True)]
+Bearing = Annotated[float, Field(ge=0, lt=360, allow_inf_nan=False, strict=True)]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class GustFile(_Strict):
+    speed_mps: Speed
+    from_deg: Bearing
+    onset_s: Finite
+    rise_s: Annotated[float, Field(ge=0, le=60, allow_inf_nan=False, strict=True)] = 0.5
+    duration_s: Annotated[float, Field(ge=0, allow_inf_nan=True, strict=True)] = math.inf
+
+
+class TurbulenceFile(_Strict):
+    intensity_mps: Annotated[float, Field(ge=0, le=20, allow_inf_nan=False, strict=True)]
+    length_scale_m: Annotated[float, Field(gt=0, le=10_000, allow_inf_nan=False, strict=True)] = (
+        30.0
+    )
+    correlation: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False, strict=True)] = 0.0
+    seed: Annotated[int, Field(ge=0, strict=True)] = 0
+
+
+class WindFile(_Strict):
+    """A wind file (YAML): `steady: {speed_mps, from_deg}`, `gust: {...}`, `turbulence: {...}`."""
+
+    class Steady(_Strict):
+        speed_mps: Speed
+        from_deg: Bearing
+
+    steady: Steady | None = None
+    gust: GustFile | None = None
+    turbulence: TurbulenceFile | None = None
+
+    def spec(self) -> WindSpec:
+        return WindSpec(
+            speed_mps=self.steady.speed_mps if self.steady else 0.0,
+            from_deg=self.steady.from_deg if self.steady else 0.0,
+            gust=Gust(**self.gust.model_dump()) if self.gust else None,
+            turbulence=Turbulence(**self.turbulence.model_dump()) if self.turbulence else None,
+        )
+
+
+def read_wind_file(path: Path) -> WindSpec:
+    """The wind of a YAML file; every problem is an InputError naming the file, line and field."""
+    from showc.compiled.mission import read_input_text
+    from showc.script_file import read_yaml, validate_model
+
+    if path.is_file() and path.stat().st_size > 1_000_000:
+        raise InputError(path, [Problem("", "a wind file must be under 1 MB")])
+    data, lines = read_yaml(read_input_text(path), path)
+    return validate_model(WindFile, data, path, lines).spec()
+
+
+def _option_spec(
+    wind_speed: float,
+    wind_from: float,
+    gust: str | None,
+    turbulence: float,
+    seed: int,
+) -> WindSpec:
+    """The wind given by command-line options (see `simulate`'s help)."""
+    gust_spec = None
+    if gust is not None:
+        try:
+            speed, bearing, onset, rise = (float(part) for part in gust.split(":"))
+        except ValueError:
+            raise InputError(
+                "--gust", [Problem("", f"expected SPEED:FROM_DEG:ONSET_S:RISE_S, got '{gust}'")]
+            ) from None
+        gust_spec = Gust(speed, bearing, onset, rise)
+    spec = WindSpec(
+        speed_mps=wind_speed,
+        from_deg=wind_from,
+        gust=gust_spec,
+        turbulence=Turbulence(turbulence, seed=seed) if turbulence > 0 else None,
+    )
+    try:
+        spec.check()
+    except ValueError as exc:
+        raise InputError("--wind options", [Problem("", str(exc))]) from exc
+    return spec
+
+
+@app.command()
+def simulate(
+    compiled: Annotated[Path, typer.Argument(metavar="OUT/", help="a folder from showc compile")],
+    wind: Annotated[
+        Path | None,
+        typer.Option("--wind", help="wind file (YAML: steady, gust, turbulence); overrides below"),
+    ] = None,
+    wind_speed: Annotated[float, typer.Option(help="steady wind speed, m/s")] = 0.0,
+    wind_from: Annotated[float, typer.Option(help="compass bearing the wind blows from")] = 0.0,
+    gust: Annotated[
+        str | None,
+        typer.Option(help="a gust SPEED:FROM_DEG:ONSET_S:RISE_S, e.g. 6:270:1.5:0.5"),
+    ] = None,
+    turbulence: Annotated[float, typer.Option(help="turbulence intensity, m/s (σ)")] = 0.0,
+    seed: Annotated[int, typer.Option(help="turbulence seed")] = 0,
+    controller: Annotated[
+        Literal["track"], typer.Option(help="track: what an autopilot does with setpoints")
+    ] = "track",
+    control_period: Annotated[float, typer.Option(help="control period, s")] = 0.05,
+    record: Annotated[
+        Path | None, typer.Option("--record", help="write the simulated flight log (MCAP) here")
+    ] = None,
+) -> None:
+    """Fly the compiled show in closed loop in simulation (no MAVLink): a multicopter model
+    with thrust and tilt limits, drag and a thrust lag, in wind."""
+    from showc.compiled.show import read_compiled
+    from showc.simulate import SimulationOptions, flight_figures, simulate_track
+    from showc.vehicle import VehicleParams
+    from showc.wind import WindField
+
+    show = read_compiled(compiled)
+    spec = (
+        read_wind_file(wind)
+        if wind is not None
+        else _option_spec(wind_speed, wind_from, gust, turbulence, seed)
+    )
+    if not (0.005 <= control_period <= 1.0):
+        raise InputError("--control-period", [Problem("", "must lie in [0.005, 1] s")])
+    started = time.perf_counter()
+    field = WindField(spec, show.n_drones, show.heading_deg)
+    flight = simulate_track(
+        show.trajectory,
+        VehicleParams(),
+        field,
+        SimulationOptions(control_period_s=control_period),
+    )
+    figures = flight_figures(flight, show.trajectory, show.zones, show.fence)
+    elapsed = time.perf_counter() - started
+    table = Table(title=f"simulated flight of {show.name}: {show.n_drones} drones, {controller}")
+    table.add_column("figure")
+    table.add_column("value", justify="right")
+    table.add_column("where")
+    i, j = figures.min_separation_pair
+    table.add_row(
+        "smallest separation flown",
+        f"{figures.min_separation_m:.3f} m",
+        f"{drone_name(i)} & {drone_name(j)} at {figures.min_separation_t_s:.2f} s "
+        f"(safety {show.safety_distance_m} m)"
+        if i >= 0
+        else "",
+    )
+    if figures.min_zone_clearance_m is not None:
+        table.add_row("no-fly clearance flown", f"{figures.min_zone_clearance_m:.3f} m", ">= 0")
+    if figures.min_fence_clearance_m is not None:
+        table.add_row("fence clearance flown", f"{figures.min_fence_clearance_m:.3f} m", ">= 0")
+    table.add_row(
+        "tracking error median / p95 / max",
+        f"{figures.tracking_median_m:.3f} / {figures.tracking_p95_m:.3f} / "
+        f"{figures.tracking_max_m:.3f} m",
+        f"max: {drone_name(figures.tracking_max_drone)} at {figures.tracking_max_t_s:.2f} s",
+    )
+    for formation, t_s, error in figures.keyframe_errors_m:
+        table.add_row(f"formation error: {formation}", f"{error:.3f} m", f"at {t_s:.2f} s")
+    table.add_row("simulation time", f"{elapsed:.2f} s", f"{len(flight.times_s)} steps")
+    stdout.print(table)
+    if figures.min_separation_m < show.safety_distance_m:
+        stdout.print(
+            f"[yellow]warning[/yellow]: flown separation {figures.min_separation_m:.3f} m is "
+            f"below the safety distance {show.safety_distance_m} m",
+            highlight=False,
+        )
+    if record is not None:
+        from showc.mcaplog.flight import write_flight_log
+
+        write_flight_log(record, show, _telemetry(flight, show.heading_deg))
+        stdout.print(f"wrote {record}", highlight=False)
+
+
+def _telemetry(flight, heading_deg: float, rate_hz: float = 10.0):
+    """The simulated flight as telemetry reports at `rate_hz`, stamped on the show clock."""
+    from showc.telemetry import FlownTelemetry, TelemetrySample
+    from showc.vehicle import attitude_rpy_rad
+
+    every = max(1, round(1.0 / (rate_hz * float(np.diff(flight.times_s[:2])[0]))))
+    telemetry = FlownTelemetry(start_epoch_s=time.time(), drones=flight.n_drones)
+    for k in range(0, len(flight.times_s), every):
+        attitude = attitude_rpy_rad(flight.thrust_mps2[:, k], heading_deg)
+        for drone in range(flight.n_drones):
+            telemetry.add(
+                TelemetrySample(
+                    drone=drone,
+                    t_s=float(flight.times_s[k]),
+                    position_m=flight.positions_m[drone, k].copy(),
+                    velocity_mps=flight.velocities_mps[drone, k].copy(),
+                    attitude_rpy_rad=attitude[drone],
+                    mode="SIM",
+                    armed=True,
+                    link_quality=1.0,
+                )
+            )
+    return telemetry
