@@ -22,6 +22,7 @@ Frames and units: show frame (metres, z up), seconds.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -108,6 +109,23 @@ class TrackController:
         return a_ref + self._kv * error + self.integral
 
 
+class Controller(Protocol):
+    def command(self, t_s: float, states: np.ndarray, period_s: float) -> np.ndarray:
+        """Acceleration commands (n, 3) at show time t_s from the measured states (n, 9)."""
+        ...
+
+
+class PlanTracker:
+    """The `track` controller on a plan: what an autopilot does with streamed setpoints."""
+
+    def __init__(self, trajectory: ShowTrajectory, gains: TrackGains) -> None:
+        self.trajectory = trajectory
+        self._loop = TrackController(trajectory.n_drones, gains)
+
+    def command(self, t_s: float, states: np.ndarray, period_s: float) -> np.ndarray:
+        return self._loop.command(states, planned_state(self.trajectory, t_s), period_s)
+
+
 def simulate_track(
     trajectory: ShowTrajectory,
     params: vehicle_model.VehicleParams,
@@ -116,11 +134,20 @@ def simulate_track(
 ) -> SimulatedFlight:
     """Fly the plan with the `track` controller from its first state to its end."""
     options = options or SimulationOptions()
-    controller = TrackController(trajectory.n_drones, options.gains)
-    return _simulate(trajectory, params, wind, options, controller.command)
+    return fly_closed_loop(
+        trajectory, params, wind, PlanTracker(trajectory, options.gains), options
+    )
 
 
-def _simulate(trajectory, params, wind, options, command) -> SimulatedFlight:
+def fly_closed_loop(
+    trajectory: ShowTrajectory,
+    params: vehicle_model.VehicleParams,
+    wind: WindField,
+    controller: Controller,
+    options: SimulationOptions | None = None,
+) -> SimulatedFlight:
+    """Fly the plan's time span under `controller`, commands held over each control period."""
+    options = options or SimulationOptions()
     dt = options.sim_dt_s
     per_control = max(1, round(options.control_period_s / dt))
     period = per_control * dt
@@ -144,7 +171,7 @@ def _simulate(trajectory, params, wind, options, command) -> SimulatedFlight:
         if k == steps:
             break
         if k % per_control == 0:
-            u = command(x, reference, period)
+            u = controller.command(float(t), x, period)
         x = vehicle_model.step(params, x, u, dt, wind.at(float(t)))
         x = _ground_contact(x)
         wind.advance(dt)

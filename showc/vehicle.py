@@ -128,14 +128,21 @@ def _derivative(
     wind_mps: np.ndarray,
     disturbance_mps2: np.ndarray,
     jacobian: bool,
+    saturated: bool = True,
 ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
-    """x' (n, 9) and, when asked, its Jacobians in x (n, 9, 9) and u (n, 9, 3)."""
+    """x' (n, 9) and, when asked, its Jacobians in x (n, 9, 9) and u (n, 9, 3). Without
+    `saturated` the thrust follows the command unclamped (for planners that keep the command
+    inside the limits by constraints)."""
     v, thrust = x[:, 3:6], x[:, 6:9]
     air = v - wind_mps
     speed = np.linalg.norm(air, axis=1)
     k_d = params.drag_per_mass_per_m
     asked = u + GRAVITY_MPS2 * _UP
-    achieved, sat_jac = _saturate(params, asked, jacobian)
+    if saturated:
+        achieved, sat_jac = _saturate(params, asked, jacobian)
+    else:
+        achieved = asked
+        sat_jac = np.broadcast_to(np.eye(3), (len(x), 3, 3)) if jacobian else None
     tau = params.response_time_s
     dx = np.empty_like(x)
     dx[:, 0:3] = v
@@ -165,9 +172,12 @@ def step(
     dt_s: float,
     wind_mps: np.ndarray | None = None,
     disturbance_mps2: np.ndarray | None = None,
+    saturated: bool = True,
 ) -> np.ndarray:
     """States (n, 9) after dt_s, commands (n, 3), wind (n, 3) and disturbance (n, 3) held."""
-    return _rk4(params, states, commands_mps2, dt_s, wind_mps, disturbance_mps2, False)[0]
+    return _rk4(params, states, commands_mps2, dt_s, wind_mps, disturbance_mps2, False, saturated)[
+        0
+    ]
 
 
 def linearize(
@@ -177,13 +187,47 @@ def linearize(
     dt_s: float,
     wind_mps: np.ndarray | None = None,
     disturbance_mps2: np.ndarray | None = None,
+    saturated: bool = True,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(A (n, 9, 9), B (n, 9, 3), c (n, 9)) with step(x, u) ≈ A x + B u + c about each
     (states[i], commands[i]): exact first-order terms of the RK4 step."""
-    next_x, a, b = _rk4(params, states, commands_mps2, dt_s, wind_mps, disturbance_mps2, True)
+    next_x, a, b = _rk4(
+        params, states, commands_mps2, dt_s, wind_mps, disturbance_mps2, True, saturated
+    )
     assert a is not None and b is not None
     c = next_x - np.einsum("nij,nj->ni", a, states) - np.einsum("nij,nj->ni", b, commands_mps2)
     return a, b, c
+
+
+def rollout_linearized(
+    params: VehicleParams,
+    initial_states: np.ndarray,
+    commands_mps2: np.ndarray,
+    dt_s: float,
+    disturbance_mps2: np.ndarray | None = None,
+    saturated: bool = True,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Fly commands (m, H, 3) from initial states (m, 9) without wind: the states
+    (m, H+1, 9) and each step's Jacobians A (m, H, 9, 9) and B (m, H, 9, 3) about them."""
+    m, steps = commands_mps2.shape[0], commands_mps2.shape[1]
+    states = np.empty((m, steps + 1, STATE_SIZE))
+    a = np.empty((m, steps, STATE_SIZE, STATE_SIZE))
+    b = np.empty((m, steps, STATE_SIZE, INPUT_SIZE))
+    states[:, 0] = initial_states
+    for k in range(steps):
+        next_x, a_k, b_k = _rk4(
+            params,
+            states[:, k],
+            commands_mps2[:, k],
+            dt_s,
+            None,
+            disturbance_mps2,
+            True,
+            saturated,
+        )
+        assert a_k is not None and b_k is not None
+        states[:, k + 1], a[:, k], b[:, k] = next_x, a_k, b_k
+    return states, a, b
 
 
 def _rk4(
@@ -194,16 +238,17 @@ def _rk4(
     wind: np.ndarray | None,
     disturbance: np.ndarray | None,
     jacobian: bool,
+    saturated: bool,
 ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
     x = np.atleast_2d(np.asarray(x, dtype=float))
     u = np.atleast_2d(np.asarray(u, dtype=float))
     w = np.zeros((len(x), 3)) if wind is None else np.broadcast_to(wind, (len(x), 3))
     d = np.zeros((len(x), 3)) if disturbance is None else np.broadcast_to(disturbance, (len(x), 3))
     n = len(x)
-    k1, j1x, j1u = _derivative(params, x, u, w, d, jacobian)
-    k2, j2x, j2u = _derivative(params, x + 0.5 * h * k1, u, w, d, jacobian)
-    k3, j3x, j3u = _derivative(params, x + 0.5 * h * k2, u, w, d, jacobian)
-    k4, j4x, j4u = _derivative(params, x + h * k3, u, w, d, jacobian)
+    k1, j1x, j1u = _derivative(params, x, u, w, d, jacobian, saturated)
+    k2, j2x, j2u = _derivative(params, x + 0.5 * h * k1, u, w, d, jacobian, saturated)
+    k3, j3x, j3u = _derivative(params, x + 0.5 * h * k2, u, w, d, jacobian, saturated)
+    k4, j4x, j4u = _derivative(params, x + h * k3, u, w, d, jacobian, saturated)
     next_x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
     if not jacobian:
         return next_x, None, None

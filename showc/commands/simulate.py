@@ -120,9 +120,14 @@ def simulate(
     turbulence: Annotated[float, typer.Option(help="turbulence intensity, m/s (σ)")] = 0.0,
     seed: Annotated[int, typer.Option(help="turbulence seed")] = 0,
     controller: Annotated[
-        Literal["track"], typer.Option(help="track: what an autopilot does with setpoints")
+        Literal["track", "mpc"],
+        typer.Option(
+            help="track: what an autopilot does with streamed setpoints; mpc: re-plan the "
+            "next seconds every control period with SCP from the measured states"
+        ),
     ] = "track",
-    control_period: Annotated[float, typer.Option(help="control period, s")] = 0.05,
+    control_period: Annotated[float, typer.Option(help="control period, s")] = 0.1,
+    horizon: Annotated[float, typer.Option(help="MPC horizon, s")] = 2.0,
     record: Annotated[
         Path | None, typer.Option("--record", help="write the simulated flight log (MCAP) here")
     ] = None,
@@ -130,7 +135,8 @@ def simulate(
     """Fly the compiled show in closed loop in simulation (no MAVLink): a multicopter model
     with thrust and tilt limits, drag and a thrust lag, in wind."""
     from showc.compiled.show import read_compiled
-    from showc.simulate import SimulationOptions, flight_figures, simulate_track
+    from showc.mpc import FleetLimits, MPCController, MPCOptions
+    from showc.simulate import PlanTracker, SimulationOptions, flight_figures, fly_closed_loop
     from showc.vehicle import VehicleParams
     from showc.wind import WindField
 
@@ -140,16 +146,34 @@ def simulate(
         if wind is not None
         else _option_spec(wind_speed, wind_from, gust, turbulence, seed)
     )
-    if not (0.005 <= control_period <= 1.0):
-        raise InputError("--control-period", [Problem("", "must lie in [0.005, 1] s")])
+    if not (0.01 <= control_period <= 1.0):
+        raise InputError("--control-period", [Problem("", "must lie in [0.01, 1] s")])
+    if not (0.2 <= horizon <= 10.0):
+        raise InputError("--horizon", [Problem("", "must lie in [0.2, 10] s")])
     started = time.perf_counter()
     field = WindField(spec, show.n_drones, show.heading_deg)
-    flight = simulate_track(
-        show.trajectory,
-        VehicleParams(),
-        field,
-        SimulationOptions(control_period_s=control_period),
-    )
+    options = SimulationOptions(control_period_s=control_period)
+    params = VehicleParams()
+    limits = show.limits
+    loop: PlanTracker | MPCController
+    if controller == "mpc":
+        loop = MPCController(
+            show.trajectory,
+            params,
+            FleetLimits(
+                limits.max_speed_xy_mps,
+                limits.max_speed_up_mps,
+                limits.max_speed_down_mps,
+                limits.max_accel_mps2,
+            ),
+            show.safety_distance_m,
+            show.zones,
+            show.fence,
+            MPCOptions(horizon_s=horizon, step_s=control_period),
+        )
+    else:
+        loop = PlanTracker(show.trajectory, options.gains)
+    flight = fly_closed_loop(show.trajectory, params, field, loop, options)
     figures = flight_figures(flight, show.trajectory, show.zones, show.fence)
     elapsed = time.perf_counter() - started
     table = Table(title=f"simulated flight of {show.name}: {show.n_drones} drones, {controller}")
@@ -177,6 +201,21 @@ def simulate(
     )
     for formation, t_s, error in figures.keyframe_errors_m:
         table.add_row(f"formation error: {formation}", f"{error:.3f} m", f"at {t_s:.2f} s")
+    if isinstance(loop, MPCController):
+        stats = loop.stats
+        replan_ms = np.array(stats.replan_s) * 1000
+        misses = int(np.sum(replan_ms > control_period * 1000))
+        table.add_row(
+            "re-plan time median / p99 / max",
+            f"{np.median(replan_ms):.1f} / {np.percentile(replan_ms, 99):.1f} / "
+            f"{replan_ms.max():.1f} ms",
+            f"{misses} of {len(replan_ms)} past the {control_period * 1000:.0f} ms period",
+        )
+        table.add_row(
+            "drones re-planned",
+            f"{np.mean(stats.replanned):.1f} on average",
+            f"max {max(stats.replanned)}; {stats.fallbacks} fallbacks to brake and hold",
+        )
     table.add_row("simulation time", f"{elapsed:.2f} s", f"{len(flight.times_s)} steps")
     stdout.print(table)
     if figures.min_separation_m < show.safety_distance_m:
