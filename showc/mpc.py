@@ -185,6 +185,7 @@ class MPCController:
         self._warm: dict[int, _Warm] = {}
         self._hold: dict[int, np.ndarray] = {}  # drones braking to a held point
         self._needed_at = np.full(n, -np.inf)  # when each drone last needed re-planning
+        self._trees: list[cKDTree] = []  # this instant's predictions, one tree per step
 
     # --- the loop's interface ---------------------------------------------------------------
 
@@ -194,6 +195,7 @@ class MPCController:
         commands = self.track.command(states, planned_state(self.trajectory, t_s), period_s)
         horizon = self._reference(t_s)
         predicted = self._predictions(t_s, states, horizon)
+        self._trees = [cKDTree(predicted[:, k]) for k in range(predicted.shape[1])]
         clusters = self._clusters(t_s, states, predicted, horizon)
         replanned = sum(len(c) for c in clusters)
         for batch in self._batches(clusters):
@@ -271,7 +273,7 @@ class MPCController:
     ) -> list[list[int]]:
         o = self.options
         n = len(states)
-        near = self._near_pairs(predicted, self.safety_m + o.select_margin_m)
+        near = self._near_pairs(self._trees, self.safety_m + o.select_margin_m)
         error = np.linalg.norm(states[:, 0:3] - horizon[0][:, 0], axis=1)
         needed = error > o.tracking_threshold_m
         if len(near):
@@ -296,13 +298,10 @@ class MPCController:
         return sorted(groups.values(), key=len, reverse=True)
 
     @staticmethod
-    def _near_pairs(predicted: np.ndarray, radius_m: float) -> np.ndarray:
-        """Pairs (m, 2), i < j, closer than radius_m at any horizon step."""
-        found: set[tuple[int, int]] = set()
-        for k in range(predicted.shape[1]):
-            pairs = cKDTree(predicted[:, k]).query_pairs(radius_m, output_type="ndarray")
-            found.update(map(tuple, pairs.tolist()))
-        return np.array(sorted(found), dtype=int).reshape(-1, 2)
+    def _near_pairs(trees: list[cKDTree], radius_m: float) -> np.ndarray:
+        """Pairs (m, 2), i < j, closer than radius_m at any horizon step (one tree a step)."""
+        found = [tree.query_pairs(radius_m, output_type="ndarray") for tree in trees]
+        return np.unique(np.concatenate(found).reshape(-1, 2), axis=0)
 
     def _brake(self, state: np.ndarray, point: np.ndarray) -> np.ndarray:
         """Brake and hold: to rest at `point` (position and velocity feedback only)."""
@@ -513,16 +512,19 @@ class MPCController:
         index[cluster] = np.arange(len(cluster))
         positions = predicted.copy()
         positions[cluster] = lin.x_bar[:, :, 0:3]
+        radius = required + o.row_margin_m
         for k in range(1, lin.u_bar.shape[1] + 1):
-            pairs = cKDTree(positions[:, k]).query_pairs(
-                required + o.row_margin_m, output_type="ndarray"
+            # candidates from this instant's tree of the predictions (built once for every
+            # QP), widened by how far a new plan may be from them; then the exact distances
+            near = cKDTree(positions[cluster, k]).query_ball_tree(
+                self._trees[k], radius + o.trust_radius_m
             )
-            if len(pairs) == 0:
-                continue
-            # the cluster's drone first; pairs of two outside drones need no row
-            swap = index[pairs[:, 0]] < 0
-            pairs[swap] = pairs[swap][:, ::-1]
-            pairs = pairs[index[pairs[:, 0]] >= 0]
+            i = np.repeat(np.asarray(cluster), [len(n) for n in near])
+            j = np.fromiter((x for n in near for x in n), dtype=int, count=len(i))
+            keep = (i != j) & ~((index[j] >= 0) & (index[j] < index[i]))
+            i, j = i[keep], j[keep]
+            close = np.linalg.norm(positions[i, k] - positions[j, k], axis=1) < radius
+            pairs = np.column_stack([i[close], j[close]])
             if len(pairs) == 0:
                 continue
             i, j = pairs[:, 0], pairs[:, 1]
@@ -547,43 +549,52 @@ class MPCController:
             rows.at_most_pairs(ci, -gi, cj, gj, rhs, slacks)
 
     def _zone_and_fence_rows(self, rows: _Rows, lin: _Linearization) -> None:
+        """No-fly zones as n·(p_xy - c) + s >= r + dip (n from the warm start) and the fence's
+        edges and ceiling, each only where the warm start comes within reach of it."""
         o = self.options
-        m, steps = lin.u_bar.shape[0], lin.u_bar.shape[1]
-        for c in range(m):
+        reach = o.row_margin_m + o.trust_radius_m
+        # a drone's path leaves its chord by at most a_max h²/8 between two steps
+        dip = self.limits.max_accel_mps2 * o.step_s**2 / 8
+        width = lin.width
+        for c in range(lin.u_bar.shape[0]):
             ub = lin.w_bar[c]
-            for k in range(1, steps + 1):
-                p = lin.x_bar[c, k, 0:3]
-                gxy = lin.g[c, k, 0:2]
-                for zone in self.zones:
-                    if p[2] > zone.z_max_m + self.safety_m or p[2] < zone.z_min_m - self.safety_m:
-                        continue
-                    gap = p[:2] - zone.center_xy_m
-                    distance = float(np.linalg.norm(gap))
-                    if distance - zone.radius_m > o.row_margin_m + o.trust_radius_m:
-                        continue
-                    normal = gap / distance if distance > 1e-9 else np.array([1.0, 0.0])
-                    # n·(p_xy - c) + s >= r + margin
-                    gn = normal @ gxy
-                    rhs = float(normal @ (p[:2] - zone.center_xy_m)) - gn @ ub
-                    # a drone's path leaves its chord by at most a_max h²/8 between two steps
-                    dip = self.limits.max_accel_mps2 * o.step_s**2 / 8
-                    rhs -= zone.radius_m + o.safety_margin_m + dip
-                    rows.at_most(c, -gn[None], [rhs], rows.drone_slack(c))
-                fence = self.fence
-                if fence is None:
+            p = lin.x_bar[c, 1:, 0:3]  # (H, 3) steps 1..H
+            g_xy = lin.g[c, 1:, 0:2]  # (H, 2, W)
+            for zone in self.zones:
+                gap = p[:, :2] - zone.center_xy_m
+                distance = np.linalg.norm(gap, axis=1)
+                near = (
+                    (p[:, 2] <= zone.z_max_m + self.safety_m)
+                    & (p[:, 2] >= zone.z_min_m - self.safety_m)
+                    & (distance - zone.radius_m <= reach)
+                )
+                if not near.any():
                     continue
-                if len(fence.offsets_m):
-                    gf = fence.normals_xy @ gxy
+                normal = gap[near] / np.maximum(distance[near], 1e-9)[:, None]
+                gn = np.einsum("ka,kaw->kw", normal, g_xy[near])
+                rhs = distance[near] - gn @ ub - (zone.radius_m + o.safety_margin_m + dip)
+                rows.at_most(c, -gn, rhs, rows.drone_slack(c))
+            fence = self.fence
+            if fence is None:
+                continue
+            if len(fence.offsets_m):
+                inside = fence.offsets_m[None, :] - p[:, :2] @ fence.normals_xy.T  # (H, E)
+                k, e = np.nonzero(inside <= reach)
+                if len(k):
+                    gf = np.einsum("ka,kaw->kw", fence.normals_xy[e], g_xy[k])
                     rows.at_most(
                         c,
                         gf,
-                        fence.offsets_m - o.safety_margin_m - fence.normals_xy @ p[:2] + gf @ ub,
+                        fence.offsets_m[e]
+                        - dip
+                        - np.einsum("ka,ka->k", fence.normals_xy[e], p[k, :2])
+                        + gf @ ub,
                     )
-                if math.isfinite(fence.ceiling_m):
-                    gz = lin.g[c, k, 2]
-                    rows.at_most(
-                        c, gz[None], [fence.ceiling_m - o.safety_margin_m - p[2] + gz @ ub]
-                    )
+            if math.isfinite(fence.ceiling_m):
+                k = np.flatnonzero(fence.ceiling_m - p[:, 2] <= reach)
+                if len(k):
+                    gz = lin.g[c, 1 + k, 2].reshape(len(k), width)
+                    rows.at_most(c, gz, fence.ceiling_m - dip - p[k, 2] + gz @ ub)
 
 
 class _Rows:
