@@ -144,7 +144,7 @@ def _item(item: MissionItem, seq: int, mission_type: int = 0):
 
 
 def test_mission_types_clear_and_download() -> None:
-    from showc.emit.missions import Mission
+    from showc.compiled.mission import Mission
 
     # generic: until upload compares at ArduPilot storage (its download is the rewritten one)
     with FakeFleet(1, 0, autopilot="generic") as fleet:
