@@ -4,8 +4,9 @@
         ...  # fleet.vehicles[i].mission_items(), .position_ned_m, .mode, ...
 
 Parts: `profiles` (what kind of autopilot), `mission` (the mission server), `params`,
-`commands` (COMMAND_LONG/INT, modes, setpoints, stream requests), `physics` (the point mass),
-`vehicle` (one vehicle: link, telemetry streams, AUTO), `fleet` (sockets, faults, the clock).
+`commands` (COMMAND_LONG/INT, modes, setpoints, stream requests), `telemetry` (the messages
+and their streams), `auto` (flying the mission), `physics` (the point mass), `vehicle` (one
+vehicle: its link, state and modes), `fleet` (sockets, link faults, the clock).
 
 The default profile, `ardupilot`, does what ArduCopter V4.7.0-dev SITL does
 (`../shared/sitl/arducopter`, one instance, copter.parm defaults). Each fact below was

@@ -98,7 +98,7 @@ class Commands:
             v.flight.yaw_rad = float(msg.yaw)
 
     def on_request_data_stream(self, msg: Any, now: float) -> None:
-        self.vehicle.streams.request_data_stream(
+        self.vehicle.telemetry.request_data_stream(
             int(msg.req_stream_id), int(msg.req_message_rate), bool(msg.start_stop)
         )
 
@@ -156,21 +156,21 @@ class Commands:
             return self.capabilities(p, now)
         if message_id == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
             return self.home_position(p, now)
-        streams = self.vehicle.streams
+        streams = self.vehicle.telemetry
         if message_id in streams.senders:
             return mavlink.MAV_RESULT_ACCEPTED, lambda: streams.send_now(message_id, now)
         return mavlink.MAV_RESULT_UNSUPPORTED, None
 
     def capabilities(self, p: list[float], now: float) -> Result:
-        return mavlink.MAV_RESULT_ACCEPTED, self.vehicle.autopilot_version
+        return mavlink.MAV_RESULT_ACCEPTED, self.vehicle.telemetry.autopilot_version
 
     def home_position(self, p: list[float], now: float) -> Result:
         # ArduCopter acknowledges the request while booting and sends nothing until home is set
         v = self.vehicle
-        return mavlink.MAV_RESULT_ACCEPTED, lambda: v.streams.send_now(
+        return mavlink.MAV_RESULT_ACCEPTED, lambda: v.telemetry.send_now(
             mavlink.MAVLINK_MSG_ID_HOME_POSITION, now
         )
 
     def message_interval(self, p: list[float], now: float) -> Result:
-        ok = self.vehicle.streams.set_interval(int(p[0]), p[1], now)
+        ok = self.vehicle.telemetry.set_interval(int(p[0]), p[1], now)
         return (mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_FAILED), None

@@ -1,0 +1,152 @@
+"""AUTO: the fake vehicles fly their stored mission item by item.
+
+DO_CHANGE_SPEED sets the ground, climb or descent speed; NAV_TAKEOFF climbs straight up;
+NAV_WAYPOINT flies a straight leg (stopping where it holds or where a non-waypoint follows)
+and holds for its param1; NAV_LAND flies to above its position and descends. Other commands
+are skipped. MISSION_ITEM_REACHED follows the profile: ArduCopter reports an item when it
+completes, only the last of items completed together; the generic profile each waypoint on
+arrival.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from showc import geo
+from showc.compiled.mission import (
+    MAV_CMD_DO_CHANGE_SPEED,
+    MAV_CMD_NAV_LAND,
+    MAV_CMD_NAV_TAKEOFF,
+    MAV_CMD_NAV_WAYPOINT,
+    SPEED_TYPE_CLIMB,
+    SPEED_TYPE_DESCENT,
+    MissionItem,
+)
+from showc.mavlink import mavlink
+from showc.mavlink.fake.physics import LegMotion
+
+if TYPE_CHECKING:
+    from showc.mavlink.fake.vehicle import FakeVehicle
+
+
+class AutoMission:
+    def __init__(self, vehicle: FakeVehicle) -> None:
+        self.vehicle = vehicle
+        self.reset()
+
+    def reset(self) -> None:
+        params = self.vehicle.params
+        self.hold_until: float | None = None  # simulated time a waypoint's hold ends
+        self.reached: int | None = None  # MISSION_ITEM_REACHED waiting to be sent
+        self.speeds = {  # m/s, set by DO_CHANGE_SPEED
+            "ground": params["WPNAV_SPEED"] / 100,
+            "climb": params["WPNAV_SPEED_UP"] / 100,
+            "descent": params["LAND_SPEED"] / 100,
+        }
+
+    def start(self, now: float) -> None:
+        """Entering AUTO: fly from the current item (at least item 1; 0 is home)."""
+        mission = self.vehicle.mission
+        mission.current_seq = max(mission.current_seq, 1)
+        self.next_item(now, advance=False)
+
+    def arrived(self, leg: LegMotion, now: float, sim_now: float) -> None:
+        """The leg of the current item ended (inside this step, leg.leftover_s before its end)."""
+        v = self.vehicle
+        seq = v.mission.current_seq
+        item = v.missions[0][seq]
+        if item.command == MAV_CMD_NAV_WAYPOINT and not v.profile.reached_on_completion:
+            v.send(mavlink.MAVLink_mission_item_reached_message(seq))  # on arrival
+        if item.command == MAV_CMD_NAV_LAND:
+            v.landing_phase = "descent"
+        elif item.command == MAV_CMD_NAV_WAYPOINT and item.param1 > 0:
+            # the hold runs from the moment of arrival, inside this step
+            self.hold_until = sim_now - leg.leftover_s + item.param1
+        else:
+            self.complete(now)
+
+    def hold(self, now: float, dt: float, sim_now: float) -> float:
+        """Hold at a waypoint; the part of this step left after the hold ended (else 0)."""
+        assert self.hold_until is not None
+        self.vehicle.flight.velocity_ned_mps = np.zeros(3)
+        if sim_now < self.hold_until:
+            return 0.0
+        late = min(sim_now - self.hold_until, dt)
+        self.hold_until = None
+        self.complete(now)
+        return late
+
+    def item_target(self, item: MissionItem) -> np.ndarray:
+        """Mission item position in home NED (relative altitudes are above home)."""
+        v = self.vehicle
+        if item.frame == mavlink.MAV_FRAME_GLOBAL:
+            altitude = item.z
+        else:
+            altitude = v.home[2] + item.z
+        return geo.geodetic_to_ned(
+            np.array([item.latitude_deg, item.longitude_deg, altitude]), v.home
+        )
+
+    def next_item(self, now: float, advance: bool = True) -> None:
+        """Run DO items and start the next NAV item of the mission."""
+        v = self.vehicle
+        items, f = v.missions[0], v.flight
+        if advance:
+            v.mission.current_seq += 1
+        while v.mission.current_seq < len(items):
+            seq = v.mission.current_seq
+            item = items[seq]
+            if item.command == MAV_CMD_DO_CHANGE_SPEED:
+                key = {SPEED_TYPE_CLIMB: "climb", SPEED_TYPE_DESCENT: "descent"}.get(
+                    item.param1, "ground"
+                )
+                if item.param2 > 0:
+                    self.speeds[key] = item.param2
+                if v.profile.reached_on_completion:
+                    self.reached = seq  # a DO item completes at once
+                v.mission.current_seq += 1
+                continue
+            if item.command == MAV_CMD_NAV_TAKEOFF:
+                target = np.array([f.position_ned_m[0], f.position_ned_m[1], -item.z])
+                f.start_leg(target, self.speeds["climb"], stop=True)
+            elif item.command == MAV_CMD_NAV_WAYPOINT:
+                following = next(
+                    (it for it in items[seq + 1 :] if it.command != MAV_CMD_DO_CHANGE_SPEED), None
+                )
+                stop = (
+                    item.param1 > 0
+                    or following is None
+                    or following.command != MAV_CMD_NAV_WAYPOINT
+                )
+                f.start_leg(self.item_target(item), self.speeds["ground"], stop)
+            elif item.command == MAV_CMD_NAV_LAND:
+                target = self.item_target(item) if (item.x or item.y) else f.position_ned_m.copy()
+                target[2] = f.position_ned_m[2]
+                f.start_leg(target, self.speeds["ground"], stop=True)
+                v.landing_phase = "approach"
+            else:
+                v.mission.current_seq += 1  # commands this model does not fly are skipped
+                continue
+            self._send_reached()
+            if v.profile.mission_current_on_change:
+                v.telemetry.mission_current()
+            return
+        self._send_reached()
+        f.stop_here()  # mission done: hover (LOITER-like)
+
+    def complete(self, now: float) -> None:
+        """The current NAV item is done (arrived, its hold over): on to the next."""
+        v = self.vehicle
+        if v.profile.reached_on_completion:
+            self.reached = v.mission.current_seq
+        self.next_item(now)
+
+    def _send_reached(self) -> None:
+        """ArduCopter queues MISSION_ITEM_REACHED with the index of the last item completed:
+        of a waypoint and the DO items completed right after it, only the last is reported."""
+        v = self.vehicle
+        if self.reached is not None:
+            v.send(mavlink.MAVLink_mission_item_reached_message(self.reached))
+            self.reached = None
