@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from test_missions_fixtures import PAPER, compile_with_missions, endpoints_for
 
+from showc import geo
 from showc.compiled.mission import MissionItem, read_waypoints
 from showc.compiled.show import read_compiled
 from showc.mavlink import mavlink, mavutil
@@ -189,7 +190,7 @@ def upload_and_arm(fleet: FakeFleet, missions: list) -> list:
     return conns
 
 
-def test_auto_flight_lands_every_drone_on_its_own_home(compiled: Path) -> None:
+def test_auto_flight_lands_every_drone_on_its_landing_spot(compiled: Path) -> None:
     show = read_compiled(compiled)
     homes = homes_for_show(show.origin, show.heading_deg, show.homes_m)
     limits = Limits.of_show(show.limits)
@@ -221,8 +222,14 @@ def test_auto_flight_lands_every_drone_on_its_own_home(compiled: Path) -> None:
         waypoints
     )  # MISSION_ITEM_REACHED for every waypoint, as ArduPilot reports
     assert np.all(highest > 9.5)  # they flew the show at its 10 m altitude
-    for position in landed:
-        assert np.linalg.norm(position) < 0.05  # on its own home (NED origin), on the ground
+    # The paper show has no landing: each drone lands in place, at its report's landing spot
+    # (NED of its own home), on the ground.
+    for i, position in enumerate(landed):
+        spot = np.append(show.landing_spots_m[i], 0.0)
+        spot_ned = geo.geodetic_to_ned(
+            geo.show_to_geodetic(spot, show.origin, show.heading_deg), homes[i]
+        )
+        assert np.linalg.norm(position - spot_ned) < 0.05
 
 
 def takeoff_landing_script(tmp_path: Path) -> Path:
