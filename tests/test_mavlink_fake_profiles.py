@@ -259,7 +259,9 @@ def test_loiter_without_rc_descends_on_ardupilot_and_holds_on_generic() -> None:
             wait_for(conn, "HEARTBEAT")
             takeoff(conn, vehicle, 3.0)
             assert command(conn, 1, mavlink.MAV_CMD_DO_SET_MODE, 1, COPTER_MODES["LOITER"]) == 0
-            time.sleep(2.5)
+            deadline = time.monotonic() + 6.0  # 3 m down at up to 2 m/s, jerk-limited
+            while time.monotonic() < deadline and vehicle.armed:
+                time.sleep(0.1)
             assert vehicle.on_ground == landed and vehicle.armed != landed, autopilot
             conn.close()
 
@@ -276,7 +278,7 @@ def test_auto_reports_reached_items_per_profile() -> None:
     ]
     # ArduCopter reports the last item completed: the DO item after takeoff and after the
     # first waypoint, the last waypoint (SITL: [2, 4, 5] for this mission)
-    expected = {"ardupilot": ({2, 4, 5}, False), "generic": ({3, 5}, True)}
+    expected = {"ardupilot": ({2, 4, 5}, False), "generic": ({1, 3, 5}, True)}
     for autopilot, (reached_seqs, current_unasked) in expected.items():
         with FakeFleet(1, 0, autopilot=autopilot, boot_scale=0.0, speedup=4.0) as fleet:
             vehicle = fleet.vehicles[0]

@@ -292,7 +292,13 @@ def test_auto_arrivals_follow_the_planned_times(tmp_path: Path) -> None:
     out = compile_with_missions(takeoff_landing_script(tmp_path), tmp_path / "out")
     show = read_compiled(out)
     script = load_show(out / "show.yaml")
-    planned = [dict(build_mission(script, show.trajectory, i).arrivals) for i in range(4)]
+    # The fake flies the missions' own leg model: compare with the arrival times that model
+    # predicts (how far those are from the plan is the report's max_arrival_error_s).
+    built = [build_mission(script, show.trajectory, i) for i in range(4)]
+    planned = [
+        {row["seq"]: row["predicted_s"] for row in b.arrival_table if row["planned_s"] is not None}
+        for b in built
+    ]
     missions = [read_waypoints(out / "drones" / f"drone_{i + 1:03d}.waypoints") for i in range(4)]
     speedup = 4.0
     homes = homes_for_show(show.origin, show.heading_deg, show.homes_m)
@@ -301,6 +307,11 @@ def test_auto_arrivals_follow_the_planned_times(tmp_path: Path) -> None:
     with FakeFleet(
         4, 0, homes=homes, limits=show.limits, speedup=speedup, autopilot="generic"
     ) as fleet:
+        for vehicle in fleet.vehicles:  # OUT/ardupilot.parm: what the missions are timed for
+            for line in (out / "ardupilot.parm").read_text().splitlines():
+                fields = line.split("#")[0].split()
+                if len(fields) == 2 and fields[0] in vehicle.params:
+                    vehicle.params[fields[0]] = float(fields[1])
         conns = upload_and_arm(fleet, missions)
         started = time.monotonic()
         for i, conn in enumerate(conns):

@@ -4,12 +4,13 @@ DO_CHANGE_SPEED sets the ground, climb or descent speed; NAV_TAKEOFF climbs stra
 NAV_WAYPOINT flies a straight leg (stopping where it holds or where a non-waypoint follows)
 and holds for its param1; NAV_LAND flies to above its position and descends. Other commands
 are skipped. MISSION_ITEM_REACHED follows the profile: ArduCopter reports an item when it
-completes, only the last of items completed together; the generic profile each waypoint on
-arrival.
+completes, only the last of items completed together; the generic profile each waypoint and
+takeoff on arrival (as PX4).
 """
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -24,11 +25,22 @@ from showc.compiled.mission import (
     SPEED_TYPE_DESCENT,
     MissionItem,
 )
+from showc.legs import Kinematics, direction_accel_limit, direction_speed_limit
 from showc.mavlink import mavlink
 from showc.mavlink.fake.physics import LegMotion
 
 if TYPE_CHECKING:
     from showc.mavlink.fake.vehicle import FakeVehicle
+
+ATC_INPUT_TC_S = 0.15  # ArduCopter's default attitude input time constant
+ATC_ACC_R_MAX_DEG = 1100.0  # ArduCopter's default roll acceleration limit, deg/s^2
+GRAVITY_MPS2 = 9.80665
+VERTICAL_JERK_MPS3 = 5.0  # ArduCopter's default vertical jerk (position controller)
+
+
+def _unit(delta: np.ndarray) -> np.ndarray:
+    length = float(np.linalg.norm(delta))
+    return delta / length if length > 1e-9 else np.zeros(3)
 
 
 class AutoMission:
@@ -40,16 +52,42 @@ class AutoMission:
         params = self.vehicle.params
         self.hold_until: float | None = None  # simulated time a waypoint's hold ends
         self.reached: int | None = None  # MISSION_ITEM_REACHED waiting to be sent
-        self.speeds = {  # m/s, set by DO_CHANGE_SPEED
+        self.speeds = {  # m/s, set by DO_CHANGE_SPEED: horizontal, climb and descent limits
             "ground": params["WPNAV_SPEED"] / 100,
             "climb": params["WPNAV_SPEED_UP"] / 100,
-            "descent": params["LAND_SPEED"] / 100,
+            "descent": params["WPNAV_SPEED_DN"] / 100,
         }
+
+    def leg_kinematics(self, unit_ned: np.ndarray) -> Kinematics:
+        """WPNAV's limits of a speed change along a leg: acceleration from WPNAV_ACCEL and
+        WPNAV_ACCEL_Z, jerk WPNAV_JERK, snap from the jerk and ArduCopter's default attitude
+        tuning (as the mission builder's arrival model assumes)."""
+        params = self.vehicle.params
+        up = np.array([unit_ned[0], unit_ned[1], -unit_ned[2]])
+        jerk = params["WPNAV_JERK"]
+        snap = 0.5 * min(
+            jerk * math.pi / (2.0 * ATC_INPUT_TC_S), math.radians(ATC_ACC_R_MAX_DEG) * GRAVITY_MPS2
+        )
+        accel = direction_accel_limit(
+            up, params["WPNAV_ACCEL"] / 100, params["WPNAV_ACCEL_Z"] / 100
+        )
+        return Kinematics(accel, jerk, snap)
+
+    def vertical_kinematics(self) -> Kinematics:
+        """The position controller's vertical limits (takeoff, landing)."""
+        return Kinematics(self.vehicle.params["WPNAV_ACCEL_Z"] / 100, VERTICAL_JERK_MPS3)
+
+    def leg_speed(self, unit_ned: np.ndarray) -> float:
+        """Along-leg speed from the horizontal, climb and descent limits (ArduCopter's rule)."""
+        up = np.array([unit_ned[0], unit_ned[1], -unit_ned[2]])
+        s = self.speeds
+        return direction_speed_limit(up, s["ground"], s["climb"], s["descent"])
 
     def start(self, now: float) -> None:
         """Entering AUTO: fly from the current item (at least item 1; 0 is home)."""
         mission = self.vehicle.mission
         mission.current_seq = max(mission.current_seq, 1)
+        self.reset()  # as ArduCopter's AUTO: speeds back at WPNAV_SPEED, _UP, _DN
         self.next_item(now, advance=False)
 
     def arrived(self, leg: LegMotion, now: float, sim_now: float) -> None:
@@ -57,8 +95,11 @@ class AutoMission:
         v = self.vehicle
         seq = v.mission.current_seq
         item = v.missions[0][seq]
-        if item.command == MAV_CMD_NAV_WAYPOINT and not v.profile.reached_on_completion:
-            v.send(mavlink.MAVLink_mission_item_reached_message(seq))  # on arrival
+        if (
+            item.command in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_TAKEOFF)
+            and not v.profile.reached_on_completion
+        ):
+            v.send(mavlink.MAVLink_mission_item_reached_message(seq))  # on arrival, as PX4
         if item.command == MAV_CMD_NAV_LAND:
             v.landing_phase = "descent"
         elif item.command == MAV_CMD_NAV_WAYPOINT and item.param1 > 0:
@@ -110,7 +151,7 @@ class AutoMission:
                 continue
             if item.command == MAV_CMD_NAV_TAKEOFF:
                 target = np.array([f.position_ned_m[0], f.position_ned_m[1], -item.z])
-                f.start_leg(target, self.speeds["climb"], stop=True)
+                f.start_leg(target, self.speeds["climb"], True, self.vertical_kinematics())
             elif item.command == MAV_CMD_NAV_WAYPOINT:
                 following = next(
                     (it for it in items[seq + 1 :] if it.command != MAV_CMD_DO_CHANGE_SPEED), None
@@ -120,11 +161,14 @@ class AutoMission:
                     or following is None
                     or following.command != MAV_CMD_NAV_WAYPOINT
                 )
-                f.start_leg(self.item_target(item), self.speeds["ground"], stop)
+                target = self.item_target(item)
+                unit = _unit(target - f.position_ned_m)
+                f.start_leg(target, self.leg_speed(unit), stop, self.leg_kinematics(unit))
             elif item.command == MAV_CMD_NAV_LAND:
                 target = self.item_target(item) if (item.x or item.y) else f.position_ned_m.copy()
                 target[2] = f.position_ned_m[2]
-                f.start_leg(target, self.speeds["ground"], stop=True)
+                unit = _unit(target - f.position_ned_m)
+                f.start_leg(target, self.leg_speed(unit), True, self.leg_kinematics(unit))
                 v.landing_phase = "approach"
             else:
                 v.mission.current_seq += 1  # commands this model does not fly are skipped

@@ -40,7 +40,12 @@ def default_parameters(profile: Profile, system_id: int, limits: Limits) -> dict
         "WPNAV_SPEED_UP": limits.max_speed_up_mps * 100 / 2,
         "WPNAV_SPEED_DN": limits.max_speed_down_mps * 100 / 2,
         "WPNAV_ACCEL": limits.max_accel_mps2 * 100,
+        "WPNAV_ACCEL_Z": limits.max_accel_mps2 * 100,
+        "WPNAV_JERK": 1.0,  # m/s^3, ArduCopter's default (SITL)
+        "WPNAV_RADIUS": 200.0,
         "LAND_SPEED": 50.0,
+        "LAND_SPEED_HIGH": 0.0,  # 0: WPNAV_SPEED_DN (or the mission's descent speed)
+        "LAND_ALT_LOW": 1000.0,  # cm: LAND_SPEED below this height
         "RTL_ALT": 1500.0,
         "ARMING_CHECK": 1.0,
     }

@@ -1,7 +1,8 @@
 """The fake vehicles' flight: a point mass in the NED frame of the vehicle's home.
 
-AUTO flies each leg straight with the leg model of `showc.legs` (speed changed at the fleet's
-acceleration limit toward the leg's cruise speed, stopping where the mission stops); GUIDED
+AUTO flies each leg straight with the leg model of `showc.legs` (each speed change as long as
+ArduCopter's S-curve for the leg's acceleration, jerk and snap, stopping where the mission
+stops); GUIDED
 tracks position + velocity + acceleration setpoints with a PD law on top of the acceleration
 feed-forward; holding modes brake to a point and stay there. No MAVLink here: the vehicle
 turns messages into calls of `PointMass`.
@@ -14,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from showc.legs import direction_speed_limit
+from showc.legs import Kinematics, direction_speed_limit, leg_phases
 from showc.show.schema import Limits
 
 POSITION_GAIN = 4.0  # 1/s^2: with the velocity gain, a critically damped 2 rad/s loop
@@ -69,85 +70,54 @@ class Setpoint:
         return all(bool(np.all(np.isfinite(v))) for v in used)
 
 
-@dataclass
 class LegMotion:
-    """Straight-line motion to a target with the missions module's speed model."""
+    """Straight-line motion to a target as `showc.legs.leg_phases` flies it (the mission
+    builder's arrival model): phases of constant equivalent acceleration along the leg, each
+    speed change as long as ArduCopter's S-curve for the leg's `Kinematics`."""
 
-    start_m: np.ndarray  # (3,) NED
-    target_m: np.ndarray  # (3,) NED
-    cruise_mps: float
-    stop: bool
-    speed_mps: float  # current speed along the leg
-    travelled_m: float = 0.0
-    leftover_s: float = 0.0  # of the last step, after arriving: the next item's to use
+    def __init__(
+        self,
+        start_m: np.ndarray,
+        target_m: np.ndarray,
+        cruise_mps: float,
+        stop: bool,
+        speed_mps: float,
+        kinematics: Kinematics,
+    ) -> None:
+        self.start_m = start_m  # (3,) NED
+        self.target_m = target_m  # (3,) NED
+        delta = target_m - start_m
+        self.length_m = float(np.linalg.norm(delta))
+        self.unit = delta / self.length_m if self.length_m > 1e-9 else np.zeros(3)
+        self.phases = leg_phases(self.length_m, speed_mps, cruise_mps, stop, kinematics)
+        self.duration_s = sum(p.duration_s for p in self.phases)
+        self.end_speed_mps = self.phases[-1].v_end_mps if self.phases else 0.0
+        if stop:
+            self.end_speed_mps = 0.0
+        self.elapsed_s = 0.0
+        self.leftover_s = 0.0  # of the last step, after arriving: the next item's to use
 
-    @property
-    def length_m(self) -> float:
-        return float(np.linalg.norm(self.target_m - self.start_m))
+    def state(self, t_s: float) -> tuple[float, float]:
+        """(distance along the leg, speed) t_s into it."""
+        travelled = 0.0
+        for phase in self.phases:
+            if t_s <= phase.duration_s:
+                accel = (phase.v_end_mps - phase.v_start_mps) / phase.duration_s
+                return travelled + phase.v_start_mps * t_s + 0.5 * accel * t_s * t_s, (
+                    phase.v_start_mps + accel * t_s
+                )
+            travelled += phase.length_m
+            t_s -= phase.duration_s
+        return self.length_m, self.end_speed_mps
 
-    def step(self, dt: float, accel: float) -> tuple[np.ndarray, np.ndarray, bool]:
-        """Advance dt exactly (piecewise-constant acceleration): (position, velocity, arrived)."""
-        length = self.length_m
-        if length < 1e-6:
-            return self.target_m.copy(), np.zeros(3), True
-        direction = (self.target_m - self.start_m) / length
-        a, left = accel, dt
-        s, u = self.travelled_m, self.speed_mps
-        arrived = False
-        for _ in range(4):  # at most: change speed, cruise, brake
-            if left <= 1e-12:
-                break
-            remaining = length - s
-            if self.stop and u * u / (2 * a) >= remaining - 1e-9:
-                # On the braking curve: decelerate at a, reaching rest at the target.
-                if u / a <= left or remaining <= 1e-9:
-                    s, u, arrived, left = length, 0.0, True, max(left - u / a, 0.0)
-                    break
-                s, u, left = s + u * left - 0.5 * a * left * left, u - a * left, 0.0
-                break
-            rate = (
-                a if u < self.cruise_mps - 1e-12 else (-a if u > self.cruise_mps + 1e-12 else 0.0)
-            )
-            phase = left if rate == 0 else min(left, abs(self.cruise_mps - u) / a)
-            if self.stop:
-                phase = min(phase, _time_to_braking(remaining, u, rate, a))
-            else:
-                reach = _time_to_cover(remaining, u, rate)
-                if reach <= phase:
-                    s, u, arrived, left = length, u + rate * reach, True, left - reach
-                    break
-            s, u, left = s + u * phase + 0.5 * rate * phase * phase, u + rate * phase, left - phase
-        self.travelled_m, self.speed_mps = s, max(u, 0.0)
-        self.leftover_s = left if arrived else 0.0
-        if arrived:
-            return self.target_m.copy(), direction * self.speed_mps, True
-        return self.start_m + direction * s, direction * self.speed_mps, False
-
-
-def _time_to_braking(remaining: float, u: float, rate: float, a: float) -> float:
-    """Time until the braking distance (u^2 / 2a) equals the distance left, speed changing at rate."""
-    # remaining - (u t + rate t^2 / 2) = (u + rate t)^2 / (2a)  ->  A t^2 + B t + C = 0
-    qa = 0.5 * rate + rate * rate / (2 * a)
-    qb = u + u * rate / a
-    qc = u * u / (2 * a) - remaining
-    if abs(qa) < 1e-12:
-        return -qc / qb if qb > 1e-12 else math.inf
-    disc = qb * qb - 4 * qa * qc
-    if disc < 0:
-        return math.inf
-    roots = [(-qb + sign * math.sqrt(disc)) / (2 * qa) for sign in (1.0, -1.0)]
-    positive = [r for r in roots if r >= 0]
-    return min(positive) if positive else math.inf
-
-
-def _time_to_cover(distance: float, u: float, rate: float) -> float:
-    """Time to travel `distance` starting at speed u with constant acceleration rate."""
-    if abs(rate) < 1e-12:
-        return distance / u if u > 1e-12 else math.inf
-    disc = u * u + 2 * rate * distance
-    if disc < 0:
-        return math.inf
-    return (-u + math.sqrt(disc)) / rate
+    def step(self, dt: float) -> tuple[np.ndarray, np.ndarray, bool]:
+        """Advance dt exactly: (position, velocity, arrived)."""
+        self.elapsed_s += dt
+        if self.elapsed_s >= self.duration_s:
+            self.leftover_s = self.elapsed_s - self.duration_s
+            return self.target_m.copy(), self.unit * self.end_speed_mps, True
+        s, u = self.state(self.elapsed_s)
+        return self.start_m + self.unit * s, self.unit * u, False
 
 
 class PointMass:
@@ -175,8 +145,15 @@ class PointMass:
         self.setpoint = None
         self.hold_point_m = self.position_ned_m.copy()
 
-    def start_leg(self, target_m: np.ndarray, cruise_mps: float, stop: bool) -> None:
-        """Fly straight to target_m (NED) at up to cruise_mps, within the speed limits."""
+    def start_leg(
+        self,
+        target_m: np.ndarray,
+        cruise_mps: float,
+        stop: bool,
+        kinematics: Kinematics | None = None,
+    ) -> None:
+        """Fly straight to target_m (NED) at up to cruise_mps, within the speed limits;
+        speed changes limited by `kinematics` (default: the fleet's acceleration, no jerk)."""
         speed_in = float(np.linalg.norm(self.velocity_ned_mps))
         delta = target_m - self.position_ned_m
         length = float(np.linalg.norm(delta))
@@ -190,16 +167,19 @@ class PointMass:
                 ),
             )
         self.leg = LegMotion(
-            self.position_ned_m.copy(), target_m, max(cruise_mps, MIN_CRUISE_MPS), stop, speed_in
+            self.position_ned_m.copy(),
+            target_m,
+            max(cruise_mps, MIN_CRUISE_MPS),
+            stop,
+            speed_in,
+            kinematics or Kinematics(self.limits.max_accel_mps2),
         )
 
     def step_leg(self, dt: float) -> LegMotion | None:
         """Advance the current leg by dt; the leg when it arrived in this step, else None."""
         leg = self.leg
         assert leg is not None
-        self.position_ned_m, self.velocity_ned_mps, arrived = leg.step(
-            dt, self.limits.max_accel_mps2
-        )
+        self.position_ned_m, self.velocity_ned_mps, arrived = leg.step(dt)
         if not arrived:
             return None
         self.leg = None

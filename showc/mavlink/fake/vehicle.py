@@ -346,15 +346,18 @@ class FakeVehicle:
         f.hold(dt)
 
     def _descend(self, dt: float) -> None:
-        f = self.flight
-        down = (
-            self.auto.speeds["descent"]
-            if self.mode == self.modes["AUTO"]
-            else self.params["LAND_SPEED"] / 100
-        )
-        if f.leg is None:  # straight down to the ground, the same speed model as legs
-            f.start_leg(np.array([f.position_ned_m[0], f.position_ned_m[1], 0.0]), down, True)
-        if f.step_leg(dt) is not None:
+        """Straight down (LAND, AUTO's NAV_LAND): LAND_SPEED_HIGH (0: the descent speed) down
+        to LAND_ALT_LOW, then LAND_SPEED to the ground; disarmed on touching down."""
+        f, params = self.flight, self.params
+        if f.leg is None:
+            height = -float(f.position_ned_m[2])
+            low = params["LAND_ALT_LOW"] / 100
+            high = params["LAND_SPEED_HIGH"] / 100 or self.auto.speeds["descent"]
+            final = params["LAND_SPEED"] / 100
+            above = height > low + 1e-3 and high > final
+            down = np.array([f.position_ned_m[0], f.position_ned_m[1], -low if above else 0.0])
+            f.start_leg(down, high if above else final, not above, self.auto.vertical_kinematics())
+        if f.step_leg(dt) is not None and f.on_ground:
             f.position_ned_m[2] = 0.0
             f.velocity_ned_mps = np.zeros(3)
             self.armed = False  # landed: ArduCopter disarms on its own
