@@ -312,3 +312,50 @@ def test_generic_stores_exactly_and_asks_with_mission_request_int() -> None:
         assert wait_for(conn, "MISSION_ACK").type == mavlink.MAV_MISSION_ACCEPTED
         assert list(fleet.vehicles[0].mission_items()) == SENT  # item 0 too, all exact
         conn.close()
+
+
+def test_generic_px4_hold_mode_holds() -> None:
+    from showc.mavlink.fake.profiles import PX4_HOLD_MODE
+
+    with FakeFleet(1, 0, autopilot="generic") as fleet:
+        vehicle = fleet.vehicles[0]
+        conn = ground_station(fleet.ports[0])
+        wait_for(conn, "HEARTBEAT")
+        takeoff(conn, vehicle, 3.0)
+        assert command(conn, 1, mavlink.MAV_CMD_DO_SET_MODE, 1, PX4_HOLD_MODE) == 0
+        time.sleep(1.0)
+        assert vehicle.mode_name == "HOLD" and vehicle.armed
+        assert vehicle.position_ned_m[2] == pytest.approx(-3.0, abs=0.05)
+        assert wait_for(conn, "HEARTBEAT").custom_mode == PX4_HOLD_MODE
+        conn.close()
+
+
+def test_cli_fake_vehicles_names_its_profile_and_boot() -> None:
+    from typer.testing import CliRunner
+
+    from showc.cli import app
+
+    runner = CliRunner()
+    result = runner.invoke(
+        app, ["fake-vehicles", "--count", "2", "--base-port", "0", "--duration", "0.2"]
+    )
+    assert result.exit_code == 0, result.output
+    assert "ardupilot" in result.output and "arming from 45 s" in result.output
+    result = runner.invoke(
+        app,
+        [
+            "fake-vehicles",
+            "--count",
+            "2",
+            "--base-port",
+            "0",
+            "--duration",
+            "0.2",
+            "--autopilot",
+            "generic",
+        ],
+    )
+    assert result.exit_code == 0 and "generic" in result.output
+    assert "booting" not in result.output
+    result = runner.invoke(app, ["fake-vehicles", "--autopilot", "px5", "--duration", "0.1"])
+    assert result.exit_code == 2 and "px5" in result.output

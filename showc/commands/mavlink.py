@@ -260,6 +260,14 @@ def fake_vehicles(
             f"(system ids 1-{count}, {fleet.profile.name}); Ctrl-C stops",
             highlight=False,
         )
+        boot = fleet.profile.boot.scaled(boot_scale)
+        if boot.position_s > 0:
+            stdout.print(
+                f"booting as {fleet.profile.name} does: missions from {boot.mission_store_s:g} s, "
+                f"home from {boot.home_s:g} s, arming from {boot.position_s:g} s "
+                "(--boot-scale 0: ready at once)",
+                highlight=False,
+            )
         deadline = None if duration_s is None else time.monotonic() + duration_s
         try:
             while deadline is None or time.monotonic() < deadline:

@@ -80,7 +80,8 @@ Hostile input (the fake differs on purpose)
 The `generic` profile is a PX4-like vehicle: MISSION_REQUEST_INT, exact storage, item 0 an
 ordinary item, an out-of-sequence item dropped and the expected one re-requested (250 ms,
 5 retries), telemetry (position, attitude, status, home) streamed from the start, no boot
-delay, arming at once; the same custom mode numbers (GUIDED 4, BRAKE 17, LOITER 5 hold).
+delay, arming at once; ArduCopter's custom mode numbers (GUIDED 4, AUTO 3, LAND 9; BRAKE 17
+and LOITER 5 hold) plus PX4's Hold (AUTO.LOITER, custom mode 0x03040000), which holds too.
 
 Boot timings are the measured ones by default (`Boot` in profiles.py); `boot_scale` scales
 them (tests pass 0 or a small factor). A fake vehicle boots when its fleet is created (a SITL

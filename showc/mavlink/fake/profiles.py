@@ -76,11 +76,14 @@ ARDUPILOT = Profile(
     boot=Boot(mission_store_s=3.0, home_s=20.0, position_s=45.0),
 )
 
+# PX4's custom mode of AUTO.LOITER ("Hold"): main mode 4 << 16 | sub mode 3 << 24
+PX4_HOLD_MODE = (4 << 16) | (3 << 24)
+
 GENERIC = Profile(
     name="generic",
     autopilot=mavlink.MAV_AUTOPILOT_GENERIC,
-    modes=dict(COPTER_MODES),
-    hold_modes=("BRAKE", "LOITER"),
+    modes={**COPTER_MODES, "HOLD": PX4_HOLD_MODE},
+    hold_modes=("BRAKE", "LOITER", "HOLD"),
     legacy_requests=False,
     legacy_item_reply=False,
     home_at_seq0=False,
