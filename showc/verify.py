@@ -556,7 +556,10 @@ def _quadratic_min(q0: np.ndarray, q1: np.ndarray, q2: np.ndarray) -> tuple[np.n
 
 
 @dataclass
-class _Limits:
+class _ExtremeFigures:
+    """The fleet's extreme speeds, acceleration and altitudes as flown by the plan (the
+    verifier's figures, compared with the show's `Limits`)."""
+
     max_speed_xy_mps: float = 0.0
     max_speed_up_mps: float = 0.0
     max_speed_down_mps: float = 0.0
@@ -569,11 +572,11 @@ def _over(value: np.ndarray, limit: float) -> np.ndarray:
     return value > limit * (1.0 + LIMIT_REL_TOL)
 
 
-def _check_limits(ctx: _Context) -> _Limits:
+def _check_limits(ctx: _Context) -> _ExtremeFigures:
     """Speeds at the samples (exact: velocity is linear in an interval), acceleration per interval."""
     traj, limits = ctx.traj, ctx.show.limits
     n, samples = traj.velocities_mps.shape[:2]
-    out = _Limits()
+    out = _ExtremeFigures()
     worst = {kind: _WorstPerDrone(n) for kind in ("speed_xy", "speed_up", "speed_down", "accel")}
     for part in _chunks(samples, n):
         v = traj.velocities_mps[:, part]
@@ -623,7 +626,7 @@ def _interval_z_range(traj: ShowTrajectory, part: slice, h_s: np.ndarray) -> tup
     return low, start + low_s * h[..., 0], -high, start + high_s * h[..., 0]
 
 
-def _check_altitude(ctx: _Context, out: _Limits) -> None:
+def _check_altitude(ctx: _Context, out: _ExtremeFigures) -> None:
     """Altitude limits in flight (outside takeoff and descent), the ground in takeoff and descent."""
     traj, limits = ctx.traj, ctx.show.limits
     n, intervals = traj.n_drones, len(ctx.h_s)
@@ -1019,17 +1022,17 @@ def verify(show: Show, trajectory: ShowTrajectory) -> Verification:
             _Separation(math.nan, (0, 0), math.nan, 0),
             None,
             None,
-            _Limits(*(math.nan,) * 6),
+            _ExtremeFigures(*(math.nan,) * 6),
             ([], math.nan, math.nan),
         )
     _check_dynamics(ctx)
     separation = _check_separation(ctx)
-    limits = _check_limits(ctx)
-    _check_altitude(ctx, limits)
+    extremes = _check_limits(ctx)
+    _check_altitude(ctx, extremes)
     zones = _check_zones(ctx)
     fence = _check_fence(ctx)
     terminal = _check_terminal(ctx)
-    return _result(ctx, separation, zones, fence, limits, terminal)
+    return _result(ctx, separation, zones, fence, extremes, terminal)
 
 
 def _result(
@@ -1037,7 +1040,7 @@ def _result(
     separation: _Separation,
     zones: float | None,
     fence: float | None,
-    limits: _Limits,
+    extremes: _ExtremeFigures,
     terminal: tuple[list[dict[str, Any]], float, float],
 ) -> Verification:
     rank = {kind: r for r, kind in enumerate(KIND_ORDER)}
@@ -1056,12 +1059,12 @@ def _result(
         min_separation_t_s=separation.t_s,
         min_obstacle_clearance_m=zones,
         min_fence_clearance_m=fence,
-        max_speed_xy_mps=limits.max_speed_xy_mps,
-        max_speed_up_mps=limits.max_speed_up_mps,
-        max_speed_down_mps=limits.max_speed_down_mps,
-        max_accel_mps2=limits.max_accel_mps2,
-        min_altitude_m=limits.min_altitude_m,
-        max_altitude_m=limits.max_altitude_m,
+        max_speed_xy_mps=extremes.max_speed_xy_mps,
+        max_speed_up_mps=extremes.max_speed_up_mps,
+        max_speed_down_mps=extremes.max_speed_down_mps,
+        max_accel_mps2=extremes.max_accel_mps2,
+        min_altitude_m=extremes.min_altitude_m,
+        max_altitude_m=extremes.max_altitude_m,
         terminal_error_max_m=terminal_max,
         terminal_error_mean_m=terminal_mean,
         keyframes=frames,
