@@ -7,12 +7,10 @@ from typing import Annotated, Any
 
 import typer
 import typer.core
-from rich.console import Console
 
+from showc.commands import logs, mavlink
+from showc.console import stderr, stdout
 from showc.errors import ShowcError
-
-stderr = Console(stderr=True)
-stdout = Console()
 
 
 class _ShowcGroup(typer.core.TyperGroup):
@@ -163,5 +161,6 @@ def _print_summary(report: dict[str, Any], output: Path) -> None:
     stdout.print(f"[green]verified[/green]: wrote {output}/", highlight=False)
 
 
-# Commands from the edges register themselves here (one import per module).
-from showc.commands import logs, mavlink  # noqa: E402,F401  (importing registers the commands)
+# The edges' commands (showc/commands/), after the core's own.
+for _module in (logs, mavlink):
+    _module.register(app)

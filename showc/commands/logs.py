@@ -11,8 +11,10 @@ import typer
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
-from showc.cli import app, stderr, stdout
+from showc.console import stderr, stdout
 from showc.names import drone_name
+
+commands = typer.Typer()  # registered on the showc app by `register`
 
 NS_PER_S = 1_000_000_000
 
@@ -22,7 +24,7 @@ def _log_path(path: Path) -> Path:
     return path / "show.mcap" if path.is_dir() and (path / "show.mcap").is_file() else path
 
 
-@app.command()
+@commands.command()
 def inspect(
     log_file: Annotated[
         Path,
@@ -95,7 +97,7 @@ def inspect(
     stdout.print(table)
 
 
-@app.command()
+@commands.command()
 def replay(
     log_file: Annotated[
         Path,
@@ -173,3 +175,8 @@ def replay(
         highlight=False,
         soft_wrap=True,
     )
+
+
+def register(app: typer.Typer) -> None:
+    """Add this module's commands to the showc app."""
+    app.add_typer(commands)

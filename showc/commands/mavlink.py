@@ -1,6 +1,6 @@
 """MAVLink commands: `showc upload`, `showc fake-vehicles`, `showc fly`.
 
-Registered on `showc.cli.app` by the import at the bottom of showc/cli.py; errors are
+Registered on the showc app by `register` (called by showc/cli.py); errors are
 ShowcErrors, printed (and turned into exit codes) by the CLI's one handler.
 """
 
@@ -14,9 +14,11 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from showc.cli import app, stderr, stdout
+from showc.console import stderr, stdout
 from showc.errors import LinkError
 from showc.names import drone_name
+
+commands = typer.Typer()  # registered on the showc app by `register`
 
 DEFAULT_BASE_PORT = 20000
 
@@ -42,7 +44,7 @@ def _endpoints(count: int, base_port: int, fleet: Path | None) -> list:
     return load_fleet(fleet, count) if fleet is not None else default_endpoints(count, base_port)
 
 
-@app.command()
+@commands.command()
 def upload(
     compiled: CompiledDir,
     base_port: BasePort = DEFAULT_BASE_PORT,
@@ -121,7 +123,7 @@ def upload(
     )
 
 
-@app.command("fake-vehicles")
+@commands.command("fake-vehicles")
 def fake_vehicles(
     count: Annotated[int, typer.Option("--count", min=1, help="number of vehicles")] = 16,
     base_port: Annotated[
@@ -251,7 +253,7 @@ def _write_recording(path: Path, compiled: Any, recorder: Any) -> None:
     )
 
 
-@app.command()
+@commands.command()
 def fly(
     compiled: CompiledDir,
     base_port: BasePort = DEFAULT_BASE_PORT,
@@ -313,3 +315,8 @@ def fly(
         stdout.print(note, highlight=False)
     if record is not None:
         stdout.print(f"wrote {record}", highlight=False)
+
+
+def register(app: typer.Typer) -> None:
+    """Add this module's commands to the showc app."""
+    app.add_typer(commands)
