@@ -14,6 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
+from showc import __version__
+from showc.compiled.show import compiled_from_documents
+from showc.emit.compiled import json_text, show_metadata
+from showc.mcaplog.scene import LogSource
 from showc.mcaplog.writer import write_show_mcap
 from showc.script_file import load_show
 from showc.trajectory import Segment, ShowTrajectory, integrate_zoh
@@ -95,6 +99,7 @@ def main() -> None:
             ),
         )
         report = {
+            "verification": {"passed": True},
             "transitions": [
                 {
                     "cost": [1.0] * 5,
@@ -102,11 +107,14 @@ def main() -> None:
                     "scp_iterations": 5,
                     "solver_status": ["Solved"] * 5,
                 }
-            ]
+            ],
         }
         path = Path(folder) / "show.mcap"
         start = time.perf_counter()
-        entry = write_show_mcap(show, trajectory, report, path, log_rate_hz=args.rate)["mcap"]
+        meta = show_metadata(show, trajectory, __version__)
+        compiled = compiled_from_documents(Path(folder), meta, report, trajectory, json_text(meta))
+        source = LogSource(compiled, show.script_text, json_text(report))
+        entry = write_show_mcap(source, path, log_rate_hz=args.rate)["mcap"]
         elapsed = time.perf_counter() - start
 
     print(

@@ -13,12 +13,12 @@ from pathlib import Path
 from typing import Any
 
 from showc import __version__
-from showc.compiled.show import SCHEMA_VERSION
-from showc.emit.compiled import show_metadata, staged_output, write_json
+from showc.compiled.show import SCHEMA_VERSION, compiled_from_documents
+from showc.emit.compiled import json_text, show_metadata, staged_output, write_json
 from showc.emit.drones import write_drone_files
 from showc.emit.pool import EmitPool
 from showc.errors import VerificationError
-from showc.mcaplog.writer import show_mcap_emitter
+from showc.mcaplog.writer import write_compiled_mcap
 from showc.parallel import cluster_runner
 from showc.plan.show_plan import MapFn, PlanResult, ProgressFn, plan_show, serial_map
 from showc.script_file import load_show
@@ -124,13 +124,15 @@ def write_outputs(
     started_s: float,
 ) -> None:
     """Write the compiled folder of a verified plan: built in a staging folder beside
-    `output` and renamed into place whole; report.json last, with timing.emit_s and
-    timing.total_s (since `started_s`, a time.perf_counter())."""
+    `output` and renamed into place whole; show.mcap last, with report.json attached as the
+    folder holds it (timing.emit_s and timing.total_s, since `started_s`, a
+    time.perf_counter(), measured when the log's ticks are written)."""
     t_emit = time.perf_counter()
     # The pool closes (its running jobs finish) before the staging folder is renamed or removed.
     with staged_output(output) as stage, EmitPool(show, options.workers) as pool:
         (stage / "show.yaml").write_text(show.script_text, encoding="utf-8")
-        write_json(stage / "show.json", show_metadata(show, trajectory, __version__))
+        meta = show_metadata(show, trajectory, __version__)
+        write_json(stage / "show.json", meta)
         report["outputs"] = {
             "trajectories": "drones/drone_NNN.csv",
             "show": "show.json",
@@ -139,11 +141,28 @@ def write_outputs(
             "setpoints": "drones/drone_NNN.setpoints.csv",
         }
         report.update(write_drone_files(show, trajectory, stage / "drones", pool))
-        # The log carries the report's planner and verification figures: written after them.
-        for emitter in [show_mcap_emitter(options.log_rate_hz, pool), *options.extra_emitters]:
+        for emitter in options.extra_emitters:
             extra = emitter(show, trajectory, report, stage)
             if extra:
                 report["outputs"].update(extra)
-        report["timing"]["emit_s"] = time.perf_counter() - t_emit
-        report["timing"]["total_s"] = time.perf_counter() - started_s
-        write_json(stage / "report.json", report)
+
+        final: list[str] = []  # report.json's text, as show.mcap attaches it
+
+        def final_report(log_entry: dict[str, Any]) -> str:
+            report["outputs"].update(log_entry)
+            report["timing"]["emit_s"] = time.perf_counter() - t_emit
+            report["timing"]["total_s"] = time.perf_counter() - started_s
+            final.append(json_text(report))
+            return final[-1]
+
+        # The log carries the report's planner and verification figures, and the final report.
+        compiled = compiled_from_documents(stage, meta, report, trajectory, json_text(meta))
+        write_compiled_mcap(
+            compiled,
+            show.script_text,
+            stage / "show.mcap",
+            log_rate_hz=options.log_rate_hz,
+            pool=pool,
+            final_report=final_report,
+        )
+        (stage / "report.json").write_text(final[-1], encoding="utf-8")

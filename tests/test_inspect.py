@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 from mcap.writer import Writer
 from test_mcap_flight import fly, make_compiled
-from test_mcap_support import fake_report, paper_show, straight_trajectory
+from test_mcap_support import fake_report, log_source, paper_show, straight_trajectory
 from typer.testing import CliRunner
 
 from showc.cli import app
@@ -22,7 +22,9 @@ runner = CliRunner()
 def show_log(tmp_path_factory):
     show = paper_show()
     path = tmp_path_factory.mktemp("inspect") / "show.mcap"
-    write_show_mcap(show, straight_trajectory(show), fake_report(), path, start_epoch_s=1.8e9)
+    write_show_mcap(
+        log_source(show, straight_trajectory(show), fake_report()), path, start_epoch_s=1.8e9
+    )
     return path
 
 

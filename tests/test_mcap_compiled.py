@@ -6,33 +6,39 @@ import json
 
 import numpy as np
 import pytest
-from test_mcap_support import PAPER, read_back
+from test_mcap_support import PAPER, log_source, read_back
 from typer.testing import CliRunner
 
 from showc.cli import app
 from showc.compile import CompileOptions, compile_show
 from showc.compiled.show import read_compiled
-from showc.mcaplog.writer import show_mcap_emitter, write_show_mcap
+from showc.mcaplog.writer import write_show_mcap
 from showc.script_file import load_show
 
 
 @pytest.fixture(scope="module")
 def compiled(tmp_path_factory):
-    """The paper show compiled with show.mcap written by the compile, as the lead wires it."""
+    """The paper show compiled with show.mcap written by the compile."""
     out = tmp_path_factory.mktemp("paper") / "out"
-    compile_show(
-        PAPER, out, CompileOptions(log_rate_hz=10.0, extra_emitters=[show_mcap_emitter(10.0)])
-    )
+    compile_show(PAPER, out, CompileOptions(log_rate_hz=10.0))
     return read_compiled(out)
 
 
 def test_the_compile_writes_show_mcap_and_reports_it(compiled):
-    entry = json.loads(compiled.report_json_text)["outputs"]["mcap"]
+    report = json.loads(compiled.report_json_text)
+    entry = report["outputs"]["mcap"]
     path = compiled.folder / entry["file"]
-    assert entry["bytes"] == path.stat().st_size
     back = read_back(path)
     assert entry["messages"] == sum(len(rows) for rows in back.messages.values())
+    assert entry["ticks"] == len(back.messages["/scene"])
     assert back.attachments["show.yaml"][1] == (compiled.folder / "show.yaml").read_bytes()
+    # The attached report is the final one: the folder's report.json, byte for byte, with
+    # the log's own entry and the emit timing.
+    media_type, attached = back.attachments["report.json"]
+    assert media_type == "application/json"
+    assert attached == (compiled.folder / "report.json").read_bytes()
+    assert {"emit_s", "total_s"} <= set(report["timing"])
+    assert "bytes" not in entry  # the file's size is not known while it still holds the report
     for target in (path, compiled.folder):  # the folder stands for its show.mcap
         result = CliRunner().invoke(app, ["inspect", str(target)])
         assert result.exit_code == 0, result.output
@@ -43,9 +49,8 @@ def test_the_compile_writes_show_mcap_and_reports_it(compiled):
 def test_positions_equal_the_trajectory_files(compiled, tmp_path):
     show = load_show(PAPER)
     path = tmp_path / "show.mcap"
-    write_show_mcap(
-        show, compiled.trajectory, json.loads(compiled.report_json_text), path, start_epoch_s=1.8e9
-    )
+    report = json.loads(compiled.report_json_text)
+    write_show_mcap(log_source(show, compiled.trajectory, report), path, start_epoch_s=1.8e9)
     back = read_back(path)
     drones = compiled.folder / "drones"
     tables = [
@@ -65,8 +70,9 @@ def test_positions_equal_the_trajectory_files(compiled, tmp_path):
 def test_sampled_figures_never_beat_the_continuous_verifier(compiled, tmp_path):
     show = load_show(PAPER)
     path = tmp_path / "show.mcap"
-    entry = show_mcap_emitter(log_rate_hz=20.0)(
-        show, compiled.trajectory, json.loads(compiled.report_json_text), tmp_path
+    report = json.loads(compiled.report_json_text)
+    entry = write_show_mcap(
+        log_source(show, compiled.trajectory, report), path, log_rate_hz=20.0, start_epoch_s=1.8e9
     )
     assert entry["mcap"]["file"] == "show.mcap" and path.exists()
     back = read_back(path)

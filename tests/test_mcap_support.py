@@ -15,6 +15,10 @@ import numpy as np
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
+from showc import __version__
+from showc.compiled.show import compiled_from_documents
+from showc.emit.compiled import json_text, show_metadata
+from showc.mcaplog.scene import LogSource
 from showc.script_file import load_show
 from showc.show.model import Show
 from showc.trajectory import Segment, ShowTrajectory, integrate_zoh
@@ -131,6 +135,15 @@ def fake_report(transitions: int = 1) -> dict[str, Any]:
             "min_separation_at": {"drones": ["drone_001", "drone_002"], "t_s": 0.0},
         },
     }
+
+
+def log_source(show: Show, trajectory: ShowTrajectory, report: dict[str, Any]) -> LogSource:
+    """What a log is written from, for a show and a trajectory that were never compiled: the
+    documents the compile would write (a report without verification counts as passed)."""
+    meta = show_metadata(show, trajectory, __version__)
+    documents = {"verification": {"passed": True}, **report}
+    compiled = compiled_from_documents(ROOT, meta, documents, trajectory, json_text(meta))
+    return LogSource(compiled, show.script_text, json_text(report) if report else None)
 
 
 @dataclass

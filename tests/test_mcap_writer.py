@@ -11,6 +11,7 @@ import pytest
 from foxglove import messages as fm
 from test_mcap_support import (
     fake_report,
+    log_source,
     paper_show,
     read_back,
     script_show,
@@ -19,13 +20,13 @@ from test_mcap_support import (
 
 from showc.emit.pool import EmitPool
 from showc.errors import OutputError
-from showc.mcaplog.writer import (
+from showc.mcaplog.encode import (
     DRONE_DIAMETER_M,
-    _name_rows,
     drone_entities_bytes,
     drone_poses_bytes,
-    write_show_mcap,
+    name_rows,
 )
+from showc.mcaplog.writer import write_show_mcap
 
 EPOCH_S = 1_780_000_000.0
 NS = 1_000_000_000
@@ -36,7 +37,9 @@ def paper_log(tmp_path_factory):
     show = paper_show()
     trajectory = straight_trajectory(show)
     path = tmp_path_factory.mktemp("log") / "show.mcap"
-    entry = write_show_mcap(show, trajectory, fake_report(), path, start_epoch_s=EPOCH_S)
+    entry = write_show_mcap(
+        log_source(show, trajectory, fake_report()), path, start_epoch_s=EPOCH_S
+    )
     return show, trajectory, path, entry, read_back(path)
 
 
@@ -170,7 +173,9 @@ def test_positions_between_samples_follow_the_exact_zoh_path(tmp_path):
     show = paper_show()
     trajectory = straight_trajectory(show, transition_s=5.0, hold_s=0.3)
     path = tmp_path / "show.mcap"
-    entry = write_show_mcap(show, trajectory, {}, path, log_rate_hz=3.0, start_epoch_s=EPOCH_S)
+    entry = write_show_mcap(
+        log_source(show, trajectory, {}), path, log_rate_hz=3.0, start_epoch_s=EPOCH_S
+    )
     back = read_back(path)
     ticks = [
         (log_time - int(EPOCH_S) * NS) / NS for log_time, _, _ in back.messages["/drones/poses"]
@@ -224,8 +229,8 @@ def test_start_time_gives_a_deterministic_log_on_its_epoch(tmp_path):
     show = script_show(tmp_path, start_time="2026-07-01T21:30:00")
     trajectory = straight_trajectory(show, transition_s=2.0, hold_s=0.0)
     first, second = tmp_path / "a.mcap", tmp_path / "b.mcap"
-    entry = write_show_mcap(show, trajectory, fake_report(), first)
-    write_show_mcap(show, trajectory, fake_report(), second)
+    entry = write_show_mcap(log_source(show, trajectory, fake_report()), first)
+    write_show_mcap(log_source(show, trajectory, fake_report()), second)
     assert first.read_bytes() == second.read_bytes()
     back = read_back(first)
     start_ns = int(datetime(2026, 7, 1, 21, 30, tzinfo=UTC).timestamp()) * NS
@@ -243,7 +248,7 @@ def test_heading_rotates_the_show_frame_in_the_world(tmp_path):
     show = script_show(tmp_path, heading_deg=30.0)
     trajectory = straight_trajectory(show, transition_s=2.0, hold_s=0.0)
     path = tmp_path / "show.mcap"
-    write_show_mcap(show, trajectory, {}, path, start_epoch_s=EPOCH_S)
+    write_show_mcap(log_source(show, trajectory, {}), path, start_epoch_s=EPOCH_S)
     tf = read_back(path).messages["/tf"][0][2]
     q = tf.rotation
     # Rotate show +x by the frame transform: it must point at the bearing 30 degrees.
@@ -258,23 +263,28 @@ def test_bad_rate_and_unwritable_path_are_output_errors_and_leave_nothing(tmp_pa
     show = paper_show()
     trajectory = straight_trajectory(show)
     with pytest.raises(OutputError, match="log rate"):
-        write_show_mcap(show, trajectory, {}, tmp_path / "show.mcap", log_rate_hz=0.0)
+        write_show_mcap(log_source(show, trajectory, {}), tmp_path / "show.mcap", log_rate_hz=0.0)
     with pytest.raises(OutputError, match="missing"):
-        write_show_mcap(show, trajectory, {}, tmp_path / "missing" / "show.mcap")
+        write_show_mcap(log_source(show, trajectory, {}), tmp_path / "missing" / "show.mcap")
     assert list(tmp_path.iterdir()) == []
 
 
 def test_planner_stats_land_at_the_start_of_the_segment_they_planned():
-    from showc.mcaplog.writer import _planner_messages, log_ticks
+    from showc.compiled.show import _transitions
+    from showc.mcaplog.logfile import log_ticks
+    from showc.mcaplog.planner import planner_messages
+    from showc.trajectory import Segment
 
-    segments = [
-        {"kind": "takeoff", "source": "homes", "target": "takeoff", "t_start_s": 0.0},
-        {"kind": "transition", "source": "takeoff", "target": "a", "t_start_s": 6.0},
-        {"kind": "hold", "source": "a", "target": "a", "t_start_s": 14.0},
-        {"kind": "transition", "source": "a", "target": "b", "t_start_s": 17.0},
-        {"kind": "landing", "source": "b", "target": "above homes", "t_start_s": 27.0},
-        {"kind": "descent", "source": "above homes", "target": "homes", "t_start_s": 40.0},
-    ]
+    # Segments over samples 0.1 s apart: they start at 0, 6, 14, 17, 27 and 40 s.
+    times = np.arange(451) * 0.1
+    segments = (
+        Segment("takeoff", 0, 60, "homes", "takeoff"),
+        Segment("transition", 60, 140, "takeoff", "a"),
+        Segment("hold", 140, 170, "a", "a"),
+        Segment("transition", 170, 270, "a", "b"),
+        Segment("landing", 270, 400, "b", "above homes"),
+        Segment("descent", 400, 450, "above homes", "homes"),
+    )
     report = {
         "transitions": [
             {"from": "takeoff", "to": "a", "scp_iterations": 0, "cost": [5.0]},
@@ -290,7 +300,7 @@ def test_planner_stats_land_at_the_start_of_the_segment_they_planned():
         ]
     }
     ticks = log_ticks(45.0, 10.0)
-    messages = _planner_messages({"segments": segments}, report, ticks)
+    messages = planner_messages(segments, times, _transitions(report["transitions"]), ticks)
     by_time = {
         round(float(ticks[k]), 6): [(m["label"], m["iteration"]) for m in rows]
         for k, rows in messages.items()
@@ -300,7 +310,7 @@ def test_planner_stats_land_at_the_start_of_the_segment_they_planned():
         17.0: [("a -> b", 0), ("a -> b", 1), ("a -> b", 2)],
         27.0: [("b -> homes", 0), ("b -> homes", 1)],
     }
-    assert _planner_messages({"segments": segments}, {}, ticks) == {}
+    assert planner_messages(segments, times, _transitions(None), ticks) == {}
     # Without segments or a count: one row per cost entry, the other figures null.
     unknown = dict.fromkeys(
         ("objective", "trust_radius_m", "solve_s", "build_s", "ip_iterations", "status")
@@ -316,7 +326,8 @@ def test_planner_stats_land_at_the_start_of_the_segment_they_planned():
         }
         for j in (1, 2)
     ]
-    assert _planner_messages({}, {"transitions": [{"cost": [1.0, 2.0]}]}, ticks) == {0: rows}
+    only_costs = _transitions([{"cost": [1.0, 2.0]}])
+    assert planner_messages((), times, only_costs, ticks) == {0: rows}
 
 
 def _sdk_poses(ns: int, positions: np.ndarray) -> bytes:
@@ -364,7 +375,7 @@ def test_encoded_drone_messages_are_the_sdk_encoding(ns: int) -> None:
     colours[3] = 0.0
     names = [f"drone_{i:03d}" for i in range(990, 990 + count)]  # 9 and 10 characters
     expected = _sdk_drone_entities(ns, positions, colours, names)
-    assert drone_entities_bytes(ns, positions, colours, _name_rows(names)) == expected
+    assert drone_entities_bytes(ns, positions, colours, name_rows(names)) == expected
     assert drone_poses_bytes(ns, positions) == _sdk_poses(ns, positions)
     assert drone_poses_bytes(ns, positions[:0]) == _sdk_poses(ns, positions[:0])
 
@@ -373,10 +384,10 @@ def test_the_log_is_the_same_in_blocks_and_on_a_pool(tmp_path, monkeypatch):
     show = script_show(tmp_path, drones=6, start_time="2026-07-01T21:30:00")
     trajectory = straight_trajectory(show, transition_s=3.0, hold_s=1.0)
     whole = tmp_path / "whole.mcap"
-    write_show_mcap(show, trajectory, fake_report(), whole)
-    monkeypatch.setattr("showc.mcaplog.writer.BLOCK_DRONE_TICKS", 6 * 7)  # blocks of 7 ticks
+    write_show_mcap(log_source(show, trajectory, fake_report()), whole)
+    monkeypatch.setattr("showc.mcaplog.scene.BLOCK_DRONE_TICKS", 6 * 7)  # blocks of 7 ticks
     for workers in (1, 2):
         path = tmp_path / f"blocks_{workers}.mcap"
         with EmitPool(show, workers, min_pool_values=0) as pool:
-            write_show_mcap(show, trajectory, fake_report(), path, pool=pool)
+            write_show_mcap(log_source(show, trajectory, fake_report()), path, pool=pool)
         assert path.read_bytes() == whole.read_bytes()

@@ -13,15 +13,16 @@ import pymap3d
 import pytest
 from test_inspect import bad_files
 from test_mcap_flight import fly, make_compiled
-from test_mcap_support import fake_report, paper_show, script_show, straight_trajectory
+from test_mcap_support import fake_report, log_source, paper_show, script_show, straight_trajectory
 from typer.testing import CliRunner
 
 from showc.cli import app
+from showc.commands.logs import replay_streams
 from showc.errors import LogError
 from showc.mavlink import mavutil
+from showc.mavlink.replay import open_link, replay
 from showc.mcaplog.flight import write_flight_log
 from showc.mcaplog.reader import read_log
-from showc.mcaplog.replay import open_link, replay, streams
 from showc.mcaplog.writer import write_show_mcap
 
 runner = CliRunner()
@@ -72,7 +73,7 @@ def show_log(tmp_path_factory):
     show = paper_show()
     trajectory = straight_trajectory(show, transition_s=5.0, hold_s=5.0)  # 10 s, 101 samples
     path = tmp_path_factory.mktemp("replay") / "show.mcap"
-    write_show_mcap(show, trajectory, fake_report(), path, start_epoch_s=1.8e9)
+    write_show_mcap(log_source(show, trajectory, fake_report()), path, start_epoch_s=1.8e9)
     return show, trajectory, path
 
 
@@ -200,7 +201,7 @@ def test_flight_log_replays_telemetry_for_chosen_drones_and_window(tmp_path):
 def test_loop_starts_over_until_stopped(show_log):
     *_, path = show_log
     log = read_log(path)
-    chosen = streams(log, drones=[0], start_s=0.0, end_s=1.0)
+    chosen = replay_streams(log, drones=[0], start_s=0.0, end_s=1.0)
     listener = Listener(15104)
     link = open_link("udpout:127.0.0.1:15104")
     stop = threading.Event()
@@ -257,9 +258,11 @@ def test_replay_options_are_checked(show_log, args, message):
 def test_more_drones_than_system_ids_is_refused_with_a_hint(tmp_path):
     show = script_show(tmp_path, drones=255)
     path = tmp_path / "show.mcap"
-    write_show_mcap(show, straight_trajectory(show, transition_s=2.0, hold_s=0.0), {}, path)
+    write_show_mcap(
+        log_source(show, straight_trajectory(show, transition_s=2.0, hold_s=0.0), {}), path
+    )
     log = read_log(path)
     with pytest.raises(LogError, match="system ids end at 254") as refused:
-        streams(log)
+        replay_streams(log)
     assert "--drones 1-254" in refused.value.format_message()
-    assert len(streams(log, drones=list(range(200, 254)))) == 54
+    assert len(replay_streams(log, drones=list(range(200, 254)))) == 54

@@ -5,7 +5,7 @@ from __future__ import annotations
 import threading
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated, Literal
 
 import typer
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
@@ -14,9 +14,14 @@ from rich.table import Table
 from showc.console import stderr, stdout
 from showc.names import drone_name
 
+if TYPE_CHECKING:
+    from showc.mavlink.replay import DroneStream
+    from showc.mcaplog.reader import ShowLog
+
 commands = typer.Typer()  # registered on the showc app by `register`
 
 NS_PER_S = 1_000_000_000
+Source = Literal["auto", "telemetry", "plan"]
 
 
 def _log_path(path: Path) -> Path:
@@ -42,7 +47,7 @@ def inspect(
     start = datetime.fromtimestamp(log.start_epoch_ns / NS_PER_S, tz=UTC)
     kind = "flight log" if log.telemetry is not None else "planned show"
     stdout.print(
-        f"{log_file}: {kind} of '{log.name}' (showc {log.info.get('showc_version', '?')})",
+        f"{log_file}: {kind} of '{log.name}' (showc {log.showc_version})",
         highlight=False,
         soft_wrap=True,
     )
@@ -123,9 +128,9 @@ def replay(
 ) -> None:
     """Stream each drone's recorded (or planned) state as MAVLink, system id = drone number."""
     from showc.errors import LogError
+    from showc.mavlink.replay import describe, open_link, parse_drones
+    from showc.mavlink.replay import replay as run_replay
     from showc.mcaplog.reader import read_log
-    from showc.mcaplog.replay import describe, open_link, parse_drones, streams
-    from showc.mcaplog.replay import replay as run_replay
 
     if source not in ("auto", "telemetry", "plan"):
         raise LogError(f"--source must be auto, telemetry or plan, not '{source}'")
@@ -135,7 +140,7 @@ def replay(
         raise LogError(f"--rate must be a positive factor, got {rate}")
     log = read_log(_log_path(log_file))
     chosen = parse_drones(drones, log.n_drones) if drones else None
-    drone_streams = streams(log, source=source, drones=chosen, start_s=start, end_s=end)  # type: ignore[arg-type]
+    drone_streams = replay_streams(log, source=source, drones=chosen, start_s=start, end_s=end)  # type: ignore[arg-type]
     link = open_link(to)
     stop = threading.Event()
     stderr.print(
@@ -175,6 +180,53 @@ def replay(
         highlight=False,
         soft_wrap=True,
     )
+
+
+def replay_streams(
+    log: ShowLog,
+    *,
+    source: Source = "auto",
+    drones: list[int] | None = None,
+    start_s: float | None = None,
+    end_s: float | None = None,
+) -> list[DroneStream]:
+    """What each chosen drone of a log sends: its telemetry (or plan) within [start, end], as
+    the MAVLink sender's arrays. The log is read here; the sender never sees it."""
+    from showc.errors import LogError
+    from showc.mavlink.replay import (
+        ShowFrame,
+        check_system_ids,
+        plan_tracks,
+        streams,
+        telemetry_tracks,
+        within,
+    )
+
+    use_telemetry = source == "telemetry" or (source == "auto" and log.telemetry is not None)
+    if use_telemetry and log.telemetry is None:
+        raise LogError(
+            f"{log.path}: --source telemetry, but the log holds no telemetry (it is a plan)"
+        )
+    chosen = list(range(log.n_drones)) if drones is None else drones
+    check_system_ids(chosen, log.n_drones, str(log.path))
+    if log.telemetry is not None and use_telemetry:
+        tracks = telemetry_tracks(log.telemetry, chosen)
+    else:
+        tracks = plan_tracks(log.planned, log.show.heading_deg, chosen)
+    tracks = [within(track, start_s, end_s) for track in tracks]
+    if not any(len(track.times_s) for track in tracks):
+        window = (
+            f" between {start_s} s and {end_s} s"
+            if start_s is not None or end_s is not None
+            else ""
+        )
+        raise LogError(
+            f"{log.path}: nothing to replay{window}; the log spans "
+            f"{(log.first_ns - log.start_epoch_ns) / 1e9:.1f} s to "
+            f"{(log.last_ns - log.start_epoch_ns) / 1e9:.1f} s of show time"
+        )
+    frame = ShowFrame(log.show.origin, log.show.heading_deg, log.show.homes_m)
+    return streams(tracks, frame, str(log.path))
 
 
 def register(app: typer.Typer) -> None:

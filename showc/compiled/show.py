@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
+import orjson
 
 from showc.errors import OutputError
 from showc.names import drone_name
@@ -55,6 +56,35 @@ class VerificationSummary:
     max_accel_mps2: float | None
     terminal_error_max_m: float | None
     violation_count: int
+    # Every figure of report.json's verification (these and the rest), each as compact JSON
+    # text: what a log's 'verification' metadata record holds.
+    figures_json: dict[str, str]
+
+
+@dataclass(frozen=True)
+class IterationFigures:
+    """One SCP iteration of a transition (iteration 0: the initial guess); None where
+    report.json gives no figure for it."""
+
+    iteration: int
+    cost: float | None
+    objective: float | None
+    trust_radius_m: float | None
+    solve_s: float | None
+    build_s: float | None
+    ip_iterations: float | None
+    status: str | None
+
+
+@dataclass(frozen=True)
+class TransitionFigures:
+    """report.json's planner statistics of one transition, per SCP iteration."""
+
+    number: int  # its place in report.json's transitions
+    source: str | None  # formation names ("from", "to"); None when the report lacks them
+    target: str | None
+    iterations: int  # SCP iterations (rows may add iteration 0, the initial guess)
+    rows: tuple[IterationFigures, ...]
 
 
 @dataclass(frozen=True)
@@ -90,6 +120,7 @@ class CompiledShow:
     show_json_text: str  # show.json as written, for attaching to logs
     report_json_text: str  # report.json as written
     formation_slots_m: dict[str, np.ndarray]  # (m, 3) per formation name
+    transitions: tuple[TransitionFigures, ...]  # the planner's statistics from report.json
 
     @property
     def n_drones(self) -> int:
@@ -147,6 +178,68 @@ def _verification(data: dict[str, Any]) -> VerificationSummary:
         max_accel_mps2=_float_or_none(data.get("max_accel_mps2")),
         terminal_error_max_m=_float_or_none(data.get("terminal_error_max_m")),
         violation_count=int(data.get("violation_count", 0)),
+        figures_json={
+            str(key): orjson.dumps(value, option=orjson.OPT_SERIALIZE_NUMPY).decode()
+            for key, value in data.items()
+        },
+    )
+
+
+# Per-iteration figures of a transition in report.json, and the IterationFigures field of each.
+_ITERATION_FIGURES = {
+    "cost": "cost",
+    "objective": "objective",
+    "trust_radius_m": "trust_radius_m",
+    "solve_s": "solve_s",
+    "build_s": "build_s",
+    "ip_iterations": "ip_iterations",
+    "solver_status": "status",
+}
+
+
+def _transition(number: int, data: dict[str, Any]) -> TransitionFigures:
+    """One row per SCP iteration; row 0 is the initial guess when a figure has one more entry.
+
+    The report may be partial: a list shorter than the iterations leaves the rest None, a
+    scalar (e.g. one solver_status for the whole transition) applies to every iteration.
+    """
+    counted = data.get("scp_iterations")
+    lists = {
+        key: list(v) for key in _ITERATION_FIGURES if isinstance(v := data.get(key), list | tuple)
+    }
+    if isinstance(counted, int) and not isinstance(counted, bool):
+        iterations = counted
+    else:
+        iterations = max((len(v) for v in lists.values()), default=0)
+    with_guess = any(len(v) == iterations + 1 for v in lists.values())
+    rows = []
+    for j in range(0 if with_guess else 1, iterations + 1):
+        row: dict[str, Any] = {}
+        for key, name in _ITERATION_FIGURES.items():
+            value = data.get(key)
+            if key in lists:
+                index = j if len(lists[key]) == iterations + 1 else j - 1
+                value = lists[key][index] if 0 <= index < len(lists[key]) else None
+            elif j == 0:
+                value = None  # a scalar describes the iterations, not the initial guess
+            row[name] = (
+                None if value is None else (str(value) if name == "status" else float(value))
+            )
+        rows.append(IterationFigures(iteration=j, **row))
+    source, target = data.get("from"), data.get("to")
+    return TransitionFigures(
+        number,
+        None if source is None else str(source),
+        None if target is None else str(target),
+        iterations,
+        tuple(rows),
+    )
+
+
+def _transitions(data: Any) -> tuple[TransitionFigures, ...]:
+    """report.json's transitions (entries that are not objects are skipped, keeping numbers)."""
+    return tuple(
+        _transition(number, t) for number, t in enumerate(data or []) if isinstance(t, dict)
     )
 
 
@@ -277,6 +370,7 @@ def compiled_from_documents(
                 str(name): np.asarray(f["slots_m"], dtype=float).reshape(-1, 3)
                 for name, f in (meta.get("formations") or {}).items()
             },
+            transitions=_transitions(report.get("transitions")),
         )
     except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
         raise OutputError(f"{folder}: show.json or report.json is malformed: {exc!r}") from exc

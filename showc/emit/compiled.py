@@ -134,8 +134,13 @@ def write_trajectory_csvs(trajectory: ShowTrajectory, folder: Path) -> None:
         write_trajectory_csv(folder, trajectory, i, drone_name(i))
 
 
+def json_text(data: Any) -> str:
+    """The text of a JSON file of the compiled folder (show.json, report.json)."""
+    return json.dumps(data, indent=2, allow_nan=False) + "\n"
+
+
 def write_json(path: Path, data: Any) -> None:
-    path.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+    path.write_text(json_text(data), encoding="utf-8")
 
 
 Emitter = Callable[[Show, ShowTrajectory, dict[str, Any], Path], dict[str, Any] | None]

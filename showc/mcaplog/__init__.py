@@ -15,6 +15,7 @@ Log time = publish time = message timestamp, in nanoseconds since the Unix epoch
 from __future__ import annotations
 
 LOG_FORMAT_VERSION = 1
+NS_PER_S = 1_000_000_000
 ROOT_FRAME = "world"
 SHOW_FRAME = "show"
 METADATA_NAME = "showc"

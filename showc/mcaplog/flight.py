@@ -12,7 +12,6 @@ Topics besides the planned ones (see `showc.mcaplog`):
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -31,17 +30,10 @@ from foxglove.messages import (
 from showc.compiled.show import CompiledShow
 from showc.errors import OutputError
 from showc.flown import finite_track
-from showc.mcaplog import SHOW_FRAME, TELEMETRY_PREFIX
-from showc.mcaplog.writer import (
-    DRONE_DIAMETER_M,
-    NS_PER_S,
-    LogSource,
-    LogWriter,
-    PlannedScene,
-    foxglove_timestamp,
-    json_stamp,
-    wrapped_errors,
-)
+from showc.mcaplog import NS_PER_S, SHOW_FRAME, TELEMETRY_PREFIX
+from showc.mcaplog.encode import DRONE_DIAMETER_M
+from showc.mcaplog.logfile import LogWriter, foxglove_timestamp, json_stamp, wrapped_errors
+from showc.mcaplog.scene import LogSource, PlannedScene
 from showc.names import drone_name
 from showc.telemetry import FlownTelemetry, TelemetrySample
 
@@ -144,12 +136,7 @@ def write_flight_log(path: Path, compiled: CompiledShow, telemetry: FlownTelemet
     trajectory = compiled.trajectory
     if telemetry.drones < 1:
         raise OutputError(f"cannot write {path}: the telemetry names no drones")
-    source = LogSource(
-        json.loads(compiled.show_json_text),
-        trajectory,
-        json.loads(compiled.report_json_text),
-        _script_text(compiled),
-    )
+    source = LogSource(compiled, _script_text(compiled), compiled.report_json_text)
     ticks = trajectory.times_s
     epoch_ns = round(telemetry.start_epoch_s * NS_PER_S)
     samples = sorted(telemetry.samples, key=lambda s: s.t_s)

@@ -8,6 +8,7 @@ refused with a LogError naming the file and what is wrong.
 
 from __future__ import annotations
 
+import math
 import re
 import struct
 from collections.abc import Iterator
@@ -22,7 +23,7 @@ import orjson
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
-from showc.compiled.show import CompiledShow, compiled_from_documents
+from showc.compiled.show import CompiledShow, Origin, compiled_from_documents
 from showc.errors import LogError
 from showc.mcaplog import (
     LOG_FORMAT_VERSION,
@@ -46,6 +47,7 @@ _REQUIRED_META = (
 )
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 _TELEMETRY_TOPIC = re.compile(re.escape(TELEMETRY_PREFIX) + r"drone_(\d{3,})$")
+_INT64_MAX = (1 << 63) - 1  # MCAP log times are 64-bit nanoseconds since the epoch
 # Decompression errors from zstandard / lz4 and malformed records surface as these.
 _READ_ERRORS: tuple[type[BaseException], ...] = (
     McapError,
@@ -56,6 +58,7 @@ _READ_ERRORS: tuple[type[BaseException], ...] = (
     IndexError,
     TypeError,
     OSError,
+    OverflowError,
     MemoryError,
 )
 try:  # zstandard.ZstdError derives from Exception only
@@ -83,14 +86,31 @@ class PlannedMinimum:
     t_s: float
 
 
+@dataclass(frozen=True)
+class LogShow:
+    """The show a log was written from, as its metadata record states it (checked on read):
+    the header `inspect` and `replay` need, without the planned states."""
+
+    homes_m: np.ndarray  # (n, 3) show frame; one row per drone
+    origin: Origin
+    heading_deg: float  # compass bearing of the show frame's +x axis
+    duration_s: float | None  # planned duration, when the metadata gives it
+    name: str
+
+    @property
+    def n_drones(self) -> int:
+        return int(self.homes_m.shape[0])
+
+
 @dataclass
 class ShowLog:
     """A showc log read back; the planned states (large) are read on first use of `planned`."""
 
     path: Path
     info: dict[str, str]  # the 'showc' metadata record
-    meta: dict[str, Any]  # the compiled show (show.json layout)
-    report: dict[str, Any]  # report.json as attached ({} when absent)
+    show: LogShow
+    _meta: dict[str, Any]  # show.json as recorded, for `compiled` only
+    _report: dict[str, Any]  # report.json as attached ({} when absent), for `compiled` only
     start_epoch_ns: int  # Unix time of show time 0
     first_ns: int  # log time of the first and last message
     last_ns: int
@@ -110,23 +130,28 @@ class ShowLog:
                 topics=[TOPIC_STATE], log_time_order=True
             ):
                 rows.append((message.log_time, _payload(channel, message, self.path)))
-        return _planned(rows, self.start_epoch_ns, self.path)
+        return _planned(rows, self.start_epoch_ns, self.show.n_drones, self.path)
 
     @property
     def compiled(self) -> CompiledShow:
-        return compiled_from_documents(self.path.parent, self.meta, self.report, self.planned)
+        return compiled_from_documents(self.path.parent, self._meta, self._report, self.planned)
+
+    @property
+    def showc_version(self) -> str:
+        return self.info.get("showc_version", "?")
 
     @property
     def name(self) -> str:
-        return str(self.meta["name"])
+        return self.show.name
 
     @property
     def n_drones(self) -> int:
-        return int(self.meta["drones"])
+        return self.show.n_drones
 
     @property
     def planned_duration_s(self) -> float:
-        return float(self.meta.get("duration_s", (self.last_ns - self.first_ns) / _NS))
+        known = self.show.duration_s
+        return (self.last_ns - self.first_ns) / _NS if known is None else known
 
     @property
     def duration_s(self) -> float:
@@ -141,7 +166,7 @@ def _numbers(
         values = np.asarray(payload[key], dtype=float)
     except KeyError:
         raise LogError(f"{where}: field '{key}' is missing") from None
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise LogError(f"{where}: field '{key}' is not a list of numbers") from None
     if values.ndim != len(shape) or any(
         want is not None and got != want for got, want in zip(values.shape, shape, strict=True)
@@ -151,22 +176,41 @@ def _numbers(
     return values
 
 
-def _planned(rows: list[tuple[int, dict[str, Any]]], start_ns: int, file: Path) -> ShowTrajectory:
+def _finite_number(value: Any, where: str) -> float:
+    """A JSON number as a finite float; else a LogError naming it."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise LogError(f"{where} is {_shown(value)}, not a number")
+    try:
+        number = float(value)
+    except OverflowError:
+        number = math.inf
+    if not math.isfinite(number):
+        raise LogError(f"{where} is {_shown(value)}, not a finite number")
+    return number
+
+
+def _shown(value: Any) -> str:
+    """A value for a message, cut short: a hostile log may hold anything."""
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _planned(
+    rows: list[tuple[int, dict[str, Any]]], start_ns: int, n: int, file: Path
+) -> ShowTrajectory:
     if not rows:
         raise LogError(f"{file}: no {TOPIC_STATE} messages; the log holds no planned state")
     # t_s as written (exact); the log time in whole nanoseconds would round it.
     times = np.array(
         [
-            float(p["t_s"])
-            if isinstance(p.get("t_s"), int | float)
+            _finite_number(p["t_s"], f"{file}: {TOPIC_STATE} message {index}: t_s")
+            if "t_s" in p
             else (log_time - start_ns) / _NS
-            for log_time, p in rows
+            for index, (log_time, p) in enumerate(rows)
         ]
     )
     if np.any(np.diff(times) <= 0):
         raise LogError(f"{file}: {TOPIC_STATE} messages are not in increasing time order")
-    first = _numbers(rows[0][1], "position_m", (None, 3), f"{file}: {TOPIC_STATE}")
-    n = first.shape[0]
     stacks: dict[str, list[np.ndarray]] = {
         k: [] for k in ("position_m", "velocity_mps", "acceleration_mps2", "color_rgb")
     }
@@ -174,6 +218,10 @@ def _planned(rows: list[tuple[int, dict[str, Any]]], start_ns: int, file: Path) 
         for key, stack in stacks.items():
             stack.append(_numbers(payload, key, (n, 3), f"{file}: {TOPIC_STATE} message {index}"))
     arrays = {key: np.stack(stack, axis=1) for key, stack in stacks.items()}  # (n, T, 3)
+    for key, values in arrays.items():
+        if not np.isfinite(values).all():
+            index = int(np.argwhere(~np.isfinite(values))[0][1])
+            raise LogError(f"{file}: {TOPIC_STATE} message {index}: {key} is not finite")
     return ShowTrajectory(
         times_s=times,
         positions_m=arrays["position_m"],
@@ -188,10 +236,13 @@ def _sample(payload: dict[str, Any], drone: int, where: str) -> TelemetrySample:
     def vector(key: str) -> np.ndarray:
         return _numbers(payload, key, (3,), where)
 
+    if "t_s" not in payload:
+        raise LogError(f"{where}: field 't_s' is missing")
+    t_s = _finite_number(payload["t_s"], f"{where}: t_s")
     try:
         return TelemetrySample(
             drone=drone,
-            t_s=float(payload["t_s"]),
+            t_s=t_s,
             position_m=vector("position_m"),
             velocity_mps=vector("velocity_mps"),
             attitude_rpy_rad=vector("attitude_rpy_rad"),
@@ -285,11 +336,12 @@ def _read(stream: Any, file: Path) -> ShowLog:
         )
     try:
         meta = orjson.loads(info["show_json"])
-        start_ns = int(info["start_epoch_ns"])
-    except (KeyError, ValueError, orjson.JSONDecodeError) as exc:
+        start_text = info["start_epoch_ns"]
+    except (KeyError, orjson.JSONDecodeError) as exc:
         raise LogError(
             f"{file}: the '{METADATA_NAME}' metadata record is incomplete: {exc}"
         ) from exc
+    start_ns = _epoch_ns(start_text, file)
     if not isinstance(meta, dict):
         raise LogError(
             f"{file}: the '{METADATA_NAME}' metadata record's show_json is not an object"
@@ -297,6 +349,7 @@ def _read(stream: Any, file: Path) -> ShowLog:
     missing = [key for key in _REQUIRED_META if key not in meta]
     if missing:
         raise LogError(f"{file}: the show metadata lacks {', '.join(missing)}")
+    show = _log_show(meta, file)
 
     counts = dict(summary.statistics.channel_message_counts) if summary.statistics else {}
     topics = tuple(
@@ -317,7 +370,9 @@ def _read(stream: Any, file: Path) -> ShowLog:
     last_ns = summary.statistics.message_end_time if summary.statistics else start_ns
 
     telemetry_topics = {
-        t.topic: int(m.group(1)) - 1 for t in topics if (m := _TELEMETRY_TOPIC.match(t.topic))
+        t.topic: _telemetry_drone(t.topic, m.group(1), show.n_drones, file)
+        for t in topics
+        if (m := _TELEMETRY_TOPIC.match(t.topic))
     }
     wanted = [TOPIC_VERIFY, *telemetry_topics]
     minimum: PlannedMinimum | None = None
@@ -344,8 +399,9 @@ def _read(stream: Any, file: Path) -> ShowLog:
 
     telemetry = None
     if telemetry_topics:
-        drones = max(int(meta["drones"]), max(telemetry_topics.values()) + 1)
-        telemetry = FlownTelemetry(start_epoch_s=start_ns / _NS, drones=drones, samples=samples)
+        telemetry = FlownTelemetry(
+            start_epoch_s=start_ns / _NS, drones=show.n_drones, samples=samples
+        )
     report: dict[str, Any] = {}
     for attachment in reader.iter_attachments():
         if attachment.name == "report.json":
@@ -354,6 +410,7 @@ def _read(stream: Any, file: Path) -> ShowLog:
     return ShowLog(
         file,
         info,
+        show,
         meta,
         report,
         start_ns,
@@ -364,3 +421,63 @@ def _read(stream: Any, file: Path) -> ShowLog:
         telemetry,
         violation_ticks,
     )
+
+
+def _epoch_ns(text: str, file: Path) -> int:
+    """The metadata's start_epoch_ns: whole nanoseconds that fit a log time."""
+    where = f"{file}: the '{METADATA_NAME}' metadata record's start_epoch_ns"
+    if not re.fullmatch(r"-?[0-9]{1,19}", text.strip()):
+        raise LogError(f"{where} is {_shown(text)}, not a whole number of nanoseconds")
+    value = int(text)
+    if abs(value) > _INT64_MAX:
+        raise LogError(f"{where} {value} does not fit a 64-bit log time")
+    return value
+
+
+def _log_show(meta: dict[str, Any], file: Path) -> LogShow:
+    """The show metadata's header, checked: each field's type, shape and range."""
+    where = f"{file}: the show metadata's"
+    drones = meta["drones"]
+    if isinstance(drones, bool) or not isinstance(drones, int) or drones < 1:
+        raise LogError(f"{where} drones is {_shown(drones)}, not a positive whole number")
+    try:
+        homes = np.asarray(meta["homes_m"], dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        raise LogError(f"{where} homes_m is not a list of [x, y, z] points") from None
+    if homes.shape != (drones, 3):
+        raise LogError(
+            f"{where} homes_m has shape {homes.shape}, expected ({drones}, 3) for {drones} drones"
+        )
+    if not np.isfinite(homes).all():
+        raise LogError(f"{where} homes_m holds a value that is not finite")
+    origin = meta["origin"]
+    if not isinstance(origin, dict):
+        raise LogError(f"{where} origin is {_shown(origin)}, not an object")
+    try:
+        latitude, longitude, altitude = (
+            _finite_number(origin[key], f"{where} origin.{key}")
+            for key in ("latitude_deg", "longitude_deg", "altitude_amsl_m")
+        )
+    except KeyError as exc:
+        raise LogError(f"{where} origin lacks {exc}") from None
+    if not (-90.0 <= latitude <= 90.0 and -180.0 <= longitude <= 180.0):
+        raise LogError(f"{where} origin ({latitude}, {longitude}) is not a latitude and longitude")
+    duration = meta.get("duration_s")
+    return LogShow(
+        homes_m=homes,
+        origin=Origin(latitude, longitude, altitude),
+        heading_deg=_finite_number(meta["heading_deg"], f"{where} heading_deg"),
+        duration_s=None if duration is None else _finite_number(duration, f"{where} duration_s"),
+        name=str(meta["name"]),
+    )
+
+
+def _telemetry_drone(topic: str, digits: str, n_drones: int, file: Path) -> int:
+    """The 0-based drone a telemetry topic names; one the show does not have is an error."""
+    number = int(digits) if len(digits) <= 9 else n_drones + 1
+    if not 1 <= number <= n_drones:
+        raise LogError(
+            f"{file}: topic {_shown(topic)} names a drone the show does not have "
+            f"(it has drones 1 to {n_drones})"
+        )
+    return number - 1

@@ -1,4 +1,4 @@
-"""Replay a showc log as MAVLink: every drone's recorded (or planned) state, one system id each.
+"""Replay recorded or planned drone states as MAVLink: one system id per drone.
 
 Per sample and drone: GLOBAL_POSITION_INT, LOCAL_POSITION_NED (north-east-down from the
 drone's home, as a vehicle's EKF origin on its pad) and ATTITUDE; a HEARTBEAT per drone once a
@@ -6,6 +6,10 @@ second of wall-clock time. Drone i (drone_{i+1:03d}) sends as system id i + 1, c
 each with its own sequence numbers, so a ground station sees a fleet. Timing follows the
 log's times divided by `rate`, as `ros2 bag play` does; time_boot_ms is the log time since
 the replay's first sample.
+
+Input is typed arrays (`DroneTrack`, show frame), from a flight's telemetry or a plan: this
+module does not read logs (`showc replay` reads them with `showc.mcaplog` and hands the arrays
+over).
 """
 
 from __future__ import annotations
@@ -15,20 +19,40 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 
 from showc import geo
 from showc.errors import LinkError, LogError
 from showc.mavlink import mavlink, mavutil
-from showc.mcaplog.reader import ShowLog
 from showc.names import drone_name
+from showc.telemetry import FlownTelemetry
+from showc.trajectory import ShowTrajectory
 
-Source = Literal["auto", "telemetry", "plan"]
 MAX_SYSTEM_ID = 254  # MAVLink system ids are one byte; 255 is by convention the ground station
 HEARTBEAT_PERIOD_S = 1.0  # wall clock, as vehicles send it
 _MAX_SLEEP_S = 0.05  # sleep in short steps so that a stop request is honoured quickly
+
+
+@dataclass(frozen=True)
+class DroneTrack:
+    """One drone's states to replay, show frame, in time order (all arrays (m, ...))."""
+
+    drone: int  # 0-based
+    times_s: np.ndarray  # (m,) show time
+    positions_m: np.ndarray  # (m, 3)
+    velocities_mps: np.ndarray  # (m, 3)
+    attitude_rpy_rad: np.ndarray  # (m, 3) roll, pitch, yaw (clockwise from north)
+    armed: np.ndarray  # (m,) bool
+
+
+@dataclass(frozen=True)
+class ShowFrame:
+    """Where the show frame is on the Earth, and each drone's home in it."""
+
+    origin: geo.Origin  # latitude_deg, longitude_deg, altitude_amsl_m
+    heading_deg: float  # compass bearing of the show frame's +x axis
+    homes_m: np.ndarray  # (n, 3) show frame
 
 
 @dataclass(frozen=True)
@@ -74,97 +98,124 @@ def parse_drones(text: str, n_drones: int) -> list[int]:
     return sorted(chosen)
 
 
-def streams(
-    log: ShowLog,
-    *,
-    source: Source = "auto",
-    drones: list[int] | None = None,
-    start_s: float | None = None,
-    end_s: float | None = None,
-) -> list[DroneStream]:
-    """The states each chosen drone will send, from the telemetry or the plan, within [start, end]."""
-    use_telemetry = source == "telemetry" or (source == "auto" and log.telemetry is not None)
-    if use_telemetry and log.telemetry is None:
+def check_system_ids(drones: list[int], n_drones: int, where: str) -> None:
+    """Every chosen drone needs a system id of its own (1-254)."""
+    if drones and max(drones) + 1 > MAX_SYSTEM_ID:
         raise LogError(
-            f"{log.path}: --source telemetry, but the log holds no telemetry (it is a plan)"
-        )
-    chosen = list(range(log.n_drones)) if drones is None else drones
-    if chosen and max(chosen) + 1 > MAX_SYSTEM_ID:
-        raise LogError(
-            f"{log.path}: {drone_name(max(chosen))} would need system id {max(chosen) + 1}; MAVLink "
+            f"{where}: {drone_name(max(drones))} would need system id {max(drones) + 1}; MAVLink "
             f"system ids end at {MAX_SYSTEM_ID} (255 is the ground station's)",
-            hint=f"replay at most {MAX_SYSTEM_ID} drones at a time, e.g. --drones 1-{min(log.n_drones, MAX_SYSTEM_ID)}",
+            hint=f"replay at most {MAX_SYSTEM_ID} drones at a time, e.g. --drones 1-{min(n_drones, MAX_SYSTEM_ID)}",
         )
-    meta = log.meta  # show.json layout
-    homes = np.asarray(meta["homes_m"], dtype=float).reshape(-1, 3)
-    if len(homes) < log.n_drones:
-        raise LogError(
-            f"{log.path}: the show metadata lists {len(homes)} homes for {log.n_drones} drones"
-        )
-    o = meta["origin"]
-    origin: geo.Origin = (
-        float(o["latitude_deg"]),
-        float(o["longitude_deg"]),
-        float(o["altitude_amsl_m"]),
-    )
-    heading = float(meta["heading_deg"])
+
+
+def telemetry_tracks(telemetry: FlownTelemetry, drones: list[int]) -> list[DroneTrack]:
+    """The chosen drones' reports, each drone's in time order."""
+    rows_of: dict[int, list] = {drone: [] for drone in drones}
+    for sample in telemetry.samples:
+        if sample.drone in rows_of:
+            rows_of[sample.drone].append(sample)
     out = []
-    for drone in chosen:
-        if use_telemetry:
-            assert log.telemetry is not None
-            rows = sorted(
-                (s for s in log.telemetry.samples if s.drone == drone), key=lambda s: s.t_s
+    for drone in drones:
+        rows = sorted(rows_of[drone], key=lambda s: s.t_s)
+        out.append(
+            DroneTrack(
+                drone=drone,
+                times_s=np.array([s.t_s for s in rows], dtype=float),
+                positions_m=np.array([s.position_m for s in rows], dtype=float).reshape(-1, 3),
+                velocities_mps=np.array([s.velocity_mps for s in rows], dtype=float).reshape(-1, 3),
+                attitude_rpy_rad=np.array([s.attitude_rpy_rad for s in rows], dtype=float).reshape(
+                    -1, 3
+                ),
+                armed=np.array([s.armed for s in rows], dtype=bool),
             )
-            times = np.array([s.t_s for s in rows])
-            positions = np.array([s.position_m for s in rows]).reshape(-1, 3)
-            velocities = np.array([s.velocity_mps for s in rows]).reshape(-1, 3)
-            attitude = np.array([s.attitude_rpy_rad for s in rows]).reshape(-1, 3)
-            armed = np.array([s.armed for s in rows], dtype=bool)
-        else:
-            planned = log.planned
-            times = planned.times_s
-            positions, velocities = planned.positions_m[drone], planned.velocities_mps[drone]
-            # The plan has no attitude: level, facing the show's +x.
-            attitude = np.zeros((len(times), 3))
-            attitude[:, 2] = math.radians(heading)
-            armed = np.ones(len(times), dtype=bool)
-        keep = np.ones(len(times), dtype=bool)
-        if start_s is not None:
-            keep &= times >= start_s - 1e-9
-        if end_s is not None:
-            keep &= times <= end_s + 1e-9
-        times, positions, velocities, attitude, armed = (
-            a[keep] for a in (times, positions, velocities, attitude, armed)
         )
-        home = tuple(float(v) for v in geo.show_to_geodetic(homes[drone], origin, heading))
+    return out
+
+
+def plan_tracks(
+    trajectory: ShowTrajectory, heading_deg: float, drones: list[int]
+) -> list[DroneTrack]:
+    """The chosen drones' planned states at the trajectory's samples: armed, level, facing the
+    show's +x (the plan has no attitude)."""
+    times = trajectory.times_s
+    attitude = np.zeros((len(times), 3))
+    attitude[:, 2] = math.radians(heading_deg)
+    return [
+        DroneTrack(
+            drone=drone,
+            times_s=times,
+            positions_m=trajectory.positions_m[drone],
+            velocities_mps=trajectory.velocities_mps[drone],
+            attitude_rpy_rad=attitude,
+            armed=np.ones(len(times), dtype=bool),
+        )
+        for drone in drones
+    ]
+
+
+def within(track: DroneTrack, start_s: float | None, end_s: float | None) -> DroneTrack:
+    """The track's samples between start_s and end_s (either may be None: no bound)."""
+    keep = np.ones(len(track.times_s), dtype=bool)
+    if start_s is not None:
+        keep &= track.times_s >= start_s - 1e-9
+    if end_s is not None:
+        keep &= track.times_s <= end_s + 1e-9
+    return DroneTrack(
+        track.drone,
+        track.times_s[keep],
+        track.positions_m[keep],
+        track.velocities_mps[keep],
+        track.attitude_rpy_rad[keep],
+        track.armed[keep],
+    )
+
+
+def _check_finite(track: DroneTrack, where: str) -> None:
+    """A state that is not a finite number cannot be sent: refuse it, naming drone and time."""
+    fields = {
+        "time": track.times_s[:, None],
+        "position": track.positions_m,
+        "velocity": track.velocities_mps,
+        "attitude": track.attitude_rpy_rad,
+    }
+    for name, values in fields.items():
+        bad = ~np.isfinite(values).all(axis=1)
+        if bad.any():
+            row = int(np.argmax(bad))
+            raise LogError(
+                f"{where}: {drone_name(track.drone)}'s {name} at sample {row} "
+                f"(t = {track.times_s[row]} s) is not finite; nothing was sent"
+            )
+
+
+def streams(tracks: list[DroneTrack], frame: ShowFrame, where: str) -> list[DroneStream]:
+    """The MAVLink states of each track: geodetic, and north-east-down from the drone's home.
+    `where` (the log) names the source in errors."""
+    origin, heading = frame.origin, frame.heading_deg
+    out = []
+    for track in tracks:
+        _check_finite(track, where)
+        home = tuple(
+            float(v) for v in geo.show_to_geodetic(frame.homes_m[track.drone], origin, heading)
+        )
         home_origin: geo.Origin = (home[0], home[1], home[2])
+        positions = track.positions_m
         geodetic = geo.show_to_geodetic(positions, origin, heading).reshape(-1, 3)
         out.append(
             DroneStream(
-                drone=drone,
-                times_s=times,
+                drone=track.drone,
+                times_s=track.times_s,
                 geodetic=geodetic,
                 relative_alt_m=geodetic[:, 2] - home[2],
                 local_ned_m=geo.show_to_home_ned(positions, origin, heading, home_origin).reshape(
                     -1, 3
                 ),
                 velocity_ned_mps=geo.show_vectors_to_home_ned(
-                    velocities, origin, heading, home_origin
+                    track.velocities_mps, origin, heading, home_origin
                 ).reshape(-1, 3),
-                attitude_rpy_rad=attitude,
-                armed=armed,
+                attitude_rpy_rad=track.attitude_rpy_rad,
+                armed=track.armed,
             )
-        )
-    if not any(len(s.times_s) for s in out):
-        window = (
-            f" between {start_s} s and {end_s} s"
-            if start_s is not None or end_s is not None
-            else ""
-        )
-        raise LogError(
-            f"{log.path}: nothing to replay{window}; the log spans "
-            f"{(log.first_ns - log.start_epoch_ns) / 1e9:.1f} s to "
-            f"{(log.last_ns - log.start_epoch_ns) / 1e9:.1f} s of show time"
         )
     return out
 
