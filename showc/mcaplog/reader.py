@@ -204,7 +204,7 @@ def _planned(
     times = np.array(
         [
             _finite_number(p["t_s"], f"{file}: {TOPIC_STATE} message {index}: t_s")
-            if "t_s" in p
+            if isinstance(p.get("t_s"), int | float)
             else (log_time - start_ns) / _NS
             for index, (log_time, p) in enumerate(rows)
         ]
