@@ -439,7 +439,7 @@ def upload_fleet(
 
 def default_endpoints(count: int, base_port: int, host: str = "127.0.0.1") -> list[Endpoint]:
     """Drone i at udpout:host:(base_port + i), system id i + 1."""
-    from showc.emit.compiled import drone_name
+    from showc.names import drone_name
 
     return [
         Endpoint(i, drone_name(i), f"udpout:{host}:{base_port + i}", i + 1) for i in range(count)
