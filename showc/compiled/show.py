@@ -17,7 +17,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import orjson
 
-from showc.errors import OutputError
+from showc.errors import OutputError, ShowcError
 from showc.names import drone_name
 from showc.show.model import CylinderZone, Fence, fence_from_vertices
 from showc.show.schema import Limits
@@ -100,6 +100,22 @@ class DroneMissionSummary:
 
 
 @dataclass(frozen=True)
+class ShowHeader:
+    """show.json's header, checked (each field's type, shape and range): where the show is
+    and where each drone starts. What a log's reader needs without the trajectories."""
+
+    homes_m: np.ndarray  # (n, 3) show frame; one row per drone
+    origin: Origin
+    heading_deg: float  # compass bearing of the show frame's +x axis
+    duration_s: float | None  # planned duration, when show.json gives it
+    name: str
+
+    @property
+    def n_drones(self) -> int:
+        return int(self.homes_m.shape[0])
+
+
+@dataclass(frozen=True)
 class CompiledShow:
     """A compiled show read back from its folder (no planner needed)."""
 
@@ -135,6 +151,70 @@ class CompiledShow:
         if not self.missions:
             return self.homes_m[:, :2].copy()
         return np.array([m.landing_spot_m for m in self.missions], dtype=float)
+
+
+def shown(value: Any) -> str:
+    """A value for a message, cut short: a hostile file may hold anything."""
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def finite_number(value: Any, what: str, error: type[ShowcError] = OutputError) -> float:
+    """A JSON number as a finite float; else `error` naming `what`."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise error(f"{what} is {shown(value)}, not a number")
+    try:
+        number = float(value)
+    except OverflowError:
+        number = math.inf
+    if not math.isfinite(number):
+        raise error(f"{what} is {shown(value)}, not a finite number")
+    return number
+
+
+def show_header(
+    meta: dict[str, Any], where: str, error: type[ShowcError] = OutputError
+) -> ShowHeader:
+    """The header of a show.json document (from a folder, or recorded in a log), checked;
+    a problem is `error` naming `where` and the field."""
+    try:
+        drones, homes_m, origin = meta["drones"], meta["homes_m"], meta["origin"]
+        heading, name = meta["heading_deg"], meta["name"]
+    except KeyError as exc:
+        raise error(f"{where} lacks {exc}") from None
+    if isinstance(drones, bool) or not isinstance(drones, int) or drones < 1:
+        raise error(f"{where}: drones is {shown(drones)}, not a positive whole number")
+    try:
+        homes = np.asarray(homes_m, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        raise error(f"{where}: homes_m is not a list of [x, y, z] points") from None
+    if homes.shape != (drones, 3):
+        raise error(
+            f"{where}: homes_m has shape {homes.shape}, expected ({drones}, 3) for {drones} drones"
+        )
+    if not np.isfinite(homes).all():
+        raise error(f"{where}: homes_m holds a value that is not finite")
+    if not isinstance(origin, dict):
+        raise error(f"{where}: origin is {shown(origin)}, not an object")
+    try:
+        latitude, longitude, altitude = (
+            finite_number(origin[key], f"{where}: origin.{key}", error)
+            for key in ("latitude_deg", "longitude_deg", "altitude_amsl_m")
+        )
+    except KeyError as exc:
+        raise error(f"{where}: origin lacks {exc}") from None
+    if not (-90.0 <= latitude <= 90.0 and -180.0 <= longitude <= 180.0):
+        raise error(f"{where}: origin ({latitude}, {longitude}) is not a latitude and longitude")
+    duration = meta.get("duration_s")
+    return ShowHeader(
+        homes_m=homes,
+        origin=Origin(latitude, longitude, altitude),
+        heading_deg=finite_number(heading, f"{where}: heading_deg", error),
+        duration_s=None
+        if duration is None
+        else finite_number(duration, f"{where}: duration_s", error),
+        name=str(name),
+    )
 
 
 def _float_or_none(value: Any) -> float | None:
@@ -316,8 +396,8 @@ def read_compiled(folder: Path | str) -> CompiledShow:
     folder = Path(folder)
     meta_text, meta = _read_json(folder / "show.json", folder)
     report_text, report = _read_json(folder / "report.json", folder)
+    n = show_header(meta, f"{folder / 'show.json'}").n_drones
     try:
-        n = int(meta["drones"])
         segments = _segments(meta)
     except (KeyError, TypeError, ValueError) as exc:
         raise OutputError(f"{folder / 'show.json'}: malformed: {exc!r}") from exc
@@ -342,25 +422,20 @@ def compiled_from_documents(
 ) -> CompiledShow:
     """A CompiledShow from show.json and report.json documents (read from a folder, or from a
     log's attachments) and the trajectory; an OutputError names what is malformed."""
+    header = show_header(meta, f"{folder / 'show.json'}")
     try:
-        origin = meta["origin"]
-        n = int(meta["drones"])
         return CompiledShow(
             folder=folder,
-            name=str(meta["name"]),
-            origin=Origin(
-                float(origin["latitude_deg"]),
-                float(origin["longitude_deg"]),
-                float(origin["altitude_amsl_m"]),
-            ),
-            heading_deg=float(meta["heading_deg"]),
+            name=header.name,
+            origin=header.origin,
+            heading_deg=header.heading_deg,
             start_time=meta.get("start_time"),
-            homes_m=np.asarray(meta["homes_m"], dtype=float).reshape(n, 3),
+            homes_m=header.homes_m,
             limits=Limits.model_validate(meta["limits"]),
             safety_distance_m=float(meta["safety_distance_m"]),
             zones=tuple(_zone(z) for z in meta.get("no_fly_zones") or []),
             fence=_fence(meta.get("geofence")),
-            duration_s=float(meta.get("duration_s", trajectory.duration_s)),
+            duration_s=trajectory.duration_s if header.duration_s is None else header.duration_s,
             trajectory=trajectory,
             verification=_verification(report["verification"]),
             missions=_missions(report.get("missions")),

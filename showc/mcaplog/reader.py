@@ -8,7 +8,6 @@ refused with a LogError naming the file and what is wrong.
 
 from __future__ import annotations
 
-import math
 import re
 import struct
 from collections.abc import Iterator
@@ -23,7 +22,14 @@ import orjson
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
-from showc.compiled.show import CompiledShow, Origin, compiled_from_documents
+from showc.compiled.show import (
+    CompiledShow,
+    ShowHeader,
+    compiled_from_documents,
+    finite_number,
+    show_header,
+    shown,
+)
 from showc.errors import LogError
 from showc.mcaplog import (
     LOG_FORMAT_VERSION,
@@ -86,29 +92,13 @@ class PlannedMinimum:
     t_s: float
 
 
-@dataclass(frozen=True)
-class LogShow:
-    """The show a log was written from, as its metadata record states it (checked on read):
-    the header `inspect` and `replay` need, without the planned states."""
-
-    homes_m: np.ndarray  # (n, 3) show frame; one row per drone
-    origin: Origin
-    heading_deg: float  # compass bearing of the show frame's +x axis
-    duration_s: float | None  # planned duration, when the metadata gives it
-    name: str
-
-    @property
-    def n_drones(self) -> int:
-        return int(self.homes_m.shape[0])
-
-
 @dataclass
 class ShowLog:
     """A showc log read back; the planned states (large) are read on first use of `planned`."""
 
     path: Path
     info: dict[str, str]  # the 'showc' metadata record
-    show: LogShow
+    show: ShowHeader  # the show metadata's header, checked
     _meta: dict[str, Any]  # show.json as recorded, for `compiled` only
     _report: dict[str, Any]  # report.json as attached ({} when absent), for `compiled` only
     start_epoch_ns: int  # Unix time of show time 0
@@ -176,25 +166,6 @@ def _numbers(
     return values
 
 
-def _finite_number(value: Any, where: str) -> float:
-    """A JSON number as a finite float; else a LogError naming it."""
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise LogError(f"{where} is {_shown(value)}, not a number")
-    try:
-        number = float(value)
-    except OverflowError:
-        number = math.inf
-    if not math.isfinite(number):
-        raise LogError(f"{where} is {_shown(value)}, not a finite number")
-    return number
-
-
-def _shown(value: Any) -> str:
-    """A value for a message, cut short: a hostile log may hold anything."""
-    text = repr(value)
-    return text if len(text) <= 40 else text[:37] + "..."
-
-
 def _planned(
     rows: list[tuple[int, dict[str, Any]]], start_ns: int, n: int, file: Path
 ) -> ShowTrajectory:
@@ -203,7 +174,7 @@ def _planned(
     # t_s as written (exact); the log time in whole nanoseconds would round it.
     times = np.array(
         [
-            _finite_number(p["t_s"], f"{file}: {TOPIC_STATE} message {index}: t_s")
+            finite_number(p["t_s"], f"{file}: {TOPIC_STATE} message {index}: t_s", LogError)
             if isinstance(p.get("t_s"), int | float)
             else (log_time - start_ns) / _NS
             for index, (log_time, p) in enumerate(rows)
@@ -238,7 +209,7 @@ def _sample(payload: dict[str, Any], drone: int, where: str) -> TelemetrySample:
 
     if "t_s" not in payload:
         raise LogError(f"{where}: field 't_s' is missing")
-    t_s = _finite_number(payload["t_s"], f"{where}: t_s")
+    t_s = finite_number(payload["t_s"], f"{where}: t_s", LogError)
     try:
         return TelemetrySample(
             drone=drone,
@@ -349,7 +320,7 @@ def _read(stream: Any, file: Path) -> ShowLog:
     missing = [key for key in _REQUIRED_META if key not in meta]
     if missing:
         raise LogError(f"{file}: the show metadata lacks {', '.join(missing)}")
-    show = _log_show(meta, file)
+    show = show_header(meta, f"{file}: the show metadata", LogError)
 
     counts = dict(summary.statistics.channel_message_counts) if summary.statistics else {}
     topics = tuple(
@@ -427,49 +398,11 @@ def _epoch_ns(text: str, file: Path) -> int:
     """The metadata's start_epoch_ns: whole nanoseconds that fit a log time."""
     where = f"{file}: the '{METADATA_NAME}' metadata record's start_epoch_ns"
     if not re.fullmatch(r"-?[0-9]{1,19}", text.strip()):
-        raise LogError(f"{where} is {_shown(text)}, not a whole number of nanoseconds")
+        raise LogError(f"{where} is {shown(text)}, not a whole number of nanoseconds")
     value = int(text)
     if abs(value) > _INT64_MAX:
         raise LogError(f"{where} {value} does not fit a 64-bit log time")
     return value
-
-
-def _log_show(meta: dict[str, Any], file: Path) -> LogShow:
-    """The show metadata's header, checked: each field's type, shape and range."""
-    where = f"{file}: the show metadata's"
-    drones = meta["drones"]
-    if isinstance(drones, bool) or not isinstance(drones, int) or drones < 1:
-        raise LogError(f"{where} drones is {_shown(drones)}, not a positive whole number")
-    try:
-        homes = np.asarray(meta["homes_m"], dtype=float)
-    except (TypeError, ValueError, OverflowError):
-        raise LogError(f"{where} homes_m is not a list of [x, y, z] points") from None
-    if homes.shape != (drones, 3):
-        raise LogError(
-            f"{where} homes_m has shape {homes.shape}, expected ({drones}, 3) for {drones} drones"
-        )
-    if not np.isfinite(homes).all():
-        raise LogError(f"{where} homes_m holds a value that is not finite")
-    origin = meta["origin"]
-    if not isinstance(origin, dict):
-        raise LogError(f"{where} origin is {_shown(origin)}, not an object")
-    try:
-        latitude, longitude, altitude = (
-            _finite_number(origin[key], f"{where} origin.{key}")
-            for key in ("latitude_deg", "longitude_deg", "altitude_amsl_m")
-        )
-    except KeyError as exc:
-        raise LogError(f"{where} origin lacks {exc}") from None
-    if not (-90.0 <= latitude <= 90.0 and -180.0 <= longitude <= 180.0):
-        raise LogError(f"{where} origin ({latitude}, {longitude}) is not a latitude and longitude")
-    duration = meta.get("duration_s")
-    return LogShow(
-        homes_m=homes,
-        origin=Origin(latitude, longitude, altitude),
-        heading_deg=_finite_number(meta["heading_deg"], f"{where} heading_deg"),
-        duration_s=None if duration is None else _finite_number(duration, f"{where} duration_s"),
-        name=str(meta["name"]),
-    )
 
 
 def _telemetry_drone(topic: str, digits: str, n_drones: int, file: Path) -> int:
@@ -477,7 +410,7 @@ def _telemetry_drone(topic: str, digits: str, n_drones: int, file: Path) -> int:
     number = int(digits) if len(digits) <= 9 else n_drones + 1
     if not 1 <= number <= n_drones:
         raise LogError(
-            f"{file}: topic {_shown(topic)} names a drone the show does not have "
+            f"{file}: topic {shown(topic)} names a drone the show does not have "
             f"(it has drones 1 to {n_drones})"
         )
     return number - 1
