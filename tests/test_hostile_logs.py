@@ -263,3 +263,34 @@ def test_the_rewritten_good_logs_are_accepted(show_log, flight_log, tmp_path):
         copy = rewrite(good, tmp_path / good.name, lambda *_: None)
         result = runner.invoke(app, ["inspect", str(copy)])
         assert result.exit_code == 0, result.output
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "reason"),
+    [
+        ("drones", "abc", "drones is 'abc'"),
+        ("homes_m", [[0.0, 0.0]], "homes_m has shape"),
+        (
+            "origin",
+            {"latitude_deg": 95.0, "longitude_deg": 0.0, "altitude_amsl_m": 0.0},
+            "latitude",
+        ),
+        ("heading_deg", None, "heading_deg is None"),
+    ],
+)
+def test_a_compiled_show_json_with_a_hostile_header_is_an_output_error(
+    tmp_path, field, value, reason
+):
+    """The compiled folder's reader checks show.json's header with the log reader's code."""
+    from showc import __version__
+    from showc.compiled.show import compiled_from_documents
+    from showc.emit.compiled import show_metadata
+    from showc.errors import OutputError
+
+    show = paper_show()
+    trajectory = straight_trajectory(show)
+    meta = show_metadata(show, trajectory, __version__)
+    meta[field] = value
+    with pytest.raises(OutputError, match=reason) as refused:
+        compiled_from_documents(tmp_path, meta, fake_report(), trajectory)
+    assert "show.json" in str(refused.value)
