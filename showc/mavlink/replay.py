@@ -230,6 +230,8 @@ def _schedule(drone_streams: list[DroneStream]) -> tuple[np.ndarray, np.ndarray,
 
 
 def open_link(target: str) -> mavutil.mavfile:
+    """The link the replay sends on (udpout:HOST:PORT, tcp:HOST:PORT, a serial device): the one
+    place where the replay opens its socket."""
     try:
         return mavutil.mavlink_connection(target)
     except Exception as exc:  # pymavlink raises whatever its transport raises
