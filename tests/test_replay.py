@@ -99,8 +99,9 @@ def test_every_drone_streams_under_its_own_system_id_in_time(show_log):
                 counts[(sysid, kind)],
             )
         assert counts[(sysid, "HEARTBEAT")] >= 1
-    # Timing: wall-clock arrival against log time must have slope 1 / rate. A least-squares fit
-    # over every message does not hang on one late datagram, as first-to-last would.
+    # Pacing: wall-clock arrival against log time has slope 1 / rate (a least-squares fit over
+    # every message does not hang on one late datagram). Tolerant of a loaded machine: this
+    # tells a paced stream from a burst or a real-time one; bench/ measures the accuracy.
     rows = [
         (m.time_boot_ms / 1000, t)
         for _, _, kind, t, m in listener.received
@@ -108,7 +109,7 @@ def test_every_drone_streams_under_its_own_system_id_in_time(show_log):
     ]
     log_s, arrival_s = np.array(rows).T
     slope = np.polyfit(log_s, arrival_s, 1)[0]
-    assert abs(slope - 0.1) <= 0.05 * 0.1, slope
+    assert abs(slope - 0.1) <= 0.3 * 0.1, slope
     span = arrival_s.max() - arrival_s.min()
     assert abs(span - trajectory.duration_s / 10) <= 0.05 * trajectory.duration_s / 10 + 0.02, span
 
