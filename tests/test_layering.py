@@ -15,7 +15,7 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parent.parent / "showc"
 EDGES = ("emit", "mavlink", "mcaplog")
-CORE = ("show", "plan", "verify")
+CORE = ("show", "plan", "verify", "vehicle", "wind", "simulate", "mpc")
 ABOVE_CONTRACT = ("cli", "commands", "compile", "console", *EDGES)
 BOTTOM = ("geo", "errors", "trajectory", "names", "legs")
 # Libraries that read or write files, sockets or terminals: never in the numerical core.
