@@ -21,6 +21,8 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from showc.mavlink import mavlink, mavutil
 
 SITL = Path(__file__).resolve().parent.parent.parent.parent / "shared" / "sitl"
@@ -105,6 +107,47 @@ def describe(m: Any) -> str:
     )
 
 
+def timeline(probe: Probe, seconds: float) -> list[tuple[float, str, int]]:
+    """(time, kind, seq or ack type) of the mission messages within `seconds`."""
+    start, out = probe.t(), []
+    while probe.t() - start < seconds:
+        probe.pump(0.05)
+        for kind in ("MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"):
+            m = probe.last.pop(kind, None)
+            if m is not None:
+                value = m.type if kind == "MISSION_ACK" else m.seq
+                out.append((round(probe.t() - start, 1), kind, value))
+    return out
+
+
+def silent_uploads(probe: Probe) -> None:
+    """Request repeats and the cancel timeout: COUNT then silence; item 0 twice then silence
+    (INVALID_SEQUENCE on the repeat); a cancel from us; COUNT twice; COUNT 0; a bad seq."""
+    mav = probe.conn.mav
+    first = item(0, 16, 3, (0, 0, 0, 0), round(HOME[0] * 1e7), round(HOME[1] * 1e7), 10.0)
+    for k in ("MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"):
+        probe.last.pop(k, None)
+    mav.mission_count_send(probe.system, 1, 3, 0)
+    fact("COUNT then silence", timeline(probe, 10.0))
+    mav.mission_count_send(probe.system, 1, 3, 0)
+    probe.pump(0.4)
+    mav.send(first)
+    probe.pump(0.3)
+    mav.send(first)
+    fact("COUNT, item 0 twice, then silence (from the COUNT)", timeline(probe, 10.0))
+    mav.mission_count_send(probe.system, 1, 3, 0)
+    probe.pump(0.3)
+    mav.mission_ack_send(probe.system, 1, mavlink.MAV_MISSION_OPERATION_CANCELLED, 0)
+    fact("COUNT, then our MISSION_ACK(CANCELLED)", timeline(probe, 2.5))
+    mav.mission_count_send(probe.system, 1, 3, 0)
+    fact("... then COUNT again", timeline(probe, 0.5))
+    mav.mission_count_send(probe.system, 1, 0, 0)
+    fact("COUNT 0", timeline(probe, 0.5))
+    mav.mission_request_int_send(probe.system, 1, 50, 0)
+    fact("MISSION_REQUEST_INT seq 50", timeline(probe, 0.5))
+    probe.pump(9.0)  # let the open upload time out
+
+
 def run(probe: Probe) -> None:
     """One linear script of measurements."""
     mav = probe.conn.mav
@@ -120,20 +163,8 @@ def run(probe: Probe) -> None:
             req = probe.last.get("MISSION_REQUEST") or probe.last.get("MISSION_REQUEST_INT")
             if req is not None:
                 fact("first MISSION_COUNT answered with a request at (s)", round(probe.t(), 2))
-                # silence: when is the request repeated, when is the transaction cancelled?
-                start, repeats = probe.t(), []
-                probe.last.pop("MISSION_REQUEST", None)
-                probe.last.pop("MISSION_REQUEST_INT", None)
-                while probe.t() - start < 12:
-                    probe.pump(0.06)
-                    m = probe.last.pop("MISSION_ACK", None)
-                    for kind in ("MISSION_REQUEST", "MISSION_REQUEST_INT"):
-                        if probe.last.pop(kind, None) is not None:
-                            repeats.append(round(probe.t() - start, 2))
-                    if m is not None:
-                        fact("silent upload: ack", f"{m.type} at {probe.t() - start:.2f} s")
-                        break
-                fact("silent upload: requests repeated at (s)", repeats)
+                probe.pump(0.5)  # late answers to the earlier COUNTs
+                silent_uploads(probe)
                 break
         elif reply.type == mavlink.MAV_MISSION_NO_SPACE:
             no_space_until = probe.t()
@@ -246,10 +277,11 @@ def run(probe: Probe) -> None:
         mav.mission_request_int_send(probe.system, 1, seq, 0)
         m = probe.pump(1.0, "MISSION_ITEM_INT", lambda m, s=seq: m.seq == s)
         fact(f"  stored {seq}", describe(m) if m else None)
-        if m is not None and m.command == 16 and seq in (1, 3):
+        if m is not None and m.command == 16 and seq == 3:  # 10.4374847 m sent
+            cm = int(np.float32(10.4374847) * np.float32(100))  # truncated, as int32
             fact(
-                f"  stored {seq} z as float32 of cm/100",
-                m.z == float(f"{round(10.4374847 * 100) / 100:.9g}"),
+                f"  stored {seq} z is whole cm times 0.01f",
+                m.z == float(np.float32(cm) * np.float32(0.01)),
             )
     mav.mission_request_send(probe.system, 1, 1, 0)
     legacy = probe.pump(1.0, "MISSION_ITEM") or probe.last.get("MISSION_ITEM_INT")

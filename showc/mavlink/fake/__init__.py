@@ -12,8 +12,8 @@ The default profile, `ardupilot`, does what ArduCopter V4.7.0-dev SITL does
 (`../shared/sitl/arducopter`, one instance, copter.parm defaults). Each fact below was
 measured with
     unshare -rn sh -c 'ip link set lo up && .venv/bin/python bench/vehicle_facts.py --sitl'
-(one line per fact; `--fake ardupilot` runs the same probe against this package), except
-those marked (silent.py), measured with the short probe quoted in the fact.
+(one line per fact; `--fake ardupilot` runs the same probe against this package and prints
+the same lines, timings within a tick, except where noted).
 
 Mission protocol
 - MISSION_COUNT is answered with the legacy MISSION_REQUEST (seq 0), never _INT; a legacy
@@ -26,9 +26,12 @@ Mission protocol
   INVALID_SEQUENCE item does not restart either timer. A MISSION_ACK(CANCELLED) from the
   ground station does not end the upload (requests go on). A repeated MISSION_COUNT restarts
   the upload at seq 0. COUNT 0 is ACCEPTED; a request for a seq beyond the mission gets
-  INVALID_SEQUENCE. (silent.py: COUNT then silence, item 0 twice then silence, COUNT twice.)
-- MISSION_COUNT right after the first connection: NO_SPACE for about 3 s (one instance;
-  the issue saw it later with 16 instances).
+  INVALID_SEQUENCE. (SITL: requests at 0.1, 1.1, ... 7.1 s, CANCELLED at 8.1 s after a
+  COUNT; after item 0 at 0.1 s and its repeat, requests for 1 at 0.8, 1.8, ... 6.8 s and
+  CANCELLED at 7.7 s.)
+- MISSION_COUNT right after the first connection (a COUNT every 0.5 s): NO_SPACE until
+  1.4 s, then no answer, the first MISSION_REQUEST at 3.5 s (one instance; the issue saw
+  NO_SPACE later with 16). The fake answers NO_SPACE for its first 3 s.
 - Seq 0 is home: whatever is uploaded there, the read-back is NAV_WAYPOINT in frame 0
   (GLOBAL), params 0, the home latitude/longitude (1e-7 deg) and altitude AMSL in cm
   (488.08 m came back as float32 488.0799865722656).
@@ -66,7 +69,7 @@ Flight
   SET_POSITION_TARGET_LOCAL_NED are followed.
 - BRAKE (17) stops and holds: after 5 s, 10.03 m up, 0.1 m/s. LOITER (5) with no RC input
   does not hold altitude: the throttle reads low, it descended at 1.3 m/s and landed within
-  5 s. The fake's LOITER descends at LAND_SPEED and disarms on the ground.
+  5 s. The fake's LOITER descends at WPNAV_SPEED_DN and disarms on the ground.
 - AUTO: MISSION_ITEM_REACHED is sent when an item completes (a waypoint after its hold, a
   DO item at once), with only the last index of items completed together: for home, TAKEOFF,
   DO_CHANGE_SPEED, WP (1 s hold), DO_CHANGE_SPEED, WP, LAND the SITL sent seq 2, 4, 5 (never 1

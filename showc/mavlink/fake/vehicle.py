@@ -349,6 +349,11 @@ class FakeVehicle:
         """Straight down (LAND, AUTO's NAV_LAND): LAND_SPEED_HIGH (0: the descent speed) down
         to LAND_ALT_LOW, then LAND_SPEED to the ground; disarmed on touching down."""
         f, params = self.flight, self.params
+        if f.leg is None and self.mode == self.modes["LOITER"]:
+            # throttle low with no RC input: down at the pilot's largest descent speed
+            ground = np.array([f.position_ned_m[0], f.position_ned_m[1], 0.0])
+            pilot_down = params["WPNAV_SPEED_DN"] / 100
+            f.start_leg(ground, pilot_down, True, self.auto.vertical_kinematics())
         if f.leg is None:
             height = -float(f.position_ned_m[2])
             low = params["LAND_ALT_LOW"] / 100
