@@ -38,6 +38,7 @@ SENSORS_READY = (0x5371FC2F, 0x5361FC2F, 0x5771FC2F)  # pre-arm checks pass
 SENSORS_GENERIC = (0x3FFFFF | PREARM_CHECK,) * 3
 EKF_FLAGS_BOOTING = 0xA7  # attitude, velocity, vertical position, no horizontal position
 EKF_FLAGS_READY = 0x33F
+RECHECK_S = 0.25  # how often the stream rates are re-read (a PARAM_SET of MAV1_* included)
 
 
 class Telemetry:
@@ -62,6 +63,8 @@ class Telemetry:
     def reset(self) -> None:
         self.intervals_s: dict[int, float] = {}  # message id -> period; inf = off
         self.next_s: dict[int, float] = {}
+        self._periods: dict[int, float] = {}  # the streaming ones, re-read every RECHECK_S
+        self._recheck_s = -math.inf
 
     def default_period_s(self, message_id: int) -> float:
         v = self.vehicle
@@ -94,6 +97,7 @@ class Telemetry:
         else:
             self.intervals_s[message_id] = interval_us / 1e6
         self.next_s[message_id] = now
+        self._recheck_s = -math.inf  # at once
         return True
 
     def request_data_stream(self, stream_id: int, rate_hz: int, start: bool) -> None:
@@ -109,19 +113,20 @@ class Telemetry:
         for group in groups:
             if STREAM_PREFIX + group in v.params:
                 v.params[STREAM_PREFIX + group] = float(rate_hz if start else 0)
+        self._recheck_s = -math.inf
 
     def send_now(self, message_id: int, now: float) -> None:
         self.senders[message_id][1](now)
 
     def tick(self, now: float) -> None:
-        for message_id, (_group, send) in self.senders.items():
-            period = self.period_s(message_id)
-            if not math.isfinite(period):
-                continue
+        if now >= self._recheck_s:  # rates change by parameter too (MAV1_*): re-read them
+            self._recheck_s = now + RECHECK_S
+            self._periods = {m: p for m in self.senders if math.isfinite(p := self.period_s(m))}
+        for message_id, period in self._periods.items():
             due = self.next_s.get(message_id, now)
             if now >= due:
                 self.next_s[message_id] = max(due + period, now) if period > 0 else now
-                send(now)
+                self.senders[message_id][1](now)
 
     # --- the messages --------------------------------------------------------------------
     def heartbeat(self) -> None:
