@@ -26,8 +26,9 @@ controller differs, so the report's arrival errors are what to expect from that 
 
 from __future__ import annotations
 
+import itertools
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +44,7 @@ from showc.compiled.mission import (
     MAV_FRAME_GLOBAL,
     MAV_FRAME_GLOBAL_RELATIVE_ALT,
     MAV_FRAME_MISSION,
+    MAX_HOLD_S,
     SETPOINTS_HEADER,
     SPEED_TYPE_CLIMB,
     SPEED_TYPE_DESCENT,
@@ -71,6 +73,10 @@ from showc.trajectory import ShowTrajectory
 DEFAULT_TOLERANCE_M = 0.2
 QUANTIZATION_M = 0.012  # 1e-7 degree of latitude is 1.1 cm
 MIN_FIT_TOLERANCE_M = 0.001
+# The separation margin of a pair the plan keeps at the safety distance is millimetres; a fit
+# that tight cuts the path into 0.1 s legs, whose S-curves ArduCopter (and the arrival model)
+# flies seconds late, which breaks separation far more than a few centimetres of chord would.
+SEPARATION_FIT_FLOOR_M = 0.03
 MISSIONS_PER_BATCH = 64  # drones converted to geodetic in one pymap3d call (8 MB at 1,341 samples)
 
 
@@ -186,12 +192,6 @@ def fit_legs(path: _Path, start: int, stop: int, tolerance_m: float | np.ndarray
 
 
 @dataclass(frozen=True)
-class _Leg:
-    target: int  # sample index the leg ends at
-    hold_s: float  # time to wait at the target
-
-
-@dataclass(frozen=True)
 class DroneMission:
     mission: Mission
     waypoints: int  # NAV_WAYPOINTs along the show
@@ -204,38 +204,43 @@ class DroneMission:
     landing_spot_m: tuple[float, float] = (0.0, 0.0)  # show frame, where NAV_LAND touches down
 
 
-def _plan_legs(
-    trajectory: ShowTrajectory,
-    path: _Path,
-    first: int,
-    last: int,
-    tolerance_m: float | np.ndarray,
-) -> list[_Leg]:
-    """Legs from sample `first` to `last`: fitted within moving stretches, holds merged."""
+def _spans(
+    trajectory: ShowTrajectory, path: _Path, first: int, last: int
+) -> tuple[float, list[tuple[int, int, float]]]:
+    """The moving stretches from sample `first` to `last`: the plan's hold before the first
+    one (s) and (start, stop, hold after it in s) of each, holds and still moves merged."""
     segments = [s for s in trajectory.segments if s.stop > first and s.start < last]
-    if not segments:
-        spans = [("move", first, last)]
-    else:
-        spans = [
+    kinds = (
+        [
             ("hold" if s.kind == "hold" else "move", max(s.start, first), min(s.stop, last))
             for s in segments
         ]
-    legs: list[_Leg] = []
+        if segments
+        else [("move", first, last)]
+    )
     times = trajectory.times_s
-    for kind, a, b in spans:
+    initial = 0.0
+    spans: list[tuple[int, int, float]] = []
+    for kind, a, b in kinds:
         if b <= a:
             continue
         still = float(np.ptp(path.samples_m[a : b + 1], axis=0).max()) < 1e-9
         if kind == "hold" or still:
             hold = float(times[b] - times[a])
-            if legs:
-                legs[-1] = replace(legs[-1], hold_s=legs[-1].hold_s + hold)
+            if spans:
+                start, stop, before = spans[-1]
+                spans[-1] = (start, stop, before + hold)
             else:
-                legs.append(_Leg(a, hold))
+                initial += hold
             continue
-        for index in fit_legs(path, a, b, tolerance_m)[1:]:
-            legs.append(_Leg(index, 0.0))
-    return legs
+        if spans and spans[-1][1] == a and spans[-1][2] < HOLD_STOP_S:
+            spans[-1] = (spans[-1][0], b, 0.0)  # a pass-through point: one moving stretch
+        else:
+            spans.append((a, b, 0.0))
+    return initial, spans
+
+
+HOLD_STOP_S = 0.5  # shorter planned holds are flown through, longer ones stop and wait
 
 
 @dataclass(frozen=True)
@@ -458,10 +463,11 @@ def _local_tolerance(
 ) -> np.ndarray:
     """The fit tolerance at each interval (K,): never more than the plan's clearance from a
     no-fly zone or the geofence there (at both samples and the midpoint), nor than the
-    drone's separation margin `margin_m` (K,) there."""
+    drone's separation margin `margin_m` (K,) there, though never below
+    SEPARATION_FIT_FLOOR_M for the margin (zones and fence have no floor)."""
     tol = np.full(len(mids_m), tolerance_m)
     if margin_m is not None:
-        tol = np.minimum(tol, np.maximum(margin_m, 0.0))
+        tol = np.minimum(tol, np.maximum(margin_m, SEPARATION_FIT_FLOOR_M))
     points = [samples_m[:-1], samples_m[1:], mids_m]
     for zone in show.zones:
         clearance = np.minimum.reduce([zone_clearance(zone, p) for p in points])
@@ -537,10 +543,8 @@ def _build_mission(
     )
     # later legs climb within the fleet's limit again
     items.append(change_speed(SPEED_TYPE_CLIMB, settings.speed_up_mps))
-    legs = _plan_legs(trajectory, path, first, last, budget)
-    initial_hold = waypoint_hold_s(legs[0].hold_s) if legs and legs[0].target == first else 0.0
-    if legs and legs[0].target == first:
-        legs = legs[1:]
+    initial_hold, spans = _spans(trajectory, path, first, last)
+    initial_hold = waypoint_hold_s(initial_hold)
     position = np.array([where.home_m[0], where.home_m[1], samples[first, 2]])
     clock = t0 + leg_motion(height, 0.0, climb, True, vertical)[0]
     if takeoff is None or initial_hold:
@@ -568,37 +572,43 @@ def _build_mission(
     position = samples[first]
     speed_in = 0.0
     deviation = 0.0
-    previous = first
-    for j, leg in enumerate(legs):
-        target = samples[leg.target]
-        delta = target - position
-        length = float(np.linalg.norm(delta))
-        unit = delta / max(length, 1e-12)
-        hold = waypoint_hold_s(leg.hold_s)
-        # the vehicle's rule, not the plan's speed: it stops only to hold or before landing
-        stop = hold > 0 or j == len(legs) - 1
-        limit = direction_speed_limit(
-            unit, settings.speed_xy_mps, settings.speed_up_mps, settings.speed_down_mps
-        )
-        kin = settings.leg_kinematics(unit)
-        planned = float(times[leg.target])
-        speed = solve_leg_speed(length, planned - clock, speed_in, stop, kin, limit)
-        speed = _ground_speed_item(items, unit, speed, settings)
-        duration, speed_in = leg_motion(length, speed_in, speed, stop, kin)
-        clock += duration + hold  # the next leg's speed absorbs what the whole-second hold left out
-        items.append(
-            positioned(
-                MAV_CMD_NAV_WAYPOINT,
-                MAV_FRAME_GLOBAL_RELATIVE_ALT,
-                samples_geo[leg.target],
-                relative_alt(samples_geo[leg.target]),
-                hold,
+    for n, (a, b, hold_after) in enumerate(spans):
+        final = n == len(spans) - 1
+        stops_at_end = final or hold_after >= HOLD_STOP_S
+        chosen = fit_legs(path, a, b, budget)
+        for start_leg, end in itertools.pairwise(chosen):
+            stop = end == b and stops_at_end
+            target = samples[end]
+            delta = target - position
+            length = float(np.linalg.norm(delta))
+            unit = delta / max(length, 1e-12)
+            limit = direction_speed_limit(
+                unit, settings.speed_xy_mps, settings.speed_up_mps, settings.speed_down_mps
             )
-        )
-        navs.append((len(items) - 1, speed, stop, hold, kin, planned))
-        deviation = max(deviation, path.deviation(previous, leg.target) + arc_m)
-        previous = leg.target
-        position = target
+            kin = settings.leg_kinematics(unit)
+            planned = float(times[end])
+            speed = solve_leg_speed(length, planned - clock, speed_in, stop, kin, limit)
+            speed = _ground_speed_item(items, unit, speed, settings)
+            duration, speed_in = leg_motion(length, speed_in, speed, stop, kin)
+            arrival = clock + duration
+            hold = 0.0
+            if stop and hold_after >= HOLD_STOP_S:
+                # wait for the plan's departure: the hold re-syncs the mission with the plan
+                wait = round(float(times[b]) + hold_after - arrival)
+                hold = float(min(max(wait, 1), MAX_HOLD_S))
+            clock = arrival + hold
+            items.append(
+                positioned(
+                    MAV_CMD_NAV_WAYPOINT,
+                    MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                    samples_geo[end],
+                    relative_alt(samples_geo[end]),
+                    hold,
+                )
+            )
+            navs.append((len(items) - 1, speed, stop, hold, kin, planned))
+            deviation = max(deviation, path.deviation(start_leg, end) + arc_m)
+            position = target
     # NAV_LAND: straight down at the landing speed, onto the planned spot of a planned
     # descent (its own home, or with landing homes "any" its assigned spot), else in place
     # below the last formation point
