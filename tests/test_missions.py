@@ -532,9 +532,9 @@ def test_missions_are_quantised_to_what_ardupilot_stores(compiled_paper: Path) -
 # OUT/ardupilot.parm), four instances, sitl_tests/four_drones.yaml flown in AUTO:
 #   unshare -rn sh -c 'ip link set lo up && .venv/bin/python bench/sitl_arrivals.py \
 #       sitl_tests/four_drones.yaml'
-# MISSION_ITEM_REACHED of the circle waypoint (seq 7, hold 3 s) after that of the first
-# formation point (seq 5, hold 3 s), in the simulator's clock, per drone:
-SITL_REACHED_SEQ7_AFTER_SEQ5_S = (13.30, 13.22, 13.24, 13.30)
+# MISSION_ITEM_REACHED of the circle waypoint (seq 9, hold 3 s) after that of the first
+# formation point (seq 6, hold 3 s), in the simulator's clock, per drone (the model: 13.0 s):
+SITL_REACHED_SEQ7_AFTER_SEQ5_S = (12.68, 12.72, 12.70, 12.68)
 
 
 def test_arrival_model_agrees_with_arducopter_sitl(tmp_path: Path) -> None:
