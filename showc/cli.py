@@ -164,4 +164,8 @@ def _print_summary(report: dict[str, Any], output: Path) -> None:
 
 
 # Commands from the edges register themselves here (one import per module).
-from showc.commands import logs, mavlink  # noqa: E402,F401  (importing registers the commands)
+from showc.commands import (  # noqa: E402,F401  (importing registers the commands)
+    logs,
+    mavlink,
+    sitl,
+)

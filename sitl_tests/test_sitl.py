@@ -1,264 +1,374 @@
-"""Against ArduCopter SITL: upload the missions, fly them in AUTO, then fly by `showc fly` in GUIDED.
+"""showc against ArduCopter SITL (a real ArduPilot 4.7 build), 4 instances at the show's homes.
 
-Skipped unless ARDUPILOT_SITL names an ArduCopter SITL binary (and ARDUPILOT_DEFAULTS its
-copter.parm). The simulators bind every interface, so the test also requires a network
-namespace with only loopback; see sitl_tests/README.md for the exact command.
+Skipped only where the binary is absent (ARDUPILOT_SITL, default ../shared/sitl/arducopter
+beside the repository). The simulators bind every interface, so these tests must run in a
+network namespace with only loopback: `python sitl_tests/run.py` (what CI runs) sees to it.
+Anything else that goes wrong fails. See sitl_tests/README.md.
+
+showc talks to each instance on serial0 (TCP 5760 + 10 k); the tests watch each vehicle on
+its own link, serial1 (TCP 5762 + 10 k, a separate MAVLink channel with its own stream rates),
+so what they read back does not depend on what showc asked for.
 """
 
 from __future__ import annotations
 
 import os
-import socket
-import subprocess
+import signal
+import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
+from link_proxy import Faults, LinkProxy
 
 from showc import geo
 from showc.compile import compile_show
 from showc.emit.compiled import CompiledShow, drone_name, read_compiled
-from showc.emit.missions import MAV_CMD_NAV_WAYPOINT, build_mission, read_waypoints
+from showc.emit.missions import (
+    MAV_CMD_NAV_LAND,
+    MAV_CMD_NAV_TAKEOFF,
+    MAV_CMD_NAV_WAYPOINT,
+    build_mission,
+    read_waypoints,
+)
+from showc.errors import LinkError
 from showc.mavlink import mavlink, mavutil
-from showc.mavlink.fly import FlyOptions, fly_show
-from showc.mavlink.protocol import COPTER_MODES
+from showc.mavlink.fly import fly_show
+from showc.mavlink.protocol import COPTER_MODE_NAMES, COPTER_MODES
+from showc.mavlink.sitl import SitlFleet, homes_geodetic, instance_port
 from showc.mavlink.upload import Endpoint, upload_fleet
 from showc.script_file import load_show
 
+ROOT = Path(__file__).resolve().parent.parent
+SHARED = ROOT.parent / "shared" / "sitl"
+SITL = Path(os.environ.get("ARDUPILOT_SITL", SHARED / "arducopter"))
+DEFAULTS = Path(os.environ.get("ARDUPILOT_DEFAULTS", SHARED / "copter.parm"))
 SCRIPT = Path(__file__).with_name("four_drones.yaml")
-SITL = os.environ.get("ARDUPILOT_SITL")
-DEFAULTS = os.environ.get("ARDUPILOT_DEFAULTS")
-BASE_TCP_PORT = 5760  # instance K's serial0 listens on TCP 5760 + 10 K by default
-ARRIVAL_TOLERANCE_S = 3.0  # ArduCopter's jerk-limited speed controller is not our point mass
-ARRIVAL_POSITION_TOLERANCE_M = 1.5
-GUIDED_TOLERANCE_M = 1.5
+READY_TIMEOUT_S = 180.0  # 4 instances on 2 cores: about 45 s to arming accepted
+SERIAL1_OFFSET = 2  # instance k's serial1: TCP 5762 + 10 k
+HOLD_MODES = {COPTER_MODES["BRAKE"], COPTER_MODES["LOITER"]}
+POSITION_ITEMS = {MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LAND}
+ARRIVAL_TOLERANCE_S = 1.0  # flown arrival within this of the report's prediction
+LANDING_TOLERANCE_M = 1.0
+GUIDED_DEVIATION_M = 0.5
+SEPARATION_MARGIN_M = 0.3
+PROXY_BASE_PORT = 24000
 
 pytestmark = [
-    pytest.mark.timeout(900),
-    pytest.mark.skipif(
-        not SITL,
-        reason="set ARDUPILOT_SITL to an ArduCopter SITL binary (see sitl_tests/README.md)",
-    ),
+    pytest.mark.timeout(600),
+    pytest.mark.skipif(not SITL.exists(), reason=f"no ArduCopter SITL binary at {SITL}"),
 ]
 
 
-def only_loopback() -> bool:
-    return {name for _index, name in socket.if_nameindex()} == {"lo"}
-
-
 @pytest.fixture(scope="module")
-def compiled(tmp_path_factory) -> CompiledShow:
+def compiled(tmp_path_factory: pytest.TempPathFactory) -> CompiledShow:
     out = tmp_path_factory.mktemp("sitl") / "out"
-    compile_show(SCRIPT, out)  # writes the missions and setpoints too
+    compile_show(SCRIPT, out)
     return read_compiled(out)
 
 
 @pytest.fixture(scope="module")
-def simulators(compiled: CompiledShow, tmp_path_factory):
-    if not Path(str(SITL)).exists():
-        pytest.skip(f"ARDUPILOT_SITL={SITL} does not exist")
-    if not DEFAULTS or not Path(DEFAULTS).exists():
-        pytest.skip("set ARDUPILOT_DEFAULTS to ArduCopter's copter.parm")
-    if not only_loopback():
-        pytest.skip(
-            "SITL binds every interface: run inside a network namespace with only loopback "
-            "(unshare -rn, see sitl_tests/README.md)"
-        )
-    n = int(compiled.meta["drones"])
-    homes = geo.show_to_geodetic(compiled.homes_m, compiled.origin, compiled.heading_deg)
-    procs = []
-    for k in range(n):
-        folder = tmp_path_factory.mktemp(f"instance{k}")
-        extra = folder / "showc.parm"
-        # distinct system ids; a tight waypoint radius so arrivals are measured where they are planned
-        extra.write_text(
-            f"SYSID_THISMAV {k + 1}\nWPNAV_RADIUS 50\nWPNAV_ACCEL 200\nLAND_SPEED 100\n"
-        )
-        lat, lon, alt = homes[k]
-        command = [
-            str(SITL),
-            "--model",
-            "+",
-            "--speedup",
-            "1",
-            "-I",
-            str(k),
-            "--defaults",
-            f"{DEFAULTS},{extra}",
-            "--home",
-            f"{lat:.8f},{lon:.8f},{alt:.2f},0",
-        ]
-        log = (folder / "sitl.log").open("w")
-        procs.append(subprocess.Popen(command, cwd=folder, stdout=log, stderr=subprocess.STDOUT))
-    endpoints = [
-        Endpoint(k, drone_name(k), f"tcp:127.0.0.1:{BASE_TCP_PORT + 10 * k}", k + 1)
-        for k in range(n)
-    ]
-    try:
-        _wait_ready(endpoints)
-        yield endpoints
-    finally:
-        for proc in procs:
-            proc.terminate()
-        for proc in procs:
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+def fleet(compiled: CompiledShow, tmp_path_factory: pytest.TempPathFactory) -> Iterator[SitlFleet]:
+    with SitlFleet(
+        SITL, [DEFAULTS], homes_geodetic(compiled), tmp_path_factory.mktemp("sitl")
+    ) as f:
+        states = f.wait_ready(READY_TIMEOUT_S, log=print)
+        for s in states:
+            print(
+                f"{s.name}: HOME_POSITION {s.home_s:.1f} s, GPS {s.gps_s:.1f} s, "
+                f"EKF {s.ekf_s:.1f} s, pre-arm {s.prearm_s:.1f} s after the first connection"
+            )
+        yield f
 
 
-def _connect(endpoint: Endpoint, timeout_s: float = 60.0):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
+class Watch:
+    """The test's own link to one vehicle (serial1): its mode, armed state and position."""
+
+    def __init__(self, endpoint: Endpoint) -> None:
+        self.system = endpoint.system_id
+        self.name = endpoint.name
+        port = instance_port(endpoint.index) + SERIAL1_OFFSET
+        self.conn = mavutil.mavlink_connection(
+            f"tcp:127.0.0.1:{port}", source_system=250, source_component=191
+        )
+        self.mode = -1
+        self.armed = False
+        self.position: np.ndarray | None = None  # latitude_deg, longitude_deg, altitude_amsl_m
+        self.relative_alt_m = 0.0
+        self.reached: dict[int, float] = {}  # seq -> monotonic time of MISSION_ITEM_REACHED
+        self.texts: list[str] = []
+        self.lock = threading.Lock()
+        self._stop = threading.Event()
+        for message_id in (
+            mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+            mavlink.MAVLINK_MSG_ID_HEARTBEAT,
+        ):
+            self.send_command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, message_id, 100_000)
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def send_command(self, command: int, *params: float) -> None:
+        p = [*params, 0, 0, 0, 0, 0, 0, 0][:7]
+        self.conn.mav.command_long_send(self.system, 1, command, 0, *p)
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            msg = self.conn.recv_match(blocking=True, timeout=0.1)
+            if msg is None or msg.get_srcSystem() != self.system or msg.get_srcComponent() != 1:
+                continue
+            kind = msg.get_type()
+            with self.lock:
+                if kind == "HEARTBEAT":
+                    self.mode = int(msg.custom_mode)
+                    self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+                elif kind == "GLOBAL_POSITION_INT":
+                    self.position = np.array([msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000])
+                    self.relative_alt_m = msg.relative_alt / 1000
+                elif kind == "MISSION_ITEM_REACHED":
+                    self.reached.setdefault(int(msg.seq), time.monotonic())
+                elif kind == "STATUSTEXT":
+                    self.texts.append(str(msg.text))
+
+    def command(self, command: int, *params: float, timeout_s: float = 3.0) -> int:
+        """COMMAND_LONG on this link; the result of its COMMAND_ACK (-1: none)."""
+        self._stop.set()
+        self._thread.join()
         try:
-            conn = mavutil.mavlink_connection(
-                endpoint.connection, source_system=255, source_component=190
-            )
-        except OSError:
-            time.sleep(1.0)
-            continue
-        beat = conn.wait_heartbeat(timeout=5)
-        if beat is not None and beat.get_srcSystem() == endpoint.system_id:
-            return conn
-        conn.close()
-    pytest.fail(
-        f"{endpoint.name}: no HEARTBEAT from system {endpoint.system_id} on {endpoint.connection}"
-    )
+            for _attempt in range(3):
+                self.send_command(command, *params)
+                deadline = time.monotonic() + timeout_s / 3
+                while time.monotonic() < deadline:
+                    ack = self.conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.1)
+                    if ack is not None and ack.command == command:
+                        return int(ack.result)
+            return -1
+        finally:
+            self._stop.clear()
+            self._thread = threading.Thread(target=self._run, daemon=True)
+            self._thread.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join()
+        self.conn.close()
 
 
-def _wait_ready(endpoints: list[Endpoint]) -> None:
-    for endpoint in endpoints:
-        _connect(endpoint, 120.0).close()
-
-
-def _command(conn, system: int, command: int, *params: float, timeout_s: float = 3.0) -> int:
-    p = [*params, 0, 0, 0, 0, 0, 0, 0][:7]
-    conn.mav.command_long_send(system, 1, command, 0, *p)
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.2)
-        if ack is not None and ack.command == command:
-            return int(ack.result)
-    return -1
-
-
-def _arm_when_ready(conn, system: int, timeout_s: float = 90.0) -> None:
-    """ArduCopter needs 10-25 s after boot (EKF, GPS) before it arms in GUIDED."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        _command(
-            conn,
-            system,
-            mavlink.MAV_CMD_DO_SET_MODE,
-            mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-            COPTER_MODES["GUIDED"],
-        )
-        if _command(conn, system, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0:
-            return
-        time.sleep(2.0)
-    pytest.fail(f"system {system} would not arm within {timeout_s:.0f} s")
-
-
-def _planned_arrivals(compiled: CompiledShow, drone: int) -> dict[int, float]:
-    """seq -> planned arrival time (s) of each NAV_WAYPOINT along the show."""
-    script = load_show(compiled.folder / "show.yaml")
-    mission = build_mission(script, compiled.trajectory, drone)
-    return {
-        seq: t
-        for seq, t in mission.arrivals
-        if mission.mission.items[seq].command == MAV_CMD_NAV_WAYPOINT
-    }
-
-
-def test_upload_to_sitl_reads_back(compiled: CompiledShow, simulators) -> None:
-    n = int(compiled.meta["drones"])
-    missions = [
-        read_waypoints(compiled.folder / "drones" / f"{drone_name(i)}.waypoints") for i in range(n)
-    ]
-    results = upload_fleet(simulators, missions)  # ArduPilot: legacy MISSION_REQUEST, home at seq 0
-    assert all(r.ok for r in results), [
-        f"{r.endpoint.name}: {r.message}" for r in results if not r.ok
-    ]
-
-
-def test_auto_flight_follows_the_plan_and_lands_home(compiled: CompiledShow, simulators) -> None:
-    conns = [_connect(e) for e in simulators]
+@pytest.fixture
+def watches(fleet: SitlFleet) -> Iterator[list[Watch]]:
+    ws = [Watch(e) for e in fleet.endpoints]
     try:
-        for e, conn in zip(simulators, conns, strict=True):
-            conn.mav.request_data_stream_send(e.system_id, 1, mavlink.MAV_DATA_STREAM_ALL, 10, 1)
-            _arm_when_ready(conn, e.system_id)
-        for e, conn in zip(simulators, conns, strict=True):
-            assert (
-                _command(
-                    conn,
-                    e.system_id,
-                    mavlink.MAV_CMD_DO_SET_MODE,
-                    mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                    COPTER_MODES["AUTO"],
-                )
-                == 0
-            )
-            # MISSION_START also sets ArduCopter's auto-armed flag: no throttle needed to begin
-            assert _command(conn, e.system_id, mavlink.MAV_CMD_MISSION_START) == 0
-        reached: list[dict[int, tuple[float, np.ndarray]]] = [{} for _ in simulators]
-        positions: list[np.ndarray] = [np.zeros(3) for _ in simulators]
-        armed = [True] * len(simulators)
-        deadline = time.monotonic() + 300
-        while any(armed) and time.monotonic() < deadline:
-            for k, conn in enumerate(conns):
-                msg = conn.recv_match(blocking=False)
-                while msg is not None:
-                    kind = msg.get_type()
-                    if kind == "GLOBAL_POSITION_INT":
-                        positions[k] = np.array([msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000])
-                    elif kind == "MISSION_ITEM_REACHED":
-                        reached[k].setdefault(int(msg.seq), (time.monotonic(), positions[k].copy()))
-                    elif kind == "HEARTBEAT" and msg.get_srcSystem() == k + 1:
-                        armed[k] = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-                    msg = conn.recv_match(blocking=False)
-            time.sleep(0.02)
-        assert not any(armed), "not every drone landed within 300 s"
-        homes = geo.show_to_geodetic(compiled.homes_m, compiled.origin, compiled.heading_deg)
-        for k in range(len(simulators)):
-            landed = geo.geodetic_to_ned(positions[k], tuple(homes[k]))
-            assert np.hypot(landed[0], landed[1]) < 1.0, (
-                f"{drone_name(k)} landed {landed} from its home"
-            )
-            planned = _planned_arrivals(compiled, k)
-            first = min(planned)
-            assert first in reached[k], f"{drone_name(k)} never reported reaching seq {first}"
-            t0_flown, t0_plan = reached[k][first][0], planned[first]
-            for seq, t_plan in planned.items():
-                assert seq in reached[k], f"{drone_name(k)} skipped waypoint {seq}"
-                t_flown, where = reached[k][seq]
-                error_s = (t_flown - t0_flown) - (t_plan - t0_plan)
-                print(f"{drone_name(k)} seq {seq}: arrival error {error_s:+.2f} s")
-                assert abs(error_s) < ARRIVAL_TOLERANCE_S
-                item = read_waypoints(
-                    compiled.folder / "drones" / f"{drone_name(k)}.waypoints"
-                ).items[seq]
-                target = np.array([item.latitude_deg, item.longitude_deg, homes[k][2] + item.z])
-                miss = geo.geodetic_to_ned(where, tuple(target))
-                assert float(np.linalg.norm(miss)) < ARRIVAL_POSITION_TOLERANCE_M
+        yield ws
     finally:
-        for conn in conns:
-            conn.close()
+        _land_all(ws)
+        for w in ws:
+            w.close()
 
 
-def test_guided_flight_by_showc_fly(compiled: CompiledShow, simulators) -> None:
-    for e in simulators:  # wait until each is ready to arm again after the AUTO landing
-        conn = _connect(e)
-        _arm_when_ready(conn, e.system_id)
-        _command(conn, e.system_id, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
-        conn.close()
-    result = fly_show(compiled, simulators, options=FlyOptions(rate_hz=20.0, ready_timeout_s=120.0))
-    deviation, drone, t_s = result.deviation
-    separation, a, b, _t = result.separation
-    print(
-        f"worst deviation {deviation:.2f} m (drone {drone + 1} at {t_s:.1f} s); "
-        f"smallest separation {separation:.2f} m (drones {a + 1}, {b + 1})"
+def _wait_for(condition, timeout_s: float, what: str, ws: list[Watch]) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if condition():
+            return
+        time.sleep(0.1)
+    states = ", ".join(
+        f"{w.name} {COPTER_MODE_NAMES.get(w.mode, w.mode)} "
+        f"{'armed' if w.armed else 'disarmed'} {w.relative_alt_m:.1f} m"
+        for w in ws
     )
-    assert deviation < GUIDED_TOLERANCE_M
-    assert separation > float(compiled.meta["safety_distance_m"]) - GUIDED_TOLERANCE_M
+    pytest.fail(f"not {what} within {timeout_s:.0f} s: {states}")
+
+
+def _land_all(ws: list[Watch]) -> None:
+    """Leave the fleet on the ground, disarmed, for the next test."""
+    for w in ws:
+        if w.armed:
+            w.command(mavlink.MAV_CMD_DO_SET_MODE, 1, COPTER_MODES["LAND"])
+    _wait_for(lambda: not any(w.armed for w in ws), 90, "landed and disarmed", ws)
+
+
+def _missions(compiled: CompiledShow) -> list:
+    return [
+        read_waypoints(compiled.folder / "drones" / f"{drone_name(i)}.waypoints")
+        for i in range(int(compiled.meta["drones"]))
+    ]
+
+
+def test_each_instance_is_its_own_system(fleet: SitlFleet) -> None:
+    for e in fleet.endpoints:
+        w = Watch(e)
+        try:
+            w._stop.set()
+            w._thread.join()
+            w.conn.mav.param_request_read_send(e.system_id, 1, b"MAV_SYSID", -1)
+            value = w.conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=5)
+            assert value is not None, f"{e.name}: no PARAM_VALUE for MAV_SYSID"
+            assert value.get_srcSystem() == e.system_id
+            assert value.param_id == "MAV_SYSID" and int(value.param_value) == e.system_id
+        finally:
+            w.close()
+
+
+def test_upload_verifies_on_four_drones(compiled: CompiledShow, fleet: SitlFleet) -> None:
+    results = upload_fleet(fleet.endpoints, _missions(compiled))
+    assert all(r.ok for r in results), [f"{r.endpoint.name}: {r.message}" for r in results]
+
+
+def test_upload_verifies_through_loss_duplication_and_reordering(
+    compiled: CompiledShow, fleet: SitlFleet
+) -> None:
+    faults = Faults(loss=0.2, duplicate=0.2, reorder=0.2)
+    proxies = [
+        LinkProxy(PROXY_BASE_PORT + e.index, instance_port(e.index), faults, seed=e.index)
+        for e in fleet.endpoints
+    ]
+    endpoints = [
+        Endpoint(e.index, e.name, p.connection, e.system_id)
+        for e, p in zip(fleet.endpoints, proxies, strict=True)
+    ]
+    with proxies[0], proxies[1], proxies[2], proxies[3]:
+        results = upload_fleet(endpoints, _missions(compiled))
+    print({p.udp_port: p.frames for p in proxies})
+    assert all(p.frames["dropped"] > 0 and p.frames["duplicated"] > 0 for p in proxies)
+    assert all(r.ok for r in results), [f"{r.endpoint.name}: {r.message}" for r in results]
+
+
+def _predicted(compiled: CompiledShow) -> list[dict[str, Any]]:
+    return list(compiled.report["missions"]["drones"])
+
+
+def test_auto_flight_arrives_as_predicted_and_lands_on_the_planned_spot(
+    compiled: CompiledShow, fleet: SitlFleet, watches: list[Watch]
+) -> None:
+    results = upload_fleet(fleet.endpoints, _missions(compiled))
+    assert all(r.ok for r in results), [f"{r.endpoint.name}: {r.message}" for r in results]
+    for w in watches:
+        assert w.command(mavlink.MAV_CMD_DO_SET_MODE, 1, COPTER_MODES["GUIDED"]) == 0
+        assert w.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0, w.texts[-3:]
+    for w in watches:
+        assert w.command(mavlink.MAV_CMD_DO_SET_MODE, 1, COPTER_MODES["AUTO"]) == 0
+        assert w.command(mavlink.MAV_CMD_MISSION_START) == 0  # also sets ArduCopter's auto-armed
+    _wait_for(lambda: all(w.relative_alt_m > 1.0 for w in watches), 30, "airborne", watches)
+    duration = float(compiled.trajectory.times_s[-1])
+    _wait_for(
+        lambda: not any(w.armed for w in watches), duration + 90, "landed and disarmed", watches
+    )
+    script = load_show(compiled.folder / "show.yaml")
+    predicted = _predicted(compiled)
+    for k, w in enumerate(watches):
+        mission = build_mission(script, compiled.trajectory, k)
+        planned = [
+            (seq, t)
+            for seq, t in mission.arrivals
+            if mission.mission.items[seq].command in POSITION_ITEMS
+        ]
+        missing = [seq for seq, _t in planned if seq not in w.reached]
+        assert not missing, f"{w.name}: no MISSION_ITEM_REACHED for position items {missing}"
+        first_seq, first_t = planned[0]
+        allowed = abs(float(predicted[k]["max_arrival_error_s"])) + ARRIVAL_TOLERANCE_S
+        for seq, t_plan in planned[1:]:
+            error = (w.reached[seq] - w.reached[first_seq]) - (t_plan - first_t)
+            print(f"{w.name} seq {seq}: flown arrival {error:+.2f} s from the plan")
+            assert abs(error) <= allowed, (
+                f"{w.name} reached item {seq} {error:+.2f} s from its planned time; the report "
+                f"predicts at most {predicted[k]['max_arrival_error_s']} s"
+            )
+        spot = np.array([*predicted[k]["landing_spot_m"], 0.0])
+        spot_geo = geo.show_to_geodetic(spot, compiled.origin, compiled.heading_deg)
+        assert w.position is not None
+        offset = geo.geodetic_to_ned(w.position, tuple(spot_geo))
+        miss = float(np.hypot(offset[0], offset[1]))
+        print(f"{w.name} landed {miss:.2f} m from its planned spot")
+        assert miss <= LANDING_TOLERANCE_M, f"{w.name} landed {miss:.2f} m from its planned spot"
+
+
+def test_showc_fly_in_guided_follows_the_plan(
+    compiled: CompiledShow, fleet: SitlFleet, watches: list[Watch]
+) -> None:
+    result = fly_show(compiled, fleet.endpoints, log=print)
+    deviation, drone, t_s = result.deviation
+    separation, a, b, t_sep = result.separation
+    safety = float(compiled.meta["safety_distance_m"])
+    print(
+        f"worst deviation {deviation:.3f} m ({drone_name(drone)} at {t_s:.1f} s); smallest "
+        f"separation {separation:.3f} m ({drone_name(a)}, {drone_name(b)} at {t_sep:.1f} s)"
+    )
+    assert deviation <= GUIDED_DEVIATION_M
+    assert separation >= safety - SEPARATION_MARGIN_M
     assert result.landed
+
+
+def _interrupt_in_flight(
+    ws: list[Watch], action, airborne_m: float = 3.0, after_s: float = 4.0
+) -> threading.Thread:
+    """Once every drone is `airborne_m` up and in GUIDED, wait `after_s` and run `action`."""
+
+    def run() -> None:
+        deadline = time.monotonic() + 240
+        while time.monotonic() < deadline:
+            if all(
+                w.armed and w.mode == COPTER_MODES["GUIDED"] and w.relative_alt_m > airborne_m
+                for w in ws
+            ):
+                time.sleep(after_s)
+                action()
+                return
+            time.sleep(0.1)
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    return thread
+
+
+def _assert_holding(ws: list[Watch], names: list[str] | None = None) -> None:
+    """Every watched drone (or those named) armed, in BRAKE or LOITER, as its HEARTBEAT says;
+    still so 3 s later."""
+    chosen = [w for w in ws if names is None or w.name in names]
+    for _check in range(2):
+        _wait_for(
+            lambda: all(w.armed and w.mode in HOLD_MODES for w in chosen),
+            5,
+            "holding in BRAKE or LOITER",
+            chosen,
+        )
+        time.sleep(3.0)
+
+
+def test_ctrl_c_leaves_every_drone_in_a_confirmed_hold(
+    compiled: CompiledShow, fleet: SitlFleet, watches: list[Watch]
+) -> None:
+    interrupter = _interrupt_in_flight(watches, lambda: os.kill(os.getpid(), signal.SIGINT))
+    with pytest.raises((LinkError, KeyboardInterrupt)) as raised:
+        fly_show(compiled, fleet.endpoints, log=print)
+    interrupter.join(timeout=1)
+    print(f"fly: {raised.value}")
+    _assert_holding(watches)
+
+
+def test_a_lost_link_leaves_every_drone_in_a_confirmed_hold(
+    compiled: CompiledShow, fleet: SitlFleet, watches: list[Watch]
+) -> None:
+    proxies = [
+        LinkProxy(PROXY_BASE_PORT + 10 + e.index, instance_port(e.index), Faults())
+        for e in fleet.endpoints
+    ]
+    endpoints = [
+        Endpoint(e.index, e.name, p.connection, e.system_id)
+        for e, p in zip(fleet.endpoints, proxies, strict=True)
+    ]
+    lost = endpoints[0].name
+
+    def cut() -> None:
+        proxies[0].faults.blackout = True
+
+    with proxies[0], proxies[1], proxies[2], proxies[3]:
+        cutter = _interrupt_in_flight(watches, cut)
+        with pytest.raises(LinkError) as raised:
+            fly_show(compiled, endpoints, log=print)
+        cutter.join(timeout=1)
+    message = str(raised.value)
+    print(f"fly: {message}")
+    assert lost in message, "the error must name the drone whose link was lost"
+    _assert_holding(watches, [w.name for w in watches if w.name != lost])
