@@ -18,7 +18,6 @@ import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
@@ -26,20 +25,21 @@ from link_proxy import Faults, LinkProxy
 
 from showc import geo
 from showc.compile import compile_show
-from showc.emit.compiled import CompiledShow, drone_name, read_compiled
-from showc.emit.missions import (
+from showc.compiled.mission import (
     MAV_CMD_NAV_LAND,
     MAV_CMD_NAV_TAKEOFF,
     MAV_CMD_NAV_WAYPOINT,
-    build_mission,
     read_waypoints,
 )
+from showc.compiled.show import CompiledShow, read_compiled
+from showc.emit.missions import build_mission
 from showc.errors import LinkError
 from showc.mavlink import mavlink, mavutil
 from showc.mavlink.fly import fly_show
 from showc.mavlink.protocol import COPTER_MODE_NAMES, COPTER_MODES
 from showc.mavlink.sitl import SitlFleet, homes_geodetic, instance_port
 from showc.mavlink.upload import Endpoint, upload_fleet
+from showc.names import drone_name
 from showc.script_file import load_show
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -192,7 +192,7 @@ def _land_all(ws: list[Watch]) -> None:
 def _missions(compiled: CompiledShow) -> list:
     return [
         read_waypoints(compiled.folder / "drones" / f"{drone_name(i)}.waypoints")
-        for i in range(int(compiled.meta["drones"]))
+        for i in range(compiled.n_drones)
     ]
 
 
@@ -235,10 +235,6 @@ def test_upload_verifies_through_loss_duplication_and_reordering(
     assert all(r.ok for r in results), [f"{r.endpoint.name}: {r.message}" for r in results]
 
 
-def _predicted(compiled: CompiledShow) -> list[dict[str, Any]]:
-    return list(compiled.report["missions"]["drones"])
-
-
 def test_auto_flight_arrives_as_predicted_and_lands_on_the_planned_spot(
     compiled: CompiledShow, fleet: SitlFleet, watches: list[Watch]
 ) -> None:
@@ -256,7 +252,7 @@ def test_auto_flight_arrives_as_predicted_and_lands_on_the_planned_spot(
         lambda: not any(w.armed for w in watches), duration + 90, "landed and disarmed", watches
     )
     script = load_show(compiled.folder / "show.yaml")
-    predicted = _predicted(compiled)
+    predicted = compiled.missions
     for k, w in enumerate(watches):
         mission = build_mission(script, compiled.trajectory, k)
         planned = [
@@ -267,15 +263,15 @@ def test_auto_flight_arrives_as_predicted_and_lands_on_the_planned_spot(
         missing = [seq for seq, _t in planned if seq not in w.reached]
         assert not missing, f"{w.name}: no MISSION_ITEM_REACHED for position items {missing}"
         first_seq, first_t = planned[0]
-        allowed = abs(float(predicted[k]["max_arrival_error_s"])) + ARRIVAL_TOLERANCE_S
+        allowed = abs(predicted[k].max_arrival_error_s) + ARRIVAL_TOLERANCE_S
         for seq, t_plan in planned[1:]:
             error = (w.reached[seq] - w.reached[first_seq]) - (t_plan - first_t)
             print(f"{w.name} seq {seq}: flown arrival {error:+.2f} s from the plan")
             assert abs(error) <= allowed, (
                 f"{w.name} reached item {seq} {error:+.2f} s from its planned time; the report "
-                f"predicts at most {predicted[k]['max_arrival_error_s']} s"
+                f"predicts at most {predicted[k].max_arrival_error_s} s"
             )
-        spot = np.array([*predicted[k]["landing_spot_m"], 0.0])
+        spot = np.array([*compiled.landing_spots_m[k], 0.0])
         spot_geo = geo.show_to_geodetic(spot, compiled.origin, compiled.heading_deg)
         assert w.position is not None
         offset = geo.geodetic_to_ned(w.position, tuple(spot_geo))
@@ -290,7 +286,7 @@ def test_showc_fly_in_guided_follows_the_plan(
     result = fly_show(compiled, fleet.endpoints, log=print)
     deviation, drone, t_s = result.deviation
     separation, a, b, t_sep = result.separation
-    safety = float(compiled.meta["safety_distance_m"])
+    safety = compiled.safety_distance_m
     print(
         f"worst deviation {deviation:.3f} m ({drone_name(drone)} at {t_s:.1f} s); smallest "
         f"separation {separation:.3f} m ({drone_name(a)}, {drone_name(b)} at {t_sep:.1f} s)"

@@ -76,7 +76,7 @@ def sitl(
 
     Refuses to run unless this process is in a network namespace with only loopback
     (the simulator binds every interface): unshare -rn sh -c 'ip link set lo up && showc sitl ...'."""
-    from showc.emit.compiled import read_compiled
+    from showc.compiled.show import read_compiled
     from showc.mavlink.sitl import SitlFleet, homes_geodetic, require_loopback_namespace
 
     require_loopback_namespace()

@@ -36,11 +36,12 @@ from typing import IO, Any
 import yaml
 
 from showc import geo
-from showc.emit.compiled import CompiledShow, drone_name
+from showc.compiled.show import CompiledShow
 from showc.errors import LinkError
 from showc.mavlink import mavlink, mavutil
 from showc.mavlink.protocol import AUTOPILOT_COMPONENT_ID, GCS_COMPONENT_ID, GCS_SYSTEM_ID
 from showc.mavlink.upload import Endpoint
+from showc.names import drone_name
 
 SERIAL0_BASE_PORT = 5760  # instance k: TCP 5760 + 10 k
 PORT_STEP = 10
