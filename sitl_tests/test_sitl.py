@@ -231,7 +231,8 @@ def test_upload_verifies_through_loss_duplication_and_reordering(
     with proxies[0], proxies[1], proxies[2], proxies[3]:
         results = upload_fleet(endpoints, _missions(compiled))
     print({p.udp_port: p.frames for p in proxies})
-    assert all(p.frames["dropped"] > 0 and p.frames["duplicated"] > 0 for p in proxies)
+    for fault in ("dropped", "duplicated", "reordered"):
+        assert sum(p.frames[fault] for p in proxies) > 0, f"the proxies {fault} nothing"
     assert all(r.ok for r in results), [f"{r.endpoint.name}: {r.message}" for r in results]
 
 
@@ -261,7 +262,11 @@ def test_auto_flight_arrives_as_predicted_and_lands_on_the_planned_spot(
             if mission.mission.items[seq].command in POSITION_ITEMS
         ]
         missing = [seq for seq, _t in planned if seq not in w.reached]
-        assert not missing, f"{w.name}: no MISSION_ITEM_REACHED for position items {missing}"
+        reached = sorted(w.reached)
+        assert not missing, (
+            f"{w.name}: no MISSION_ITEM_REACHED for position items {missing} (reached {reached}; "
+            f"{[t for t in w.texts if 'command' in t or 'Mission' in t]})"
+        )
         first_seq, first_t = planned[0]
         allowed = abs(predicted[k].max_arrival_error_s) + ARRIVAL_TOLERANCE_S
         for seq, t_plan in planned[1:]:

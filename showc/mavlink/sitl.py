@@ -110,6 +110,12 @@ class Readiness:
     def ready(self) -> bool:
         return None not in (self.home_s, self.ekf_s, self.gps_s, self.prearm_s)
 
+    @property
+    def ready_s(self) -> float | None:
+        """When the last of the four came, or None while one is missing."""
+        times = (self.home_s, self.ekf_s, self.gps_s, self.prearm_s)
+        return None if None in times else max(t for t in times if t is not None)
+
     def missing(self) -> str:
         lacks = [
             what
@@ -363,7 +369,7 @@ class SitlFleet:
             state = wait_ready(endpoints[k], timeout_s, started=started)
             log(
                 f"{state.name}: "
-                + (f"ready at {state.prearm_s:.1f} s" if state.ready else state.missing())
+                + (f"ready at {state.ready_s:.1f} s" if state.ready else state.missing())
             )
             return state
 
