@@ -28,7 +28,7 @@ from showc.mavlink.upload import Endpoint  # noqa: E402
 
 SHARED = ROOT.parent / "shared" / "sitl"
 SITL = Path(os.environ.get("ARDUPILOT_SITL", SHARED / "arducopter"))
-DEFAULTS = Path(os.environ.get("ARDUPILOT_DEFAULTS", SHARED / "copter.parm"))
+DEFAULTS = Path(os.environ.get("ARDUPILOT_DEFAULTS", SITL.parent / "copter.parm"))
 HOME = (-35.363262, 149.165237, 584.0)
 SYSID = 7
 GLOBAL_REL = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT

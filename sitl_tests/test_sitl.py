@@ -13,6 +13,7 @@ so what they read back does not depend on what showc asked for.
 from __future__ import annotations
 
 import os
+import re
 import signal
 import threading
 import time
@@ -26,7 +27,6 @@ from link_proxy import Faults, LinkProxy
 from showc import geo
 from showc.compile import compile_show
 from showc.compiled.mission import (
-    MAV_CMD_NAV_LAND,
     MAV_CMD_NAV_TAKEOFF,
     MAV_CMD_NAV_WAYPOINT,
     read_waypoints,
@@ -45,12 +45,11 @@ from showc.script_file import load_show
 ROOT = Path(__file__).resolve().parent.parent
 SHARED = ROOT.parent / "shared" / "sitl"
 SITL = Path(os.environ.get("ARDUPILOT_SITL", SHARED / "arducopter"))
-DEFAULTS = Path(os.environ.get("ARDUPILOT_DEFAULTS", SHARED / "copter.parm"))
+DEFAULTS = Path(os.environ.get("ARDUPILOT_DEFAULTS", SITL.parent / "copter.parm"))
 SCRIPT = Path(__file__).with_name("four_drones.yaml")
 READY_TIMEOUT_S = 180.0  # 4 instances on 2 cores: about 45 s to arming accepted
 SERIAL1_OFFSET = 2  # instance k's serial1: TCP 5762 + 10 k
 HOLD_MODES = {COPTER_MODES["BRAKE"], COPTER_MODES["LOITER"]}
-POSITION_ITEMS = {MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LAND}
 ARRIVAL_TOLERANCE_S = 1.0  # flown arrival within this of the report's prediction
 LANDING_TOLERANCE_M = 1.0
 GUIDED_DEVIATION_M = 0.5
@@ -99,7 +98,7 @@ class Watch:
         self.position: np.ndarray | None = None  # latitude_deg, longitude_deg, altitude_amsl_m
         self.relative_alt_m = 0.0
         self.reached: dict[int, float] = {}  # seq -> monotonic time of MISSION_ITEM_REACHED
-        self.texts: list[str] = []
+        self.texts: list[tuple[float, str]] = []  # (monotonic time, STATUSTEXT)
         self.lock = threading.Lock()
         self._stop = threading.Event()
         for message_id in (
@@ -130,7 +129,7 @@ class Watch:
                 elif kind == "MISSION_ITEM_REACHED":
                     self.reached.setdefault(int(msg.seq), time.monotonic())
                 elif kind == "STATUSTEXT":
-                    self.texts.append(str(msg.text))
+                    self.texts.append((time.monotonic(), str(msg.text)))
 
     def command(self, command: int, *params: float, timeout_s: float = 3.0) -> int:
         """COMMAND_LONG on this link; the result of its COMMAND_ACK (-1: none)."""
@@ -187,6 +186,20 @@ def _land_all(ws: list[Watch]) -> None:
         if w.armed:
             w.command(mavlink.MAV_CMD_DO_SET_MODE, 1, COPTER_MODES["LAND"])
     _wait_for(lambda: not any(w.armed for w in ws), 90, "landed and disarmed", ws)
+
+
+def completions(texts: list[tuple[float, str]]) -> dict[int, float]:
+    """seq -> when ArduCopter completed that mission item, from its STATUSTEXTs: "Reached
+    command #N" (a waypoint, after its hold) or "Mission: N+1 ..." (the next item started).
+    Not MISSION_ITEM_REACHED: ArduCopter keeps one per link, and the DO_CHANGE_SPEED that
+    completes in the same loop overwrites a waypoint's (sitl_tests/README.md)."""
+    done: dict[int, float] = {}
+    for t, text in texts:
+        match = re.match(r"Reached command #(\d+)|Mission: (\d+) ", text)
+        if match:
+            seq = int(match[1]) if match[1] else int(match[2]) - 1
+            done.setdefault(seq, t)
+    return done
 
 
 def _missions(compiled: CompiledShow) -> list:
@@ -253,36 +266,39 @@ def test_auto_flight_arrives_as_predicted_and_lands_on_the_planned_spot(
         lambda: not any(w.armed for w in watches), duration + 90, "landed and disarmed", watches
     )
     script = load_show(compiled.folder / "show.yaml")
-    predicted = compiled.missions
+    failures = []
     for k, w in enumerate(watches):
         mission = build_mission(script, compiled.trajectory, k)
+        items = mission.mission.items
+        # (seq, planned completion): arrival, plus the hold ArduCopter waits there
         planned = [
-            (seq, t)
+            (seq, t + (items[seq].param1 if items[seq].command == MAV_CMD_NAV_WAYPOINT else 0.0))
             for seq, t in mission.arrivals
-            if mission.mission.items[seq].command in POSITION_ITEMS
+            if items[seq].command in (MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_WAYPOINT)
         ]
-        missing = [seq for seq, _t in planned if seq not in w.reached]
-        reached = sorted(w.reached)
-        assert not missing, (
-            f"{w.name}: no MISSION_ITEM_REACHED for position items {missing} (reached {reached}; "
-            f"{[t for t in w.texts if 'command' in t or 'Mission' in t]})"
-        )
+        done = completions(w.texts)
+        missing = [seq for seq, _t in planned if seq not in done]
+        assert not missing, f"{w.name}: never completed items {missing}: {w.texts}"
         first_seq, first_t = planned[0]
-        allowed = abs(predicted[k].max_arrival_error_s) + ARRIVAL_TOLERANCE_S
+        allowed = abs(compiled.missions[k].max_arrival_error_s) + ARRIVAL_TOLERANCE_S
         for seq, t_plan in planned[1:]:
-            error = (w.reached[seq] - w.reached[first_seq]) - (t_plan - first_t)
-            print(f"{w.name} seq {seq}: flown arrival {error:+.2f} s from the plan")
-            assert abs(error) <= allowed, (
-                f"{w.name} reached item {seq} {error:+.2f} s from its planned time; the report "
-                f"predicts at most {predicted[k].max_arrival_error_s} s"
-            )
+            error = (done[seq] - done[first_seq]) - (t_plan - first_t)
+            line = f"{w.name} item {seq}: {error:+.2f} s from the plan (allowed ±{allowed:.2f} s)"
+            print(line)
+            if abs(error) > allowed:
+                failures.append(line)
         spot = np.array([*compiled.landing_spots_m[k], 0.0])
         spot_geo = geo.show_to_geodetic(spot, compiled.origin, compiled.heading_deg)
         assert w.position is not None
         offset = geo.geodetic_to_ned(w.position, tuple(spot_geo))
         miss = float(np.hypot(offset[0], offset[1]))
-        print(f"{w.name} landed {miss:.2f} m from its planned spot")
-        assert miss <= LANDING_TOLERANCE_M, f"{w.name} landed {miss:.2f} m from its planned spot"
+        line = (
+            f"{w.name} landed {miss:.2f} m from its planned spot (allowed {LANDING_TOLERANCE_M} m)"
+        )
+        print(line)
+        if miss > LANDING_TOLERANCE_M:
+            failures.append(line)
+    assert not failures, "; ".join(failures)
 
 
 def test_showc_fly_in_guided_follows_the_plan(
