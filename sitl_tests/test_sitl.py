@@ -18,6 +18,7 @@ import signal
 import threading
 import time
 from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -317,26 +318,35 @@ def test_showc_fly_in_guided_follows_the_plan(
     assert result.landed
 
 
-def _interrupt_in_flight(
+@contextmanager
+def _in_flight(
     ws: list[Watch], action, airborne_m: float = 3.0, after_s: float = 4.0
-) -> threading.Thread:
-    """Once every drone is `airborne_m` up and in GUIDED, wait `after_s` and run `action`."""
+) -> Iterator[threading.Event]:
+    """Within the block: once every drone is `airborne_m` up and in GUIDED, wait `after_s`
+    and run `action` (never after the block); the event tells whether it ran."""
+    fired = threading.Event()
+    over = threading.Event()
 
     def run() -> None:
         deadline = time.monotonic() + 240
-        while time.monotonic() < deadline:
+        while not over.is_set() and time.monotonic() < deadline:
             if all(
                 w.armed and w.mode == COPTER_MODES["GUIDED"] and w.relative_alt_m > airborne_m
                 for w in ws
             ):
-                time.sleep(after_s)
-                action()
+                if not over.wait(after_s):
+                    fired.set()
+                    action()
                 return
-            time.sleep(0.1)
+            over.wait(0.1)
 
     thread = threading.Thread(target=run, daemon=True)
     thread.start()
-    return thread
+    try:
+        yield fired
+    finally:
+        over.set()
+        thread.join(timeout=2)
 
 
 def _assert_holding(ws: list[Watch], names: list[str] | None = None) -> None:
@@ -356,11 +366,13 @@ def _assert_holding(ws: list[Watch], names: list[str] | None = None) -> None:
 def test_ctrl_c_leaves_every_drone_in_a_confirmed_hold(
     compiled: CompiledShow, fleet: SitlFleet, watches: list[Watch]
 ) -> None:
-    interrupter = _interrupt_in_flight(watches, lambda: os.kill(os.getpid(), signal.SIGINT))
-    with pytest.raises((LinkError, KeyboardInterrupt)) as raised:
+    with (
+        _in_flight(watches, lambda: os.kill(os.getpid(), signal.SIGINT)) as fired,
+        pytest.raises((LinkError, KeyboardInterrupt)) as raised,
+    ):
         fly_show(compiled, fleet.endpoints, log=print)
-    interrupter.join(timeout=1)
     print(f"fly: {raised.value}")
+    assert fired.is_set(), f"fly ended before every drone was airborne: {raised.value}"
     _assert_holding(watches)
 
 
@@ -381,10 +393,9 @@ def test_a_lost_link_leaves_every_drone_in_a_confirmed_hold(
         proxies[0].faults.blackout = True
 
     with proxies[0], proxies[1], proxies[2], proxies[3]:
-        cutter = _interrupt_in_flight(watches, cut)
-        with pytest.raises(LinkError) as raised:
+        with _in_flight(watches, cut) as fired, pytest.raises(LinkError) as raised:
             fly_show(compiled, endpoints, log=print)
-        cutter.join(timeout=1)
+    assert fired.is_set(), f"fly ended before every drone was airborne: {raised.value}"
     message = str(raised.value)
     print(f"fly: {message}")
     assert lost in message, "the error must name the drone whose link was lost"
