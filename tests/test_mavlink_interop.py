@@ -1,6 +1,7 @@
 """Interoperation with MAVLink implementations no one here wrote: MAVSDK and MAVProxy.
 
-Each test skips (with the reason) when its peer cannot start; here they are expected to run.
+Both peers are test dependencies: a test skips only when its peer is not installed, and fails
+when the installed peer does not start or does not answer.
 """
 
 from __future__ import annotations
@@ -36,8 +37,8 @@ def mavsdk_modules():
         from mavsdk.plugins.mission_raw import MissionItem as RawItem
         from mavsdk.plugins.mission_raw import MissionRaw
         from mavsdk.plugins.mission_raw_server import MissionRawServer
-    except Exception as exc:  # the native library may fail to load
-        pytest.skip(f"MAVSDK cannot be loaded: {exc}")
+    except ModuleNotFoundError as exc:
+        pytest.skip(f"MAVSDK is not installed: {exc}")
     return ComponentType, Configuration, Mavsdk, MissionRaw, RawItem, MissionRawServer
 
 
@@ -48,7 +49,7 @@ def mavsdk_ground_station(port: int):
     system = sdk.first_autopilot(5.0)
     if system is None:
         sdk.destroy()
-        pytest.skip("MAVSDK found no autopilot on the fake vehicle within 5 s")
+        pytest.fail("MAVSDK found no autopilot on the fake vehicle within 5 s")
     return sdk, MissionRaw(system)
 
 
@@ -119,7 +120,7 @@ def test_our_uploader_against_mavsdk_mission_raw_server(compiled: Path) -> None:
         sdk.add_any_connection(f"udpin://127.0.0.1:{port}")
         component = sdk.server_component(0)
         if component is None:
-            pytest.skip("MAVSDK gave no server component")
+            pytest.fail("MAVSDK gave no server component")
         server = MissionRawServer(component)
         received: list = []
         server.subscribe_incoming_mission(lambda result, plan, _ud: received.append((result, plan)))
@@ -180,7 +181,7 @@ def test_mavproxy_loads_our_waypoints_into_our_vehicle(compiled: Path, tmp_path:
         stored = fleet.vehicles[9].mission_items()
     ack = [line for line in lines if "MISSION_ACK" in line]
     if not ack and not any("Loaded" in line for line in lines):
-        pytest.skip("MAVProxy did not start: " + " | ".join(lines[-5:]))
+        pytest.fail("MAVProxy did not start: " + " | ".join(lines[-5:]))
     assert ack and "ACCEPTED" in ack[0], lines[-10:]
     assert len(stored) == len(mission.items)
     for got, want in zip(stored, mission.items, strict=True):
