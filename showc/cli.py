@@ -164,8 +164,5 @@ def _print_summary(report: dict[str, Any], output: Path) -> None:
 
 
 # Commands from the edges register themselves here (one import per module).
-from showc.commands import (  # noqa: E402,F401  (importing registers the commands)
-    logs,
-    mavlink,
-    sitl,
-)
+import showc.commands.sitl  # noqa: E402,F401  (importing registers the command)
+from showc.commands import logs, mavlink, simulate  # noqa: E402,F401  (importing registers the commands)
