@@ -71,3 +71,17 @@ def test_readiness_names_what_is_missing_and_the_last_prearm_text() -> None:
     )
     state.ekf_s = 42.0
     assert state.ready and state.ready_s == 42.0
+
+
+def test_wait_ready_names_a_vehicle_that_is_another_system() -> None:
+    """A vehicle answering as system 1 where system 2 was expected (SYSID_THISMAV ignored by
+    ArduPilot 4.7) is named at its first HEARTBEAT, not after the whole timeout."""
+    from showc.mavlink.fake_vehicle import FakeFleet
+    from showc.mavlink.sitl import wait_ready
+    from showc.mavlink.upload import Endpoint
+
+    with FakeFleet(1, 0, tcp_base_port=0) as fleet:
+        endpoint = Endpoint(1, "drone_002", f"tcp:127.0.0.1:{fleet.tcp_ports[0]}", 2)
+        state = wait_ready(endpoint, 20.0)
+    assert state.system_id == 1
+    assert not state.ready

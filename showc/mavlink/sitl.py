@@ -173,11 +173,13 @@ def wait_ready(
     *,
     conn: Any = None,
     started: float | None = None,
+    alive: Callable[[], None] = lambda: None,
 ) -> Readiness:
     """Wait until the vehicle says it is ready to arm (see the module's docstring).
 
-    Uses `conn` if given (left open), else opens and closes its own connection. Returns the
-    Readiness whether or not it became ready; the caller decides what a timeout means."""
+    Uses `conn` if given (left open), else opens and closes its own connection. `alive` is
+    called at every poll (it raises when the vehicle's process has died). Returns the Readiness
+    whether or not it became ready; the caller decides what a timeout means."""
     own = conn is None
     if conn is None:
         conn = open_tcp(endpoint, timeout_s)
@@ -190,6 +192,7 @@ def wait_ready(
         while time.monotonic() < deadline and not state.ready:
             now = time.monotonic()
             if now >= next_poll:
+                alive()
                 conn.mav.heartbeat_send(
                     mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0
                 )
@@ -204,13 +207,15 @@ def wait_ready(
             msg = conn.recv_match(blocking=True, timeout=0.1)
             if msg is None or msg.get_srcComponent() != endpoint.component_id:
                 continue
+            kind = msg.get_type()
+            if kind == "HEARTBEAT" and state.system_id is None:
+                state.system_id = msg.get_srcSystem()  # whichever it is: a wrong one is named
+            if state.system_id is not None and state.system_id != system:
+                break  # another system answers here: waiting longer will not change it
             if msg.get_srcSystem() != system:
                 continue
             t = time.monotonic() - started
-            kind = msg.get_type()
-            if kind == "HEARTBEAT" and state.system_id is None:
-                state.system_id = msg.get_srcSystem()
-            elif kind == "HOME_POSITION" and state.home_s is None:
+            if kind == "HOME_POSITION" and state.home_s is None:
                 state.home_s = t
             elif kind == "EKF_STATUS_REPORT":
                 state.ekf_flags = int(msg.flags)
@@ -366,7 +371,9 @@ class SitlFleet:
         endpoints = self.endpoints
 
         def one(k: int) -> Readiness:
-            state = wait_ready(endpoints[k], timeout_s, started=started)
+            state = wait_ready(
+                endpoints[k], timeout_s, started=started, alive=lambda: self.check_alive(k)
+            )
             log(
                 f"{state.name}: "
                 + (f"ready at {state.ready_s:.1f} s" if state.ready else state.missing())
@@ -382,7 +389,11 @@ class SitlFleet:
             for s, e in zip(states, endpoints, strict=True)
             if s.system_id is not None and s.system_id != e.system_id
         ]
-        late = [s.missing() for s in states if not s.ready]
+        late = [
+            s.missing()
+            for s, e in zip(states, endpoints, strict=True)
+            if not s.ready and s.system_id in (None, e.system_id)
+        ]
         if wrong or late:
             raise LinkError(
                 f"not ready to arm within {timeout_s:.0f} s: " + "; ".join(wrong + late),
