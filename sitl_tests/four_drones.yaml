@@ -1,5 +1,4 @@
-# Four drones for the ArduCopter SITL tests: take off, a 5 m square above the homes, a 6 m
-# circle, land on the homes. Every leg is planned and verified, the landing included.
+# Four drones for the ArduCopter SITL tests: a 5 m square above the homes, then a 6 m circle.
 showc: 1
 show:
   name: "SITL: square to circle"
@@ -28,8 +27,6 @@ formations:
     offset_m: [0.0, 0.0, 12.0]
 timeline:
   step_s: 0.1
-  takeoff: {altitude_m: 10.0, duration_s: 6.0}
   keyframes:
-    - {formation: square, transition_s: 2.0, hold_s: 3.0}
+    - {formation: square, hold_s: 3.0}
     - {formation: circle, transition_s: 10.0, hold_s: 3.0}
-  landing: {transition_s: 10.0, descent_s: 9.0}

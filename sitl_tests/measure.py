@@ -3,7 +3,7 @@
     unshare -rn sh -c 'ip link set lo up && .venv/bin/python sitl_tests/measure.py'
 
 One instance (system id 7, to show which parameter name sets it), started at
-sitl_tests/four_drones.yaml's origin; prints, with times in seconds since the first
+sitl_tests/four_drones_landing.yaml's origin; prints, with times in seconds since the first
 connection to its serial0: the system id parameter's name, what streams unasked, the
 answers to MISSION_COUNT while it boots, the time to HOME_POSITION / EKF / GPS / pre-arm bit /
 arming accepted and the STATUSTEXTs on the way, the mission protocol (which request, what an
