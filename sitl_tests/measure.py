@@ -1,6 +1,7 @@
 """Measure on the ArduCopter SITL binary what a fake vehicle must imitate (sitl_tests/README.md).
 
     unshare -rn sh -c 'ip link set lo up && .venv/bin/python sitl_tests/measure.py'
+    unshare -rn sh -c 'ip link set lo up && .venv/bin/python sitl_tests/measure.py --boot 4'
 
 One instance (system id 7, to show which parameter name sets it), started at
 sitl_tests/four_drones_landing.yaml's origin; prints, with times in seconds since the first
@@ -300,5 +301,49 @@ def main() -> None:
         conn.close()
 
 
+def boot_answers(count: int) -> None:
+    """`--boot N`: N instances at once; on each, MISSION_COUNT every 0.1 s from the moment
+    serial0 accepts until a MISSION_REQUEST comes; every distinct answer, with its time."""
+    homes = [(HOME[0] + 5e-5 * k, HOME[1], HOME[2]) for k in range(count)]
+    with SitlFleet(SITL, [DEFAULTS], homes) as fleet:
+        conns = [open_tcp(e, 30) for e in fleet.endpoints]
+        t0 = time.monotonic()
+        answers: list[list[str]] = [[] for _ in conns]
+        done = [False] * count
+        next_send = 0.0
+        while not all(done) and time.monotonic() < t0 + 120:
+            if time.monotonic() >= next_send:
+                for k, conn in enumerate(conns):
+                    if not done[k]:
+                        conn.mav.mission_count_send(k + 1, 1, 11, 0)
+                next_send = time.monotonic() + 0.1
+            for k, conn in enumerate(conns):
+                m = conn.recv_match(
+                    type=["MISSION_ACK", "MISSION_REQUEST", "MISSION_REQUEST_INT"], blocking=False
+                )
+                while m is not None and not done[k]:
+                    kind = m.get_type()
+                    name = (
+                        mavlink.enums["MAV_MISSION_RESULT"][m.type].name
+                        if kind == "MISSION_ACK"
+                        else kind
+                    )
+                    if not answers[k] or not answers[k][-1].endswith(name):
+                        answers[k].append(f"{time.monotonic() - t0:.2f} s {name}")
+                    done[k] = kind != "MISSION_ACK"
+                    m = conn.recv_match(
+                        type=["MISSION_ACK", "MISSION_REQUEST", "MISSION_REQUEST_INT"],
+                        blocking=False,
+                    )
+            time.sleep(0.01)
+        for k, a in enumerate(answers):
+            print(f"instance {k}: MISSION_COUNT (11 items) answered: {'; '.join(a) or 'never'}")
+        for conn in conns:
+            conn.close()
+
+
 if __name__ == "__main__":
-    main()
+    if len(sys.argv) == 3 and sys.argv[1] == "--boot":
+        boot_answers(int(sys.argv[2]))
+    else:
+        main()
