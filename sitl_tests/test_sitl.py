@@ -38,7 +38,7 @@ from showc.errors import LinkError
 from showc.mavlink import mavlink, mavutil
 from showc.mavlink.fly import fly_show
 from showc.mavlink.protocol import COPTER_MODE_NAMES, COPTER_MODES
-from showc.mavlink.sitl import SitlFleet, homes_geodetic, instance_port
+from showc.mavlink.sitl import SitlFleet, homes_geodetic, instance_port, show_parameters
 from showc.mavlink.upload import Endpoint, upload_fleet
 from showc.names import drone_name
 from showc.script_file import load_show
@@ -72,9 +72,8 @@ def compiled(tmp_path_factory: pytest.TempPathFactory) -> CompiledShow:
 
 @pytest.fixture(scope="module")
 def fleet(compiled: CompiledShow, tmp_path_factory: pytest.TempPathFactory) -> Iterator[SitlFleet]:
-    with SitlFleet(
-        SITL, [DEFAULTS], homes_geodetic(compiled), tmp_path_factory.mktemp("sitl")
-    ) as f:
+    defaults = [DEFAULTS, *show_parameters(compiled)]  # the WPNAV settings the missions expect
+    with SitlFleet(SITL, defaults, homes_geodetic(compiled), tmp_path_factory.mktemp("sitl")) as f:
         states = f.wait_ready(READY_TIMEOUT_S, log=print)
         for s in states:
             print(

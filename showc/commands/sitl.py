@@ -70,14 +70,20 @@ def sitl(
         float | None, typer.Option("--duration", help="stop after this many seconds")
     ] = None,
 ) -> None:
-    """Start one ArduCopter SITL per drone at its home; when every one is ready to arm
+    """Start one ArduCopter SITL per drone at its home, with the --defaults files, then the
+    show's OUT/ardupilot.parm, then --param; when every one is ready to arm
     (home set, EKF and GPS good, pre-arm checks passing) write the fleet file, then run until
     Ctrl-C (or SIGTERM, or --duration).
 
     Refuses to run unless this process is in a network namespace with only loopback
     (the simulator binds every interface): unshare -rn sh -c 'ip link set lo up && showc sitl ...'."""
     from showc.compiled.show import read_compiled
-    from showc.mavlink.sitl import SitlFleet, homes_geodetic, require_loopback_namespace
+    from showc.mavlink.sitl import (
+        SitlFleet,
+        homes_geodetic,
+        require_loopback_namespace,
+        show_parameters,
+    )
 
     require_loopback_namespace()
     show = read_compiled(compiled)
@@ -85,7 +91,7 @@ def sitl(
     _stop_on_sigterm()
     fleet = SitlFleet(
         binary,
-        defaults or [],
+        [*(defaults or []), *show_parameters(show)],
         homes_geodetic(show),
         work_dir,
         params=_parse_params(param or []),

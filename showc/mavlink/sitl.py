@@ -1,7 +1,8 @@
 """ArduCopter SITL instances at a compiled show's homes (`showc sitl`, sitl_tests/).
 
 Instance k (drone k) runs `arducopter --model + -I k --home LAT,LON,ALT,0` in its own folder
-(it writes `eeprom.bin` and its logs there) with the defaults file(s) given plus `showc.parm`
+(it writes `eeprom.bin` and its logs there) with the defaults file(s) given (copter.parm, then
+the show's OUT/ardupilot.parm: `show_parameters`), then its own `showc.parm`
 (`MAV_SYSID k+1`: ArduPilot 4.7 renamed SYSID_THISMAV and silently ignores the old name, so
 every drone would be system 1). It serves MAVLink on TCP 127.0.0.1:5760 + 10·k (serial0) and
 does not boot until a client connects there.
@@ -86,6 +87,13 @@ def homes_geodetic(compiled: CompiledShow) -> list[tuple[float, float, float]]:
     """Each drone's planned home as (latitude_deg, longitude_deg, altitude_amsl_m)."""
     homes = geo.show_to_geodetic(compiled.homes_m, compiled.origin, compiled.heading_deg)
     return [(float(h[0]), float(h[1]), float(h[2])) for h in homes]
+
+
+def show_parameters(compiled: CompiledShow) -> list[Path]:
+    """The compiled show's own ArduCopter parameters (OUT/ardupilot.parm: the WPNAV speeds,
+    accelerations and LAND_SPEED its missions are timed for), when the folder has them."""
+    parm = compiled.folder / "ardupilot.parm"
+    return [parm] if parm.is_file() else []
 
 
 def instance_port(instance: int) -> int:
