@@ -12,6 +12,7 @@ so what they read back does not depend on what showc asked for.
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import signal
@@ -33,7 +34,6 @@ from showc.compiled.mission import (
     read_waypoints,
 )
 from showc.compiled.show import CompiledShow, read_compiled
-from showc.emit.missions import build_mission
 from showc.errors import LinkError
 from showc.mavlink import mavlink, mavutil
 from showc.mavlink.fly import fly_show
@@ -41,7 +41,6 @@ from showc.mavlink.protocol import COPTER_MODE_NAMES, COPTER_MODES
 from showc.mavlink.sitl import SitlFleet, homes_geodetic, instance_port, show_parameters
 from showc.mavlink.upload import Endpoint, upload_fleet
 from showc.names import drone_name
-from showc.script_file import load_show
 
 ROOT = Path(__file__).resolve().parent.parent
 SHARED = ROOT.parent / "shared" / "sitl"
@@ -97,15 +96,17 @@ class Watch:
         self.armed = False
         self.position: np.ndarray | None = None  # latitude_deg, longitude_deg, altitude_amsl_m
         self.relative_alt_m = 0.0
-        self.reached: dict[int, float] = {}  # seq -> monotonic time of MISSION_ITEM_REACHED
-        self.texts: list[tuple[float, str]] = []  # (monotonic time, STATUSTEXT)
+        # the simulator's clock (it may run slower than the wall clock on a loaded machine):
+        # time_boot_ms of the latest GLOBAL_POSITION_INT and when it came
+        self._boot: tuple[float, float] | None = None  # (monotonic s, time_boot s)
+        self.texts: list[tuple[float | None, str]] = []  # (simulator time s, STATUSTEXT)
         self.lock = threading.Lock()
         self._stop = threading.Event()
         for message_id in (
             mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
             mavlink.MAVLINK_MSG_ID_HEARTBEAT,
         ):
-            self.send_command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, message_id, 100_000)
+            self.send_command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, message_id, 50_000)
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
 
@@ -124,12 +125,18 @@ class Watch:
                     self.mode = int(msg.custom_mode)
                     self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
                 elif kind == "GLOBAL_POSITION_INT":
+                    self._boot = (time.monotonic(), msg.time_boot_ms / 1000)
                     self.position = np.array([msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000])
                     self.relative_alt_m = msg.relative_alt / 1000
-                elif kind == "MISSION_ITEM_REACHED":
-                    self.reached.setdefault(int(msg.seq), time.monotonic())
                 elif kind == "STATUSTEXT":
-                    self.texts.append((time.monotonic(), str(msg.text)))
+                    self.texts.append((self.simulator_s(), str(msg.text)))
+
+    def simulator_s(self) -> float | None:
+        """Now in the simulator's clock, from its latest time_boot_ms (None before one)."""
+        if self._boot is None:
+            return None
+        received, boot_s = self._boot
+        return boot_s + (time.monotonic() - received)
 
     def command(self, command: int, *params: float, timeout_s: float = 3.0) -> int:
         """COMMAND_LONG on this link; the result of its COMMAND_ACK (-1: none)."""
@@ -188,7 +195,7 @@ def _land_all(ws: list[Watch]) -> None:
     _wait_for(lambda: not any(w.armed for w in ws), 90, "landed and disarmed", ws)
 
 
-def completions(texts: list[tuple[float, str]]) -> dict[int, float]:
+def completions(texts: list[tuple[float | None, str]]) -> dict[int, float]:
     """seq -> when ArduCopter completed that mission item, from its STATUSTEXTs: "Reached
     command #N" (a waypoint, after its hold) or "Mission: N+1 ..." (the next item started).
     Not MISSION_ITEM_REACHED: ArduCopter keeps one per link, and the DO_CHANGE_SPEED that
@@ -196,7 +203,7 @@ def completions(texts: list[tuple[float, str]]) -> dict[int, float]:
     done: dict[int, float] = {}
     for t, text in texts:
         match = re.match(r"Reached command #(\d+)|Mission: (\d+) ", text)
-        if match:
+        if match and t is not None:
             seq = int(match[1]) if match[1] else int(match[2]) - 1
             done.setdefault(seq, t)
     return done
@@ -265,27 +272,30 @@ def test_auto_flight_arrives_as_predicted_and_lands_on_the_planned_spot(
     _wait_for(
         lambda: not any(w.armed for w in watches), duration + 90, "landed and disarmed", watches
     )
-    script = load_show(compiled.folder / "show.yaml")
+    report = json.loads(compiled.report_json_text)["missions"]["drones"]
     failures = []
     for k, w in enumerate(watches):
-        mission = build_mission(script, compiled.trajectory, k)
-        items = mission.mission.items
-        # (seq, planned completion): arrival, plus the hold ArduCopter waits there
-        planned = [
-            (seq, t + (items[seq].param1 if items[seq].command == MAV_CMD_NAV_WAYPOINT else 0.0))
-            for seq, t in mission.arrivals
-            if items[seq].command in (MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_WAYPOINT)
+        # (seq, predicted completion): when the report expects ArduCopter to report each
+        # takeoff and waypoint done (a waypoint after its hold)
+        arrivals = report[k].get("arrivals")
+        assert arrivals, f"report.json has no predicted arrivals for {w.name}"
+        predicted = [
+            (int(a["seq"]), float(a["reached_s"]))
+            for a in arrivals
+            if int(a["command"]) in (MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_WAYPOINT)
         ]
         done = completions(w.texts)
-        missing = [seq for seq, _t in planned if seq not in done]
+        missing = [seq for seq, _t in predicted if seq not in done]
         assert not missing, f"{w.name}: never completed items {missing}: {w.texts}"
-        first_seq, first_t = planned[0]
-        allowed = abs(compiled.missions[k].max_arrival_error_s) + ARRIVAL_TOLERANCE_S
-        for seq, t_plan in planned[1:]:
-            error = (done[seq] - done[first_seq]) - (t_plan - first_t)
-            line = f"{w.name} item {seq}: {error:+.2f} s from the plan (allowed ±{allowed:.2f} s)"
+        first_seq, first_t = predicted[0]
+        for seq, t_predicted in predicted[1:]:
+            error = (done[seq] - done[first_seq]) - (t_predicted - first_t)
+            line = (
+                f"{w.name} item {seq}: {error:+.2f} s from the report's prediction "
+                f"(allowed ±{ARRIVAL_TOLERANCE_S} s)"
+            )
             print(line)
-            if abs(error) > allowed:
+            if abs(error) > ARRIVAL_TOLERANCE_S:
                 failures.append(line)
         spot = np.array([*compiled.landing_spots_m[k], 0.0])
         spot_geo = geo.show_to_geodetic(spot, compiled.origin, compiled.heading_deg)
