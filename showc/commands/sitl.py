@@ -1,7 +1,7 @@
 """`showc sitl`: ArduCopter SITL instances at a compiled show's homes, and their fleet file.
 
-Registered on `showc.cli.app` by the import at the bottom of showc/cli.py; errors are
-ShowcErrors, printed (and turned into exit codes) by the CLI's one handler.
+Registered on the showc app by `register` (called by showc/cli.py); errors are ShowcErrors,
+printed (and turned into exit codes) by the CLI's one handler.
 """
 
 from __future__ import annotations
@@ -14,8 +14,10 @@ from typing import Annotated, Any
 import typer
 from rich.table import Table
 
-from showc.cli import app, stderr, stdout
+from showc.console import stderr, stdout
 from showc.errors import LinkError
+
+commands = typer.Typer()  # registered on the showc app by `register`
 
 
 def _parse_params(values: list[str]) -> dict[str, float]:
@@ -42,7 +44,7 @@ def _stop_on_sigterm() -> None:
     signal.signal(signal.SIGTERM, handler)
 
 
-@app.command()
+@commands.command()
 def sitl(
     compiled: Annotated[Path, typer.Argument(help="compiled show folder: the drones' homes")],
     binary: Annotated[
@@ -140,3 +142,8 @@ def sitl(
     finally:
         fleet_file.unlink(missing_ok=True)
     stdout.print(f"stopped {count} SITL instances", highlight=False)
+
+
+def register(app: typer.Typer) -> None:
+    """Add this module's commands to the showc app."""
+    app.add_typer(commands)
