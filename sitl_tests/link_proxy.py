@@ -26,6 +26,7 @@ class Faults:
     loss: float = 0.0  # probability a frame is dropped, each way
     duplicate: float = 0.0  # probability a frame is sent twice
     reorder: float = 0.0  # probability a frame is held back and sent after the next one
+    reorder_max_s: float = 0.05  # ... or after this long, if no other frame comes first
     blackout: bool = False  # drop everything, both ways, while set
 
 
@@ -60,7 +61,7 @@ class LinkProxy:
         self.faults = faults
         self.frames = {"up": 0, "down": 0, "dropped": 0, "duplicated": 0, "reordered": 0}
         self._random = random.Random(seed)
-        self._held: dict[str, bytes | None] = {"up": None, "down": None}
+        self._held: dict[str, tuple[bytes, float] | None] = {"up": None, "down": None}
         self._client: tuple[str, int] | None = None
         self._stop = threading.Event()
         self._udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -88,19 +89,27 @@ class LinkProxy:
         self.frames["duplicated"] += copies - 1
         held = self._held[direction]
         if held is None and r.random() < f.reorder:
-            self._held[direction] = frame  # overtaken by the next frame
+            self._held[direction] = (frame, time.monotonic())  # overtaken by the next frame
             self.frames["reordered"] += 1
             return
         for _ in range(copies):
             self._send(direction, frame)
         if held is not None:
             self._held[direction] = None
-            self._send(direction, held)
+            self._send(direction, held[0])
+
+    def _release_overdue(self) -> None:
+        now = time.monotonic()
+        for direction, held in self._held.items():
+            if held is not None and now - held[1] >= self.faults.reorder_max_s:
+                self._held[direction] = None
+                self._send(direction, held[0])
 
     def _run(self) -> None:
         pending = bytearray()
         while not self._stop.is_set():
-            ready, _, _ = select.select([self._udp, self._tcp], [], [], 0.1)
+            ready, _, _ = select.select([self._udp, self._tcp], [], [], 0.01)
+            self._release_overdue()
             if self._udp in ready:
                 data, address = self._udp.recvfrom(65536)
                 self._client = address
