@@ -50,6 +50,7 @@ from showc.simulate import TrackController, TrackGains, planned_state
 from showc.trajectory import ShowTrajectory
 
 _UP = np.array([0.0, 0.0, 1.0])
+_SWEEP = np.array([1.0, 0.5 * (1 + 5**0.5), 2**0.5])  # an axis no formation lines up with
 
 
 @dataclass(frozen=True)
@@ -60,7 +61,7 @@ class MPCOptions:
     # `block_steps` prediction steps each (fewer variables far ahead, where less is known).
     single_steps: int = 5
     block_steps: int = 3
-    select_margin_m: float = 1.0  # predicted distance below safety + this: re-plan both
+    select_margin_m: float = 0.5  # predicted distance below safety + this: re-plan both
     tracking_threshold_m: float = 0.15  # tracking error above this: re-plan
     stay_s: float = 1.0  # a drone stays in MPC this long after it last needed it
     replan_all: bool = False  # every drone in MPC (one cluster per connected component)
@@ -72,10 +73,13 @@ class MPCOptions:
     command_weight: float = 0.002
     slack_weight: float = 1e4
     observer_gain: float = 0.3
-    max_qp_drones: int = 64  # clusters packed into one QP up to this many drones
+    max_qp_drones: int = 24  # drones of one QP: small clusters packed, large ones split
     limit_share: float = 0.98  # of the fleet's speed limits, as the cones' bounds
     active_share: float = 0.6  # limit rows where the linearization point is past this share
     solver_tolerance: float = 1e-4
+    # Generous: in simulation a late re-plan is counted as a deadline miss and still used, so
+    # results do not depend on the machine's load; in flight set it to the control period.
+    solver_time_limit_s: float = 5.0
     gains: TrackGains = field(default_factory=TrackGains)
 
     @property
@@ -198,7 +202,7 @@ class MPCController:
         self._trees = [cKDTree(predicted[:, k]) for k in range(predicted.shape[1])]
         clusters = self._clusters(t_s, states, predicted, horizon)
         replanned = sum(len(c) for c in clusters)
-        for batch in self._batches(clusters):
+        for batch in self._batches(clusters, states):
             try:
                 solution = self._solve_cluster(batch, t_s, states, predicted, horizon, disturbance)
             except SolverError:
@@ -208,6 +212,7 @@ class MPCController:
                     self._hold.setdefault(drone, states[drone, 0:3].copy())
                 continue
             for drone, (x_pred, u_pred) in solution.items():
+                self._hold.pop(drone, None)  # a held drone that re-plans again flies on
                 self._warm[drone] = _Warm(x_pred, u_pred, t_s)
                 predicted[drone] = x_pred[:, 0:3]  # later clusters see the new plan
                 commands[drone] = u_pred[0]
@@ -229,12 +234,21 @@ class MPCController:
         self.stats.clusters.append(len(clusters))
         return commands
 
-    def _batches(self, clusters: list[list[int]]) -> list[list[int]]:
-        """Clusters packed into QPs of up to `max_qp_drones` (first fit, largest first): the
-        clusters of one QP stay independent, but one QP costs less than many small ones."""
+    def _batches(self, clusters: list[list[int]], states: np.ndarray) -> list[list[int]]:
+        """QPs of up to `max_qp_drones`: small clusters packed together (first fit, largest
+        first; they stay independent, but one QP costs less than many), a larger cluster split
+        into spatially contiguous parts solved in turn, each later part planning against the
+        earlier parts' new predictions (priority order), so a QP never grows with the fleet."""
         batches: list[list[int]] = []
         cap = self.options.max_qp_drones
+        pieces: list[list[int]] = []
         for cluster in clusters:
+            if len(cluster) <= cap:
+                pieces.append(cluster)
+                continue
+            order = np.asarray(cluster)[np.argsort(states[cluster, 0:3] @ _SWEEP)]
+            pieces += [order[i : i + cap].tolist() for i in range(0, len(order), cap)]
+        for cluster in pieces:
             for batch in batches:
                 if len(batch) + len(cluster) <= cap:
                     batch.extend(cluster)
@@ -282,8 +296,6 @@ class MPCController:
         selected = self._needed_at >= t_s - o.stay_s  # needed now or within stay_s
         if o.replan_all:
             selected[:] = True
-        for drone in self._hold:
-            selected[drone] = False
         if not selected.any():
             return []
         keep = near[selected[near[:, 0]] & selected[near[:, 1]]] if len(near) else near
@@ -364,7 +376,11 @@ class MPCController:
             x0 = np.concatenate([w_bar.ravel(), np.zeros(rows.slacks)])
             solution = solve(
                 problem,
-                SolverSettings(tolerance=o.solver_tolerance, max_iterations=60, time_limit_s=1.0),
+                SolverSettings(
+                    tolerance=o.solver_tolerance,
+                    max_iterations=60,
+                    time_limit_s=o.solver_time_limit_s,
+                ),
                 x0,
             )
             self.stats.qp_iterations.append(solution.iterations)
