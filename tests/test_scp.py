@@ -162,7 +162,25 @@ def _swap_show(write_script, duration: float = 6.0):
     return load_show(write_script(data))
 
 
-def test_scp_separates_a_head_on_swap(write_script) -> None:
+def test_a_head_on_pair_is_split_apart_before_any_scp(write_script) -> None:
+    show = _swap_show(write_script)
+    start = np.array([[0.0, 0.0, 10.0], [10.0, 0.0, 10.0]])
+    goal = start[::-1].copy()
+    stats = TransitionStats("a", "b", 6.0, 60, 0.1)
+    leg = plan_transition(show, start, goal, 60, 0.1, stats)
+    assert stats.initial_guess.startswith("straight lines, 1 symmetric pair(s) split")
+    gaps = np.linalg.norm(leg.positions_m[0] - leg.positions_m[1], axis=1)
+    assert gaps.min() >= 3.0
+    # One up, one down, by the same amount: the split is symmetric, the choice is not random.
+    lift = leg.positions_m[:, :, 2] - 10.0
+    np.testing.assert_allclose(lift[0], -lift[1], atol=1e-9)
+    assert lift[0, 30] > 0.0
+
+
+def test_scp_separates_a_head_on_swap(write_script, monkeypatch) -> None:
+    import showc.plan.show_plan as show_plan
+
+    monkeypatch.setattr(show_plan, "SYMMETRIC_MISS_SHARE", 0.0)  # straight lines, then SCP
     show = _swap_show(write_script)
     start = np.array([[0.0, 0.0, 10.0], [10.0, 0.0, 10.0]])
     goal = start[::-1].copy()
@@ -233,6 +251,7 @@ def test_a_brief_conflict_is_repaired_inside_its_time_window(write_script, monke
     import showc.plan.show_plan as show_plan
 
     monkeypatch.setattr(show_plan, "LAYERED_FROM_SHARE", 1.0)  # straight lines, then SCP
+    monkeypatch.setattr(show_plan, "SYMMETRIC_MISS_SHARE", 0.0)  # not split first
     show = _swap_show(write_script)
     start = np.array([[0.0, 0.0, 10.0], [20.0, 10.0, 10.0]])
     goal = np.array([[40.0, 0.0, 10.0], [20.0, -10.0, 10.0]])  # both at (20, 0) halfway

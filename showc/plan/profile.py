@@ -147,13 +147,18 @@ def layered_lines(
     return positions, velocities, accel
 
 
-def within_limits(velocities_mps: np.ndarray, accel_mps2: np.ndarray, limits: Limits) -> bool:
+def within_limits(
+    velocities_mps: np.ndarray, accel_mps2: np.ndarray, limits: Limits, slack: float = 1.0 + 1e-9
+) -> bool:
     """Speeds at the samples and ZOH accelerations inside the fleet's limits (speed is
-    extreme at samples under ZOH, the same rule the verifier applies)."""
+    extreme at samples under ZOH, the same rule the verifier applies), to a rounding of
+    `slack` (a profile built at a limit lands 1e-15 above it)."""
     climb = velocities_mps[..., 2]
+    s = slack
     return bool(
-        np.linalg.norm(velocities_mps[..., :2], axis=-1).max(initial=0.0) <= limits.max_speed_xy_mps
-        and climb.max(initial=0.0) <= limits.max_speed_up_mps
-        and -climb.min(initial=0.0) <= limits.max_speed_down_mps
-        and np.linalg.norm(accel_mps2, axis=-1).max(initial=0.0) <= limits.max_accel_mps2
+        np.linalg.norm(velocities_mps[..., :2], axis=-1).max(initial=0.0)
+        <= s * limits.max_speed_xy_mps
+        and climb.max(initial=0.0) <= s * limits.max_speed_up_mps
+        and -climb.min(initial=0.0) <= s * limits.max_speed_down_mps
+        and np.linalg.norm(accel_mps2, axis=-1).max(initial=0.0) <= s * limits.max_accel_mps2
     )

@@ -21,7 +21,7 @@ from scipy.spatial import cKDTree
 
 from showc.errors import InfeasibleError
 from showc.plan.assign import assign
-from showc.plan.conflicts import close_pairs, close_zones, clusters
+from showc.plan.conflicts import chord_closest, close_pairs, close_zones, clusters
 from showc.plan.profile import (
     Profile,
     choose_profile,
@@ -216,25 +216,118 @@ def _layered_guess(
 ) -> tuple[Iterate, int, float] | None:
     """Straight lines lifted onto layers through the conflicts' time window, or None when no
     layering fits the ceiling, the floor and the limits. Returns (guess, layers, gap_m)."""
-    limits, steps = show.limits, profile.steps
     gap = margins.separation_m + LAYER_EXTRA_GAP_M
-    first, last = int(straight.pair_k.min()), int(straight.pair_k.max())
-    # Fully lifted over the window, ramps outside it; never ramps shorter than 1/8 of the way.
-    ramp = max(min(first, steps - 1 - last, steps // 2), max(steps // 8, 1))
+    ramp = _lift_ramp(profile.steps, straight.pair_k)
     n = len(start_m)
+    sym_i, sym_j = symmetric_pairs(
+        start_m,
+        goal_m,
+        straight.pair_i,
+        straight.pair_j,
+        SYMMETRIC_MISS_SHARE * margins.separation_m,
+    )
     for layers in range(MAX_LAYERS, 1, -1):
         colour = _layer_colours(n, straight.pair_i, straight.pair_j, layers)
+        # Symmetric pairs left on one layer are split within it (a quarter gap each way).
+        same = colour[sym_i] == colour[sym_j]
+        split = split_offsets(n, sym_i[same], sym_j[same], 0.5 * gap)
         for sign in (1.0, -1.0):
-            offsets = sign * gap * colour.astype(float)
+            offsets = sign * gap * colour.astype(float) + split
             p, v, a = layered_lines(start_m, goal_m, profile, offsets, ramp)
-            z = p[..., 2]
-            if (
-                z.max() <= limits.max_altitude_m - margins.altitude_m
-                and z.min() >= limits.min_altitude_m + margins.altitude_m
-                and within_limits(v, a, limits)
-            ):
+            if _fits(show, margins, p, v, a):
                 return Iterate(p, v, a), layers, gap
     return None
+
+
+# Pairs whose straight lines pass closer than this share of the separation to each other's
+# centre are (nearly) symmetric: exactly head-on, or meeting on one line. Linearized there,
+# every separation normal but one points along the pair's own path, which no step of the
+# trust region can satisfy ("still 1.4 m short after 28 iterations"). Their guess is split
+# apart vertically first, by a deterministic rule, so the normals point up and down.
+SYMMETRIC_MISS_SHARE = 0.25
+SPLIT_SCALES = (1.0, 0.5, 0.25, 0.125)  # of the full split, tried in order within the limits
+
+
+def symmetric_pairs(
+    start_m: np.ndarray, goal_m: np.ndarray, pair_i: np.ndarray, pair_j: np.ndarray, miss_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs among (pair_i, pair_j) whose synchronized straight lines miss by less than
+    miss_m: under one shared profile s(t), a pair's relative position moves on the straight
+    chord from start_i - start_j to goal_i - goal_j, so its miss is that chord's distance to
+    the origin. start_m, goal_m: (n, 3) m. Returns (p,), (p,) with i < j, sorted."""
+    if not len(pair_i):
+        return np.empty(0, dtype=int), np.empty(0, dtype=int)
+    pairs = np.unique(np.sort(np.column_stack([pair_i, pair_j]), axis=1), axis=0)
+    i, j = pairs[:, 0], pairs[:, 1]
+    miss = np.linalg.norm(chord_closest(start_m[i] - start_m[j], goal_m[i] - goal_m[j]), axis=1)
+    keep = miss < miss_m
+    return i[keep], j[keep]
+
+
+def split_offsets(n: int, sym_i: np.ndarray, sym_j: np.ndarray, split_m: float) -> np.ndarray:
+    """Vertical offsets (n,) m that split symmetric pairs: a two-colouring of their graph
+    (most-paired drone first, ties by index, so always the same answer), one colour up by
+    split_m / 2, the other down; drones in no such pair stay at 0."""
+    offsets = np.zeros(n)
+    if not len(sym_i):
+        return offsets
+    colour = _layer_colours(n, sym_i, sym_j, 2)
+    involved = np.unique(np.concatenate([sym_i, sym_j]))
+    offsets[involved] = np.where(colour[involved] == 0, 0.5, -0.5) * split_m
+    return offsets
+
+
+def _split_guess(
+    show: Show,
+    start_m: np.ndarray,
+    goal_m: np.ndarray,
+    profile: Profile,
+    straight: Conflicts,
+    margins: Margins,
+) -> tuple[Iterate, int, float] | None:
+    """Straight lines with the drones of symmetric pairs lifted apart (`split_offsets`) through
+    the conflicts' time window, as far as the limits allow: the full split (one separation
+    plus the layer gap), else a share of it (any split gives the linearization its
+    direction; SCP widens it). None when no pair is symmetric or no split fits.
+    Returns (guess, pairs split, split_m)."""
+    sym_i, sym_j = symmetric_pairs(
+        start_m,
+        goal_m,
+        straight.pair_i,
+        straight.pair_j,
+        SYMMETRIC_MISS_SHARE * margins.separation_m,
+    )
+    if not len(sym_i):
+        return None
+    full = margins.separation_m + LAYER_EXTRA_GAP_M
+    # A smooth bump over the whole transition (gentlest), else lifted through the window.
+    ramps = dict.fromkeys((max(profile.steps // 2, 1), _lift_ramp(profile.steps, straight.pair_k)))
+    for scale in SPLIT_SCALES:
+        offsets = split_offsets(len(start_m), sym_i, sym_j, scale * full)
+        for ramp in ramps:
+            p, v, a = layered_lines(start_m, goal_m, profile, offsets, ramp)
+            if _fits(show, margins, p, v, a):
+                return Iterate(p, v, a), len(sym_i), scale * full
+    return None
+
+
+def _lift_ramp(steps: int, conflict_k: np.ndarray) -> int:
+    """Ramp steps of a lift: fully lifted over the conflicts' window, ramps outside it;
+    never ramps shorter than 1/8 of the way."""
+    first, last = int(conflict_k.min()), int(conflict_k.max())
+    return max(min(first, steps - 1 - last, steps // 2), max(steps // 8, 1))
+
+
+def _fits(show: Show, margins: Margins, p: np.ndarray, v: np.ndarray, a: np.ndarray) -> bool:
+    """Positions (n, N+1, 3) between the floor and the ceiling, speeds and accelerations
+    within the fleet's limits."""
+    limits = show.limits
+    z = p[..., 2]
+    return bool(
+        z.max() <= limits.max_altitude_m - margins.altitude_m
+        and z.min() >= limits.min_altitude_m + margins.altitude_m
+        and within_limits(v, a, limits)
+    )
 
 
 @dataclass(frozen=True)
@@ -452,6 +545,21 @@ def plan_transition(
                 stats.straight_line_pairs = found.pair_count
                 found = checked
                 stats.conflicting_pairs = found.pair_count
+    if stats.straight_line_pairs is None:  # straight lines kept: split their symmetric pairs
+        split = _split_guess(show, start_m, goal_m, profile, found, margins)
+        if split is not None:
+            guess, pairs, split_m = split
+            positions, velocities, accel = (
+                guess.positions_m,
+                guess.velocities_mps,
+                guess.accelerations_mps2,
+            )
+            stats.initial_guess = (
+                f"straight lines, {pairs} symmetric pair(s) split +-{split_m / 2:.2f} m"
+            )
+            stats.straight_line_pairs = found.pair_count
+            found = _conflicts(show, positions, margins)
+            stats.conflicting_pairs = found.pair_count
     reference = positions.copy()
     # The initial guess tracks itself exactly: only its control term counts.
     stats.reference_cost = float(dt_s * (show.control_weight @ (accel**2).sum(axis=(1, 2))))
