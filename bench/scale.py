@@ -217,15 +217,7 @@ def measure(n: int, workers: int | None) -> dict:
         capped = False
         try:
             solve_cluster(
-                everything,
-                Iterate(p, v, a),
-                trust_radius_m=o.trust_radius_m,
-                trust_min_m=o.trust_min_m,
-                trust_max_m=o.trust_max_m,
-                max_iterations=1,
-                tolerance=o.tolerance,
-                slack_penalty=o.slack_penalty,
-                solver=limited,
+                everything, Iterate(p, v, a), replace(o, max_iterations=1, solver=limited)
             )
         except SolverError as exc:
             capped = exc.status == "MaxTime"

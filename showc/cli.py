@@ -87,6 +87,15 @@ def compile_command(
     scheduler: Annotated[
         str | None, typer.Option("--scheduler", help="plan on a Dask cluster, e.g. tcp://host:8786")
     ] = None,
+    time_limit: Annotated[
+        float,
+        typer.Option(
+            "--time-limit",
+            min=0.001,
+            help="seconds of planning allowed for the whole show (each transition: "
+            "planner.transition_time_limit_s); past it, exit 4 with what was reached",
+        ),
+    ] = 3600.0,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="print only errors")] = False,
 ) -> None:
     """Plan a show, verify it in continuous time, and write its flight files.
@@ -118,7 +127,11 @@ def compile_command(
         bars.update(tasks[label], completed=done, total=total)
 
     options = CompileOptions(
-        log_rate_hz=log_rate, progress=progress, workers=workers, scheduler=scheduler
+        log_rate_hz=log_rate,
+        progress=progress,
+        workers=workers,
+        scheduler=scheduler,
+        time_limit_s=time_limit,
     )
     with bars:
         result = compile_show(script, output, options)

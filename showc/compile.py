@@ -35,6 +35,7 @@ class CompileOptions:
     progress: ProgressFn | None = None
     workers: int | None = None  # None: all cores
     scheduler: str | None = None  # a Dask scheduler address, e.g. tcp://host:8786
+    time_limit_s: float | None = None  # planning the whole show; None: the planner's default
     extra_emitters: list[Emitter] = field(default_factory=list)
 
 
@@ -76,11 +77,14 @@ def build_report(
 
 
 def plan_and_verify(
-    show: Show, progress: ProgressFn | None = None, map_fn: MapFn = serial_map
+    show: Show,
+    progress: ProgressFn | None = None,
+    map_fn: MapFn = serial_map,
+    time_limit_s: float | None = None,
 ) -> tuple[PlanResult, Verification, dict[str, float]]:
     """The in-process core: plan the show, verify it independently; raises on an unsafe plan."""
     t0 = time.perf_counter()
-    plan = plan_show(show, progress, map_fn)
+    plan = plan_show(show, progress, map_fn, time_limit_s)
     t1 = time.perf_counter()
     verification = verify(show, plan.trajectory)
     t2 = time.perf_counter()
@@ -107,7 +111,9 @@ def compile_show(
     show = load_show(script)
     load_s = time.perf_counter() - t0
     with cluster_runner(options.workers, options.scheduler) as map_fn:
-        plan, verification, timing = plan_and_verify(show, options.progress, map_fn)
+        plan, verification, timing = plan_and_verify(
+            show, options.progress, map_fn, options.time_limit_s
+        )
     timing = {"load_s": load_s, **timing}
     report = build_report(show, plan, verification, timing)
     write_outputs(show, plan.trajectory, report, Path(output), options, t0)

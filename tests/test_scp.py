@@ -289,20 +289,16 @@ def test_an_unresolved_window_is_returned_not_raised_when_not_strict(write_scrip
     p, v, a = straight_lines(start, goal, profile)
     cluster, _ = _two_drone_cluster(show, start, goal, steps=60)
     cluster = dataclasses.replace(cluster, reference_m=p.copy())
-    o = SCPOptions.of(show)
     initial = Iterate(p, v, a)
-    settings = dict(
+    options = dataclasses.replace(
+        SCPOptions.of(show),
         trust_radius_m=0.05,  # far too small a step to get around each other in one go
-        trust_min_m=o.trust_min_m,
         trust_max_m=0.05,
         max_iterations=1,
-        tolerance=o.tolerance,
-        slack_penalty=o.slack_penalty,
-        solver=o.solver,
     )
     with pytest.raises(InfeasibleError, match="drone_001, drone_002"):
-        solve_cluster(cluster, initial, **settings)
-    result = solve_cluster(cluster, initial, **settings, strict=False)
+        solve_cluster(cluster, initial, options)
+    result = solve_cluster(cluster, initial, options, strict=False)
     assert len(result.cost) == 2 and result.cost[1] < result.cost[0]
 
 

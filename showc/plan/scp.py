@@ -22,15 +22,15 @@ iterate and solves a sparse conic program (see `build_subproblem`, a pure functi
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import scipy.sparse as sp
 
 from showc.errors import InfeasibleError, SolverError
 from showc.plan.conflicts import chord_closest, chord_distances, close_zones
-from showc.plan.qp import ConicProblem, SolverSettings, solve
-from showc.show.model import CylinderZone, Fence
+from showc.plan.qp import ConicProblem, QPBackend, SolverSettings, solve
+from showc.show.model import CylinderZone, Fence, Show
 from showc.show.schema import Limits
 from showc.trajectory import integrate_zoh
 
@@ -337,7 +337,7 @@ class Layout:
         return self.slack0 + self.slacks
 
 
-class _Block:
+class RowBlock:
     """Accumulates sparse rows (row, col, value) and right-hand sides."""
 
     def __init__(self) -> None:
@@ -374,8 +374,132 @@ class _Block:
         return mat, np.concatenate(self.rhs)
 
 
-def _add_separation(
-    le: _Block,
+def cost_terms(
+    cluster: Cluster, lay: Layout, slack_penalty: float
+) -> tuple[sp.csc_matrix, np.ndarray]:
+    """P, q of the objective 1/2 x'Px + q'x: the weighted cost J (`weighted_cost`) up to a
+    constant, on the interior positions (the ends are fixed) and every acceleration, plus
+    slack_penalty per unit of slack."""
+    c, n_steps, dt = lay.drones, lay.steps, cluster.dt_s
+    drones, axes = np.arange(c), np.arange(3)
+    diag = np.zeros(lay.size)
+    q = np.zeros(lay.size)
+    a_grid, k_grid, x_grid = np.meshgrid(drones, np.arange(1, n_steps), axes, indexing="ij")
+    pid = lay.p(a_grid, k_grid, x_grid).ravel()
+    wq = np.broadcast_to(cluster.tracking_weight[:, None, None], a_grid.shape).ravel()
+    diag[pid] = 2.0 * wq * dt
+    q[pid] = -2.0 * wq * dt * cluster.reference_m[:, 1:-1].reshape(-1)
+    a_grid2, k_grid2, x_grid2 = np.meshgrid(drones, np.arange(n_steps), axes, indexing="ij")
+    aid = lay.acc(a_grid2, k_grid2, x_grid2).ravel()
+    diag[aid] = (
+        2.0 * np.broadcast_to(cluster.control_weight[:, None, None], a_grid2.shape).ravel() * dt
+    )
+    q[lay.slack0 :] = slack_penalty
+    return sp.diags(diag, format="csc"), q
+
+
+def add_dynamics(eq: RowBlock, cluster: Cluster, lay: Layout) -> None:
+    """Equalities: start and goal positions and velocities (in that order, 3 rows per drone
+    each), then the exact ZOH double integrator p' = p + v dt + a dt^2/2, v' = v + a dt."""
+    c, n_steps, dt = lay.drones, lay.steps, cluster.dt_s
+    drones, axes = np.arange(c), np.arange(3)
+    dd, xx = (g.ravel() for g in np.meshgrid(drones, axes, indexing="ij"))
+    ones = np.ones((len(dd), 1))
+    start_v, goal_v = cluster.end_velocities()
+    eq.add(lay.p(dd, 0, xx)[:, None], ones, cluster.start_m.reshape(-1))
+    eq.add(lay.v(dd, 0, xx)[:, None], ones, start_v.reshape(-1))
+    eq.add(lay.p(dd, n_steps, xx)[:, None], ones, cluster.goal_m.reshape(-1))
+    eq.add(lay.v(dd, n_steps, xx)[:, None], ones, goal_v.reshape(-1))
+    ad, ak, ax = (g.ravel() for g in np.meshgrid(drones, np.arange(n_steps), axes, indexing="ij"))
+    eq.add(
+        np.stack(
+            [lay.p(ad, ak + 1, ax), lay.p(ad, ak, ax), lay.v(ad, ak, ax), lay.acc(ad, ak, ax)],
+            axis=1,
+        ),
+        np.array([1.0, -1.0, -dt, -0.5 * dt * dt]),
+        np.zeros(len(ad)),
+    )
+    eq.add(
+        np.stack([lay.v(ad, ak + 1, ax), lay.v(ad, ak, ax), lay.acc(ad, ak, ax)], axis=1),
+        np.array([1.0, -1.0, -dt]),
+        np.zeros(len(ad)),
+    )
+
+
+def _interior(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(drone, sample) where mask (c, N+1) is set, the fixed ends left out."""
+    inner = np.zeros_like(mask)
+    inner[:, 1:-1] = True
+    drone, sample = np.nonzero(mask & inner)
+    return drone, sample
+
+
+def add_climb_limits(le: RowBlock, cluster: Cluster, lay: Layout, mask: np.ndarray) -> None:
+    """v_z <= max climb and -v_z <= max descent at the interior samples of mask (c, N+1)."""
+    lim = cluster.limits
+    ia, ik = _interior(mask)
+    vz = lay.v(ia, ik, 2)[:, None]
+    le.add(vz, 1.0, np.full(len(ia), lim.max_speed_up_mps))
+    le.add(vz, -1.0, np.full(len(ia), lim.max_speed_down_mps))
+
+
+def ceiling_m(cluster: Cluster) -> float:
+    """The lower of the altitude limit and the fence's ceiling."""
+    lim = cluster.limits
+    return (
+        lim.max_altitude_m
+        if cluster.fence is None
+        else min(lim.max_altitude_m, cluster.fence.ceiling_m)
+    )
+
+
+def add_altitude_limits(le: RowBlock, cluster: Cluster, lay: Layout, mask: np.ndarray) -> None:
+    """Floor -z <= -(min altitude + margin) and ceiling z <= ceiling - margin at the interior
+    samples of mask (c, N+1), the margin covering the dip between samples; never asking more
+    than a drone's own ends give (a slot below the floor margin)."""
+    ia, ik = _interior(mask)
+    z_id = lay.p(ia, ik, 2)[:, None]
+    lowest = np.minimum(cluster.start_m[:, 2], cluster.goal_m[:, 2])
+    highest = np.maximum(cluster.start_m[:, 2], cluster.goal_m[:, 2])
+    margin = cluster.margins.altitude_m
+    floor = np.minimum(cluster.limits.min_altitude_m + margin, lowest)[ia]
+    ceiling = np.maximum(ceiling_m(cluster) - margin, highest)[ia]
+    le.add(z_id, -1.0, -floor)
+    le.add(z_id, 1.0, ceiling)
+
+
+def add_trust_region(le: RowBlock, lay: Layout, positions_m: np.ndarray, radius_m: float) -> None:
+    """|p - p_bar|_inf <= radius_m at every interior position; positions_m (c, N+1, 3)."""
+    ta, tk, tx = (
+        g.ravel()
+        for g in np.meshgrid(
+            np.arange(lay.drones), np.arange(1, lay.steps), np.arange(3), indexing="ij"
+        )
+    )
+    tp = lay.p(ta, tk, tx)[:, None]
+    centre = positions_m[ta, tk, tx]
+    le.add(tp, 1.0, centre + radius_m)
+    le.add(tp, -1.0, -centre + radius_m)
+
+
+def add_fence(le: RowBlock, cluster: Cluster, lay: Layout, mask: np.ndarray) -> None:
+    """Geofence edges n_e . p_xy <= offset_e - margin at the interior samples of mask
+    (convex: exact as linear rows; the margin covers the dip between samples)."""
+    fence = cluster.fence
+    if fence is None or not len(fence.offsets_m):
+        return
+    ia, ik = _interior(mask)
+    cols = np.stack([lay.p(ia, ik, 0), lay.p(ia, ik, 1)], axis=1)
+    for e in range(len(fence.offsets_m)):
+        le.add(
+            cols,
+            fence.normals_xy[e][None, :],
+            np.full(len(ia), fence.offsets_m[e] - cluster.margins.altitude_m),
+        )
+
+
+def add_separation(
+    le: RowBlock,
     lay: Layout,
     a: np.ndarray,
     k: np.ndarray,
@@ -385,10 +509,11 @@ def _add_separation(
     sep: float,
     partner: np.ndarray | None,
 ) -> None:
-    """Rows n . (p_a - p_partner) >= sep at both ends of interval k, one normal per interval.
+    """Rows n . (p_a - p_partner) + s >= sep at both ends of interval k, one normal per interval.
 
     own_m, partner_m: (m, N+1, 3) trajectories around which to linearize; `partner` gives
-    the partner's local drone index when it is a variable, None when it is fixed.
+    the partner's local drone index when it is a variable, None when it is fixed. Row m uses
+    slack column slack0 + m.
     """
     rows = np.arange(len(k))
     r0 = own_m[rows, k] - partner_m[rows, k]
@@ -414,163 +539,84 @@ def _add_separation(
         le.add(np.concatenate(cols, axis=1), np.concatenate(vals, axis=1), -need - offset)
 
 
-def build_subproblem(
-    cluster: Cluster,
-    iterate: Iterate,
-    rows: Rows,
-    trust_radius_m: float,
-    slack_penalty: float,
-    active: LimitMask | None = None,
-) -> tuple[ConicProblem, Layout]:
-    """The convex subproblem around `iterate`: pure, inspectable without a solver."""
-    c, n_steps, dt = len(cluster.drones), cluster.steps, cluster.dt_s
-    lay = Layout(c, n_steps, rows.slack_count)
-    lim = cluster.limits
-    drones = np.arange(c)
-    axes = np.arange(3)
-    p_bar = iterate.positions_m
-
-    # Cost: tracking on interior positions, control on accelerations, L1 on slacks.
-    diag = np.zeros(lay.size)
-    q = np.zeros(lay.size)
-    interior = np.arange(1, n_steps)
-    a_grid, k_grid, x_grid = np.meshgrid(drones, interior, axes, indexing="ij")
-    pid = lay.p(a_grid, k_grid, x_grid).ravel()
-    wq = np.broadcast_to(cluster.tracking_weight[:, None, None], a_grid.shape).ravel()
-    diag[pid] = 2.0 * wq * dt
-    q[pid] = -2.0 * wq * dt * cluster.reference_m[:, 1:-1].reshape(-1)
-    a_grid2, k_grid2, x_grid2 = np.meshgrid(drones, np.arange(n_steps), axes, indexing="ij")
-    aid = lay.acc(a_grid2, k_grid2, x_grid2).ravel()
-    diag[aid] = (
-        2.0 * np.broadcast_to(cluster.control_weight[:, None, None], a_grid2.shape).ravel() * dt
-    )
-    q[lay.slack0 :] = slack_penalty
-    P = sp.diags(diag, format="csc")
-
-    # Equalities: fixed ends and the exact ZOH dynamics.
-    eq = _Block()
-    dd, xx = (g.ravel() for g in np.meshgrid(drones, axes, indexing="ij"))
-    ones = np.ones((len(dd), 1))
-    start_v, goal_v = cluster.end_velocities()
-    eq.add(lay.p(dd, 0, xx)[:, None], ones, cluster.start_m.reshape(-1))
-    eq.add(lay.v(dd, 0, xx)[:, None], ones, start_v.reshape(-1))
-    eq.add(lay.p(dd, n_steps, xx)[:, None], ones, cluster.goal_m.reshape(-1))
-    eq.add(lay.v(dd, n_steps, xx)[:, None], ones, goal_v.reshape(-1))
-    ad, ak, ax = (g.ravel() for g in np.meshgrid(drones, np.arange(n_steps), axes, indexing="ij"))
-    eq.add(
-        np.stack(
-            [lay.p(ad, ak + 1, ax), lay.p(ad, ak, ax), lay.v(ad, ak, ax), lay.acc(ad, ak, ax)],
-            axis=1,
-        ),
-        np.array([1.0, -1.0, -dt, -0.5 * dt * dt]),
-        np.zeros(len(ad)),
-    )
-    eq.add(
-        np.stack([lay.v(ad, ak + 1, ax), lay.v(ad, ak, ax), lay.acc(ad, ak, ax)], axis=1),
-        np.array([1.0, -1.0, -dt]),
-        np.zeros(len(ad)),
-    )
-
-    # Inequalities A x <= b. Limit rows only where `active` says (all of them by default).
-    if active is None:
-        full = np.ones((c, n_steps + 1), dtype=bool)
-        active = LimitMask(full, full, full, full, np.ones((c, n_steps), dtype=bool))
-    inner = np.zeros((c, n_steps + 1), dtype=bool)
-    inner[:, 1:-1] = True  # the ends are fixed by equalities
-    le = _Block()
-    ia, ik = np.nonzero(active.climb & inner)
-    vz = lay.v(ia, ik, 2)[:, None]
-    le.add(vz, 1.0, np.full(len(ia), lim.max_speed_up_mps))
-    le.add(vz, -1.0, np.full(len(ia), lim.max_speed_down_mps))
-    ia, ik = np.nonzero(active.altitude & inner)
-    z_id = lay.p(ia, ik, 2)[:, None]
-    lowest = np.minimum(cluster.start_m[:, 2], cluster.goal_m[:, 2])
-    highest = np.maximum(cluster.start_m[:, 2], cluster.goal_m[:, 2])
-    floor = np.minimum(lim.min_altitude_m + cluster.margins.altitude_m, lowest)[ia]
-    ceiling_alt = (
-        lim.max_altitude_m
-        if cluster.fence is None
-        else min(lim.max_altitude_m, cluster.fence.ceiling_m)
-    )
-    ceiling = np.maximum(ceiling_alt - cluster.margins.altitude_m, highest)[ia]
-    le.add(z_id, -1.0, -floor)
-    le.add(z_id, 1.0, ceiling)
-    # Trust region (infinity norm) around the iterate.
-    ta, tk, tx = (g.ravel() for g in np.meshgrid(drones, interior, axes, indexing="ij"))
-    tp = lay.p(ta, tk, tx)[:, None]
-    centre = p_bar[ta, tk, tx]
-    le.add(tp, 1.0, centre + trust_radius_m)
-    le.add(tp, -1.0, -centre + trust_radius_m)
-    # Geofence edges (convex, exact as linear rows), with the between-sample margin.
-    if cluster.fence is not None and len(cluster.fence.offsets_m):
-        fence = cluster.fence
-        ia, ik = np.nonzero(active.fence & inner)
-        cols = np.stack([lay.p(ia, ik, 0), lay.p(ia, ik, 1)], axis=1)
-        for e in range(len(fence.offsets_m)):
-            le.add(
-                cols,
-                fence.normals_xy[e][None, :],
-                np.full(len(ia), fence.offsets_m[e] - cluster.margins.altitude_m),
+def add_zone_rows(
+    le: RowBlock, cluster: Cluster, lay: Layout, positions_m: np.ndarray, rows: Rows, slack0: int
+) -> None:
+    """No-fly cylinders, linearized around positions_m (c, N+1, 3): for each zone row
+    (drone a, zone z, interval k), above or below the zone when the interval is, else
+    n . (p_xy - centre) + s >= radius + margin at both ends with the horizontal normal of
+    `_zone_normals`. Zone row m uses slack column slack0 + m."""
+    margin = cluster.margins.zone_m
+    for z, zone in enumerate(cluster.zones):
+        sel = rows.zone_z == z
+        if not sel.any():
+            continue
+        a, k = rows.zone_a[sel], rows.zone_k[sel]
+        s_id = slack0 + np.nonzero(sel)[0]
+        need = zone.radius_m + margin
+        z0, z1 = positions_m[a, k, 2], positions_m[a, k + 1, 2]
+        above = np.minimum(z0, z1) > zone.z_max_m
+        below = np.maximum(z0, z1) < zone.z_min_m
+        side = ~(above | below)
+        r0 = positions_m[a, k, :2] - zone.center_xy_m
+        r1 = positions_m[a, k + 1, :2] - zone.center_xy_m
+        normal = _zone_normals(a, r0, r1, zone.radius_m)
+        for end in (0, 1):
+            kk = k + end
+            h = side
+            cols = np.concatenate(
+                [lay.p(a[h, None], kk[h, None], np.arange(2)[None, :]), s_id[h, None]], axis=1
             )
+            vals = np.concatenate([-normal[h], -np.ones((int(h.sum()), 1))], axis=1)
+            rhs = -need - normal[h] @ zone.center_xy_m
+            fixed_end = (kk[h] == 0) | (kk[h] == lay.steps)
+            if fixed_end.any():
+                value = np.einsum("ij,ij->i", normal[h], (r0 if end == 0 else r1)[h])
+                rhs = np.where(
+                    fixed_end,
+                    -np.minimum(need, value + zone.radius_m) - normal[h] @ zone.center_xy_m,
+                    rhs,
+                )
+            le.add(cols, vals, rhs)
+            for mask, sign, bound in (
+                (above, -1.0, zone.z_max_m + margin),
+                (below, 1.0, zone.z_min_m - margin),
+            ):
+                if mask.any():
+                    cols = np.stack([lay.p(a[mask], kk[mask], 2), s_id[mask]], axis=1)
+                    le.add(cols, np.array([sign, -1.0]), np.full(int(mask.sum()), sign * bound))
 
+
+def add_linearized_rows(
+    le: RowBlock, cluster: Cluster, lay: Layout, positions_m: np.ndarray, rows: Rows
+) -> None:
+    """Every linearized row of `rows` around positions_m (c, N+1, 3), each with its own
+    slack (pairs in the cluster, pairs with fixed drones, zones: in that order), then the
+    slacks' bounds s >= 0."""
     slack = lay.slack0
     sep = cluster.margins.separation_m
-    # Pairs inside the cluster, then pairs with fixed drones outside it.
     if len(rows.pair_k):
         a, b, k = rows.pair_a, rows.pair_b, rows.pair_k
-        _add_separation(le, lay, a, k, p_bar[a], p_bar[b], slack, sep, partner=b)
+        add_separation(le, lay, a, k, positions_m[a], positions_m[b], slack, sep, partner=b)
         slack += len(k)
     if len(rows.fixed_k):
         a, o, k = rows.fixed_a, rows.fixed_o, rows.fixed_k
-        _add_separation(le, lay, a, k, p_bar[a], cluster.others_m[o], slack, sep, partner=None)
+        add_separation(le, lay, a, k, positions_m[a], cluster.others_m[o], slack, sep, partner=None)
         slack += len(k)
     if len(rows.zone_k):
-        for z, zone in enumerate(cluster.zones):
-            sel = rows.zone_z == z
-            if not sel.any():
-                continue
-            a, k = rows.zone_a[sel], rows.zone_k[sel]
-            s_id = slack + np.nonzero(sel)[0]
-            need = zone.radius_m + cluster.margins.zone_m
-            z0, z1 = p_bar[a, k, 2], p_bar[a, k + 1, 2]
-            above = np.minimum(z0, z1) > zone.z_max_m
-            below = np.maximum(z0, z1) < zone.z_min_m
-            side = ~(above | below)
-            r0 = p_bar[a, k, :2] - zone.center_xy_m
-            r1 = p_bar[a, k + 1, :2] - zone.center_xy_m
-            normal = _zone_normals(a, r0, r1, zone.radius_m)
-            for end in (0, 1):
-                kk = k + end
-                h = side
-                cols = np.concatenate(
-                    [lay.p(a[h, None], kk[h, None], np.arange(2)[None, :]), s_id[h, None]], axis=1
-                )
-                vals = np.concatenate([-normal[h], -np.ones((int(h.sum()), 1))], axis=1)
-                rhs = -need - normal[h] @ zone.center_xy_m
-                fixed_end = (kk[h] == 0) | (kk[h] == n_steps)
-                if fixed_end.any():
-                    value = np.einsum("ij,ij->i", normal[h], (r0 if end == 0 else r1)[h])
-                    rhs = np.where(
-                        fixed_end,
-                        -np.minimum(need, value + zone.radius_m) - normal[h] @ zone.center_xy_m,
-                        rhs,
-                    )
-                le.add(cols, vals, rhs)
-                for mask, sign, bound in (
-                    (above, -1.0, zone.z_max_m + cluster.margins.zone_m),
-                    (below, 1.0, zone.z_min_m - cluster.margins.zone_m),
-                ):
-                    if mask.any():
-                        cols = np.stack([lay.p(a[mask], kk[mask], 2), s_id[mask]], axis=1)
-                        le.add(cols, np.array([sign, -1.0]), np.full(int(mask.sum()), sign * bound))
-        slack += len(rows.zone_k)
-    # Slacks are nonnegative.
+        add_zone_rows(le, cluster, lay, positions_m, rows, slack)
     s_all = lay.slack0 + np.arange(rows.slack_count)
     le.add(s_all[:, None], -1.0, np.zeros(len(s_all)))
 
-    # Second-order cones: per drone and interior sample (v_max; v_x, v_y), then per step
-    # (a_max; a_x, a_y, a_z). Rows are [0; -v_x; -v_y] so that s = b - A x = (v_max, v_x, v_y).
-    sa, sk = np.nonzero(active.speed_xy & inner)
+
+def cone_rows(
+    cluster: Cluster, lay: Layout, active: LimitMask
+) -> tuple[sp.csc_matrix, np.ndarray, tuple[int, ...]]:
+    """Second-order cones: per drone and interior sample of active.speed_xy (v_max; v_x, v_y),
+    then per step of active.accel (a_max; a_x, a_y, a_z). Rows are [0; -v_x; -v_y] so that
+    s = b - A x = (v_max, v_x, v_y). Returns A, b and the cone sizes."""
+    lim = cluster.limits
+    sa, sk = _interior(active.speed_xy)
     ga, gk = np.nonzero(active.accel)
     speed_base = np.arange(len(sa)) * 3
     accel_base = 3 * len(sa) + np.arange(len(ga)) * 4
@@ -584,14 +630,44 @@ def build_subproblem(
     b_soc = np.zeros(soc_count)
     b_soc[speed_base] = lim.max_speed_xy_mps
     b_soc[accel_base] = lim.max_accel_mps2
-    cone_sizes = (3,) * len(sa) + (4,) * len(ga)
+    return A_soc, b_soc, (3,) * len(sa) + (4,) * len(ga)
 
+
+def every_limit(c: int, steps: int) -> LimitMask:
+    """A mask with every limit row of c drones over `steps` steps."""
+    full = np.ones((c, steps + 1), dtype=bool)
+    return LimitMask(full, full, full, full, np.ones((c, steps), dtype=bool))
+
+
+def build_subproblem(
+    cluster: Cluster,
+    iterate: Iterate,
+    rows: Rows,
+    trust_radius_m: float,
+    slack_penalty: float,
+    active: LimitMask | None = None,
+) -> tuple[ConicProblem, Layout]:
+    """The convex subproblem around `iterate`: pure, inspectable without a solver. One
+    builder per constraint kind (each tested on its own), stacked as equalities, then
+    inequalities, then second-order cones. Limit rows only where `active` says (all of them
+    by default)."""
+    lay = Layout(len(cluster.drones), cluster.steps, rows.slack_count)
+    active = active or every_limit(lay.drones, lay.steps)
+    P, q = cost_terms(cluster, lay, slack_penalty)
+    eq = RowBlock()
+    add_dynamics(eq, cluster, lay)
+    le = RowBlock()
+    add_climb_limits(le, cluster, lay, active.climb)
+    add_altitude_limits(le, cluster, lay, active.altitude)
+    add_trust_region(le, lay, iterate.positions_m, trust_radius_m)
+    add_fence(le, cluster, lay, active.fence)
+    add_linearized_rows(le, cluster, lay, iterate.positions_m, rows)
+    A_soc, b_soc, cone_sizes = cone_rows(cluster, lay, active)
     A_eq, b_eq = eq.matrix(lay.size)
     A_le, b_le = le.matrix(lay.size)
     A = sp.vstack([A_eq, A_le, A_soc], format="csc")
     b = np.concatenate([b_eq, b_le, b_soc])
-    problem = ConicProblem(P, q, A, b, eq.count, le.count, cone_sizes)
-    return problem, lay
+    return ConicProblem(P, q, A, b, eq.count, le.count, cone_sizes), lay
 
 
 def pack(it: Iterate, lay: Layout) -> np.ndarray:
@@ -642,23 +718,80 @@ def exact_from_accelerations(
     return Iterate(positions, velocities, accel)
 
 
+@dataclass(frozen=True)
+class SCPOptions:
+    """How the SCP iterates: the trust region (m), iterations, the convergence tolerance (a
+    share of the cost), the L1 penalty on linearized-row slack, and the QP solver's settings."""
+
+    trust_radius_m: float
+    trust_min_m: float
+    trust_max_m: float
+    max_iterations: int
+    tolerance: float
+    slack_penalty: float
+    solver: SolverSettings
+
+    @staticmethod
+    def of(show: Show) -> SCPOptions:
+        p = show.planner
+        return SCPOptions(
+            p.trust_region_m,
+            p.trust_region_min_m,
+            p.trust_region_max_m,
+            p.max_iterations,
+            p.convergence_tolerance,
+            p.slack_penalty,
+            SolverSettings(tolerance=p.ip_tolerance, regularization=p.regularization),
+        )
+
+
+def _drone_list(drones: np.ndarray) -> str:
+    names = ", ".join(f"drone_{d + 1:03d}" for d in drones[:8])
+    return names + (" ..." if len(drones) > 8 else "")
+
+
+def time_limit_error(cluster: Cluster, it: Iterate, iterations: int, limit_s: float) -> SolverError:
+    """The planning time limit was reached: name the drones, what was reached, what to change."""
+    _, worst = violation(cluster, it.positions_m)
+    reached = (
+        f"still {worst:.3f} m short of the required clearance"
+        if worst > 0.0
+        else "clear, but not yet converged"
+    )
+    return SolverError(
+        f"the planning time limit ({limit_s:.1f} s) was reached for drones "
+        f"{_drone_list(cluster.drones)} after {iterations} SCP iterations: {reached}",
+        status="TimeLimit",
+        iterations=iterations,
+        hint="raise --time-limit or planner.transition_time_limit_s, lengthen the transition, "
+        "or increase formation spacing",
+    )
+
+
 def solve_cluster(
     cluster: Cluster,
     initial: Iterate,
+    options: SCPOptions,
     *,
-    trust_radius_m: float,
-    trust_min_m: float,
-    trust_max_m: float,
-    max_iterations: int,
-    tolerance: float,
-    slack_penalty: float,
-    solver: SolverSettings,
     strict: bool = True,
+    deadline_s: float | None = None,
+    time_limit_s: float | None = None,
+    backend: QPBackend | None = None,
 ) -> ClusterResult:
     """SCP with a trust region accepted or shrunk on actual versus predicted merit decrease.
 
     strict=False returns the best iterate even when it is not clear yet (a cluster planned
-    over a time window: the caller re-checks and widens the window)."""
+    over a time window: the caller re-checks and widens the window). deadline_s is a
+    time.time() by which to stop (checked before every QP, and handed to the solver as its
+    own limit); past it, a SolverError with status "TimeLimit" names the drones and the
+    clearance still missing; time_limit_s is only quoted in that message."""
+    trust_radius_m, trust_min_m, trust_max_m = (
+        options.trust_radius_m,
+        options.trust_min_m,
+        options.trust_max_m,
+    )
+    tolerance, slack_penalty = options.tolerance, options.slack_penalty
+    limit_s = time_limit_s if time_limit_s is not None else float("inf")
     it = initial
     total, _ = violation(cluster, it.positions_m)
     merit = weighted_cost(cluster, it) + slack_penalty * total
@@ -670,7 +803,11 @@ def solve_cluster(
     active = LimitMask(
         empty, empty, empty, empty, np.zeros(it.accelerations_mps2.shape[:2], dtype=bool)
     )
-    for _ in range(max_iterations):
+    timed_out = False
+    for _ in range(options.max_iterations):
+        if deadline_s is not None and time.time() >= deadline_s:
+            timed_out = True
+            break
         rows = find_rows(cluster, it.positions_m, radius_rows)
         t0 = time.perf_counter()
         solved = None
@@ -680,9 +817,17 @@ def solve_cluster(
         for _active in range(MAX_ACTIVE_SET_ROUNDS):
             problem, lay = build_subproblem(cluster, it, rows, radius, slack_penalty, active)
             build_s += time.perf_counter() - t0
+            solver = options.solver
+            if deadline_s is not None:
+                left = deadline_s - time.time()
+                if left <= 0.0:
+                    timed_out = True
+                    break
+                solver = replace(solver, time_limit_s=min(solver.time_limit_s, left))
             try:
-                sol = solve(problem, solver, pack(it, lay))
+                sol = solve(problem, solver, pack(it, lay), backend)
             except SolverError as exc:
+                timed_out = deadline_s is not None and time.time() >= deadline_s
                 last_error = exc
                 solved = None
                 break
@@ -713,6 +858,8 @@ def solve_cluster(
                 break
             rows = grown
             t0 = time.perf_counter()
+        if timed_out:
+            break
         if solved is None:
             radius *= 0.5
             result.rejected += 1
@@ -749,12 +896,15 @@ def solve_cluster(
             radius = min(2.0 * radius, trust_max_m)
     result.iterate = it
     final_total, worst = violation(cluster, it.positions_m)
+    if timed_out and final_total > 0.0 and strict:
+        # The best iterate so far is returned when it is clear (the verifier checks it).
+        raise time_limit_error(cluster, it, len(result.cost) - 1, limit_s)
     if final_total > 0.0 and strict:
         if last_error is not None and len(result.cost) == 1:
             raise last_error
         raise InfeasibleError(
-            f"the planner could not separate drones {', '.join(f'drone_{d + 1:03d}' for d in cluster.drones[:8])}"
-            f"{' ...' if len(cluster.drones) > 8 else ''}: still {worst:.3f} m short of the required clearance "
+            f"the planner could not separate drones {_drone_list(cluster.drones)}: "
+            f"still {worst:.3f} m short of the required clearance "
             f"after {len(result.cost) - 1} SCP iterations",
             hint="lengthen the transition, increase formation spacing, or move the no-fly zone",
         )

@@ -12,14 +12,14 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from showc.errors import InfeasibleError
+from showc.errors import InfeasibleError, SolverError
 from showc.plan.assign import assign
 from showc.plan.conflicts import chord_closest, close_pairs, close_zones, clusters
 from showc.plan.profile import (
@@ -30,12 +30,19 @@ from showc.plan.profile import (
     straight_lines,
     within_limits,
 )
-from showc.plan.qp import SolverSettings
-from showc.plan.scp import Cluster, ClusterResult, Iterate, Margins, solve_cluster
+from showc.plan.scp import (
+    Cluster,
+    ClusterResult,
+    Iterate,
+    Margins,
+    SCPOptions,
+    solve_cluster,
+)
 from showc.show.model import Loc, Show, fence_clearance, field_path
 from showc.trajectory import Segment, ShowTrajectory
 
 MAX_REPAIR_ROUNDS = 8
+DEFAULT_TIME_LIMIT_S = 3600.0  # for a whole show, unless --time-limit says otherwise
 JOINT_DRONE_STEPS = 4000  # clusters above this many drone-steps are planned by priority in batches
 ProgressFn = Callable[[str, int, int], None]  # (transition label, clusters done, clusters total)
 
@@ -119,6 +126,43 @@ class TransitionStats:
         }
 
 
+@dataclass(frozen=True)
+class TimeLimit:
+    """Wall-clock limits on planning (s): the whole show's, and each transition's (None: the
+    show's only). Checked between SCP iterations and repair rounds, and handed to the QP
+    solver, which checks it between its own iterations."""
+
+    show_s: float = DEFAULT_TIME_LIMIT_S
+    transition_s: float | None = None
+    started_s: float = field(default_factory=time.time)  # time.time() when planning began
+
+    def deadline(self) -> tuple[float, float]:
+        """(time.time() deadline, the limit it comes from) for a transition starting now."""
+        show_end = self.started_s + self.show_s
+        if self.transition_s is not None and time.time() + self.transition_s < show_end:
+            return time.time() + self.transition_s, self.transition_s
+        return show_end, self.show_s
+
+
+def _round_timeout(
+    label: str, found: Conflicts, margins: Margins, rounds: int, limit_s: float
+) -> SolverError:
+    if found.pair_count:
+        reached = (
+            f"{found.pair_count} pair-intervals still closer than required, the closest "
+            f"{found.closest_m:.3f} m apart against {margins.separation_check_m:.3f} m"
+        )
+    else:
+        reached = f"{len(found.flagged)} drone(s) still too close to a no-fly zone or the fence"
+    return SolverError(
+        f"transition {label}: the planning time limit ({limit_s:.1f} s) was reached after "
+        f"{rounds} repair round(s): {reached}",
+        status="TimeLimit",
+        hint="raise --time-limit or planner.transition_time_limit_s, lengthen the transition, "
+        "or increase formation spacing",
+    )
+
+
 @dataclass
 class PlanResult:
     trajectory: ShowTrajectory
@@ -153,6 +197,7 @@ class Conflicts:
     zone_count: int
     flag_drone: np.ndarray  # (f,) each zone or fence event: drone
     flag_k: np.ndarray  # (f,) and interval
+    closest_m: float = float("inf")  # smallest chord distance among the pairs
 
     @property
     def pair_count(self) -> int:
@@ -176,7 +221,8 @@ def _conflicts(show: Show, positions_m: np.ndarray, margins: Margins) -> Conflic
         flag_k.append(np.minimum(sample, samples - 2))  # the interval ending at a last sample
     drones, intervals = np.concatenate(flag_drone).astype(int), np.concatenate(flag_k).astype(int)
     flagged = np.unique(drones)
-    return Conflicts(pairs.i, pairs.j, pairs.k, flagged, len(zones), drones, intervals)
+    closest = float(pairs.distance_m.min(initial=np.inf))
+    return Conflicts(pairs.i, pairs.j, pairs.k, flagged, len(zones), drones, intervals, closest)
 
 
 # Straight lines with conflicts for more than this share of the fleet are compared with a
@@ -331,30 +377,6 @@ def _fits(show: Show, margins: Margins, p: np.ndarray, v: np.ndarray, a: np.ndar
 
 
 @dataclass(frozen=True)
-class SCPOptions:
-    trust_radius_m: float
-    trust_min_m: float
-    trust_max_m: float
-    max_iterations: int
-    tolerance: float
-    slack_penalty: float
-    solver: SolverSettings
-
-    @staticmethod
-    def of(show: Show) -> SCPOptions:
-        p = show.planner
-        return SCPOptions(
-            p.trust_region_m,
-            p.trust_region_min_m,
-            p.trust_region_max_m,
-            p.max_iterations,
-            p.convergence_tolerance,
-            p.slack_penalty,
-            SolverSettings(tolerance=p.ip_tolerance, regularization=p.regularization),
-        )
-
-
-@dataclass(frozen=True)
 class ClusterJob:
     """One independent piece of work: a cluster, planned against fixed surroundings.
 
@@ -369,6 +391,35 @@ class ClusterJob:
     joint_max: int
     first_step: int = 0  # where the cluster's time window starts in its transition
     strict: bool = True  # False for a window: an unresolved result is re-checked, not an error
+    deadline_s: float | None = None  # time.time() by which the transition must be planned
+    time_limit_s: float | None = None  # the limit that deadline comes from, for its message
+
+
+@dataclass(frozen=True)
+class ClusterFailure:
+    """Why a cluster job failed, as plain data: exceptions with keyword arguments do not
+    survive the trip back from a worker process, and this one must keep its evidence."""
+
+    kind: Literal["infeasible", "solver"]
+    message: str
+    hint: str | None
+    status: str = ""
+    iterations: int | None = None
+
+    @staticmethod
+    def of(exc: InfeasibleError | SolverError) -> ClusterFailure:
+        if isinstance(exc, SolverError):
+            return ClusterFailure("solver", exc.message, exc.hint, exc.status, exc.iterations)
+        return ClusterFailure("infeasible", exc.message, exc.hint)
+
+    def error(self, label: str) -> InfeasibleError | SolverError:
+        """The error again, naming the transition."""
+        message = f"transition {label}: {self.message}"
+        if self.kind == "solver":
+            return SolverError(
+                message, status=self.status, iterations=self.iterations, hint=self.hint
+            )
+        return InfeasibleError(message, hint=self.hint)
 
 
 @dataclass(frozen=True)
@@ -377,6 +428,7 @@ class ClusterOutcome:
     iterate: Iterate
     results: list[ClusterResult]
     first_step: int = 0
+    failure: ClusterFailure | None = None
 
 
 # A cluster is planned over the time window of its conflicts, widened by this much on both
@@ -412,27 +464,33 @@ def _window(first_interval: int, last_interval: int, pad: int, steps: int) -> tu
     return k0, k1
 
 
-def _solve(cluster: Cluster, initial: Iterate, o: SCPOptions, strict: bool) -> ClusterResult:
+def _solve(job: ClusterJob, cluster: Cluster, initial: Iterate) -> ClusterResult:
     return solve_cluster(
         cluster,
         initial,
-        trust_radius_m=o.trust_radius_m,
-        trust_min_m=o.trust_min_m,
-        trust_max_m=o.trust_max_m,
-        max_iterations=o.max_iterations,
-        tolerance=o.tolerance,
-        slack_penalty=o.slack_penalty,
-        solver=o.solver,
-        strict=strict,
+        job.options,
+        strict=job.strict,
+        deadline_s=job.deadline_s,
+        time_limit_s=job.time_limit_s,
     )
 
 
 def run_cluster_job(job: ClusterJob) -> ClusterOutcome:
-    """Plan one cluster. A pure function of its job, so any worker gives the same result."""
+    """Plan one cluster. A pure function of its job, so any worker gives the same result
+    (unless its deadline is reached). A failure comes back as data (`ClusterFailure`)."""
+    try:
+        return _run_cluster_job(job)
+    except (InfeasibleError, SolverError) as exc:
+        return ClusterOutcome(
+            job.cluster.drones, job.initial, [], job.first_step, ClusterFailure.of(exc)
+        )
+
+
+def _run_cluster_job(job: ClusterJob) -> ClusterOutcome:
     cluster, initial = job.cluster, job.initial
     c = len(cluster.drones)
     if c <= job.joint_max:
-        result = _solve(cluster, initial, job.options, job.strict)
+        result = _solve(job, cluster, initial)
         return ClusterOutcome(cluster.drones, result.iterate, [result], job.first_step)
     length = np.linalg.norm(cluster.goal_m - cluster.start_m, axis=1)
     order = np.argsort(-length, kind="stable")
@@ -457,9 +515,7 @@ def run_cluster_job(job: ClusterJob) -> ClusterOutcome:
             control_weight=cluster.control_weight[batch],
             others_m=others,
         )
-        result = _solve(
-            sub, Iterate(positions[batch], velocities[batch], accel[batch]), job.options, job.strict
-        )
+        result = _solve(job, sub, Iterate(positions[batch], velocities[batch], accel[batch]))
         positions[batch] = result.iterate.positions_m
         velocities[batch] = result.iterate.velocities_mps
         accel[batch] = result.iterate.accelerations_mps2
@@ -497,6 +553,7 @@ def plan_transition(
     stats: TransitionStats,
     progress: ProgressFn | None = None,
     map_fn: MapFn = serial_map,
+    time_limit: TimeLimit | None = None,
 ) -> Iterate:
     """Plan every drone from start to goal (both (n, 3), at rest) in `steps` steps of dt_s.
 
@@ -565,10 +622,13 @@ def plan_transition(
     stats.reference_cost = float(dt_s * (show.control_weight @ (accel**2).sum(axis=(1, 2))))
     pair_i, pair_j, flagged = found.pair_i, found.pair_j, found.flagged
     groups = clusters(n, pair_i, pair_j, flagged)
+    deadline_s, limit_s = (None, None) if time_limit is None else time_limit.deadline()
     for repair_round in range(MAX_REPAIR_ROUNDS):
         pad = round(WINDOW_PAD_S * 2**repair_round / dt_s)
         if not groups:
             break
+        if deadline_s is not None and limit_s is not None and time.time() >= deadline_s:
+            raise _round_timeout(label, found, margins, repair_round, limit_s)
         round_label = label if repair_round == 0 else f"{label} (repair round {repair_round + 1})"
         if progress is not None:
             progress(round_label, 0, len(groups))
@@ -599,8 +659,21 @@ def plan_transition(
                 positions[drones, window], velocities[drones, window], accel[drones, k0:k1]
             )
             whole = k0 == 0 and k1 == steps
-            jobs.append(ClusterJob(cluster, initial, options, joint_limit(k1 - k0), k0, whole))
+            jobs.append(
+                ClusterJob(
+                    cluster,
+                    initial,
+                    options,
+                    joint_limit(k1 - k0),
+                    k0,
+                    whole,
+                    deadline_s,
+                    limit_s,
+                )
+            )
         for done, outcome in enumerate(map_fn(run_cluster_job, jobs), start=1):
+            if outcome.failure is not None:
+                raise outcome.failure.error(label)
             k0 = outcome.first_step
             window = slice(k0, k0 + outcome.iterate.accelerations_mps2.shape[1] + 1)
             positions[outcome.drones, window] = outcome.iterate.positions_m
@@ -723,9 +796,18 @@ def _vertical(
 
 
 def plan_show(
-    show: Show, progress: ProgressFn | None = None, map_fn: MapFn = serial_map
+    show: Show,
+    progress: ProgressFn | None = None,
+    map_fn: MapFn = serial_map,
+    time_limit_s: float | None = None,
 ) -> PlanResult:
-    """The whole show as one exact ZOH trajectory, with per-transition statistics."""
+    """The whole show as one exact ZOH trajectory, with per-transition statistics. Planning
+    stops with a SolverError (status "TimeLimit") past time_limit_s for the whole show
+    (DEFAULT_TIME_LIMIT_S when None) or planner.transition_time_limit_s for one transition."""
+    limit = TimeLimit(
+        DEFAULT_TIME_LIMIT_S if time_limit_s is None else time_limit_s,
+        show.planner.transition_time_limit_s,
+    )
     timeline = show.timeline
     n = show.n_drones
     off = np.zeros((n, 3))
@@ -779,7 +861,7 @@ def plan_show(
             current_name, key.formation, key.transition_s, steps, dt, assign_s=elapsed
         )
         with _located(show, ("timeline", "keyframes", index, "transition_s")):
-            leg = plan_transition(show, current, goals, steps, dt, stats, progress, map_fn)
+            leg = plan_transition(show, current, goals, steps, dt, stats, progress, map_fn, limit)
         transitions.append(stats)
         new_colours = np.where(in_slot[:, None], target.color_rgb[None, :], 0.0)
         pieces.append(
@@ -817,7 +899,7 @@ def plan_show(
         with _located(show, ("timeline", "landing", "transition_s")):
             try:
                 leg = plan_transition(
-                    show, current, above, steps, timeline.step_s, stats, progress, map_fn
+                    show, current, above, steps, timeline.step_s, stats, progress, map_fn, limit
                 )
             except InfeasibleError as exc:
                 if landing.homes == "any":

@@ -303,6 +303,8 @@ class Planner(Strict):
     slack_penalty: PositiveFloat = 1e4  # L1 penalty on linearized-constraint violation
     solver_buffer_m: NonNegativeFloat = 2e-3  # covers the interior-point tolerance
     workers: PositiveInt | None = None
+    # Wall-clock limit on planning one transition (s); None: only the show's (--time-limit).
+    transition_time_limit_s: PositiveFloat | None = None
 
 
 class ShowScript(Strict):
