@@ -1,6 +1,6 @@
 """Hard planning cases: dense exchanges, a whole fleet crossing, exactly head-on swaps.
 
-    .venv/bin/python bench/hard.py [--case dense|reversed|head-on] [--time-limit 600]
+    .venv/bin/python bench/hard.py [--case dense|reversed|head-on] [--time-limit 600] [--workers N]
 
 Plans and verifies (in process, no files written) the scripts in bench/shows/:
 - dense_exchange_64.yaml: 64 drones between a 4x4x4 grid and a sphere, both at a slot
@@ -10,7 +10,8 @@ Plans and verifies (in process, no files written) the scripts in bench/shows/:
 - head_on_16.yaml: two lines of 8 swap exactly head-on in the landing transition, at the
   shortest duration the limits allow: tried from the bound up in 5 % steps (target: within
   20 % of the bound).
-For each it prints wall time, the hardest transition's SCP iterations, clusters and its
+Clusters run on --workers processes (default: all cores, as `showc compile`). For each it
+prints wall time, the hardest transition's SCP iterations, clusters and its
 initial guess, and the verifier's continuous-time minimum separation.
 """
 
@@ -29,6 +30,7 @@ from rich.table import Table
 
 from showc.compile import plan_and_verify
 from showc.errors import ShowcError
+from showc.parallel import cluster_runner, default_workers
 from showc.plan.profile import min_duration_s
 from showc.script_file import load_show
 from showc.show.model import Show
@@ -36,10 +38,11 @@ from showc.show.model import Show
 SHOWS = Path(__file__).resolve().parent / "shows"
 
 
-def _row(name: str, show: Show, time_limit_s: float) -> dict[str, Any]:
+def _row(name: str, show: Show, time_limit_s: float, workers: int | None) -> dict[str, Any]:
     t0 = time.perf_counter()
     try:
-        plan, verification, _ = plan_and_verify(show, time_limit_s=time_limit_s)
+        with cluster_runner(workers) as map_fn:
+            plan, verification, _ = plan_and_verify(show, None, map_fn, time_limit_s)
     except ShowcError as exc:
         return {"case": name, "time_s": time.perf_counter() - t0, "error": exc.message}
     elapsed = time.perf_counter() - t0
@@ -66,7 +69,7 @@ def _with_landing(path: Path, transition_s: float, folder: Path) -> Show:
     return load_show(out)
 
 
-def head_on(time_limit_s: float) -> dict[str, Any]:
+def head_on(time_limit_s: float, workers: int | None) -> dict[str, Any]:
     """The shortest landing that plans and verifies, from the limits' bound up in 5 % steps."""
     path = SHOWS / "head_on_16.yaml"
     show = load_show(path)
@@ -80,7 +83,10 @@ def head_on(time_limit_s: float) -> dict[str, Any]:
         for share in np.arange(1.0, 1.501, 0.05):
             duration = float(np.ceil(bound * share / dt - 1e-9) * dt)
             row = _row(
-                "head-on swap, 2 x 8", _with_landing(path, duration, Path(folder)), time_limit_s
+                "head-on swap, 2 x 8",
+                _with_landing(path, duration, Path(folder)),
+                time_limit_s,
+                workers,
             )
             if "error" not in row:
                 row["time_s"] = time.perf_counter() - t0
@@ -97,19 +103,21 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--case", choices=["dense", "reversed", "head-on"], action="append")
     parser.add_argument("--time-limit", type=float, default=600.0, help="per case, seconds")
+    parser.add_argument("--workers", type=int, default=None, help="default: all cores")
     args = parser.parse_args()
     cases = args.case or ["dense", "reversed", "head-on"]
     rows = []
     for case in cases:
         if case == "dense":
             show = load_show(SHOWS / "dense_exchange_64.yaml")
-            rows.append(_row("dense exchange, 64, 1.025 d", show, args.time_limit))
+            rows.append(_row("dense exchange, 64, 1.025 d", show, args.time_limit, args.workers))
         elif case == "reversed":
             show = load_show(SHOWS / "reversed_landing_100.yaml")
-            rows.append(_row("reversed own-home landing, 100", show, args.time_limit))
+            rows.append(_row("reversed own-home landing, 100", show, args.time_limit, args.workers))
         else:
-            rows.append(head_on(args.time_limit))
-    table = Table(title="Hard planning cases (plan + verify, in process, 1 worker)")
+            rows.append(head_on(args.time_limit, args.workers))
+    workers = args.workers or default_workers()
+    table = Table(title=f"Hard planning cases (plan + verify, {workers} worker(s))")
     for column in (
         "case",
         "time",
