@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from test_missions_fixtures import PAPER, compile_with_missions, endpoints_for
 
-from showc.emit.compiled import read_compiled
-from showc.emit.missions import MissionItem, read_waypoints
+from showc.compiled.mission import MissionItem, read_waypoints
+from showc.compiled.show import read_compiled
 from showc.mavlink import mavlink, mavutil
 from showc.mavlink.fake_vehicle import FakeFleet, Limits, homes_for_show
 from showc.mavlink.protocol import COPTER_MODES
@@ -124,7 +124,7 @@ def _item(item: MissionItem, seq: int, mission_type: int = 0):
 
 
 def test_mission_types_clear_and_download() -> None:
-    from showc.emit.missions import Mission
+    from showc.compiled.mission import Mission
 
     with FakeFleet(1, 0) as fleet:
         link = MissionLink(endpoints_for(fleet)[0])

@@ -28,6 +28,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from showc.errors import InfeasibleError, SolverError
+from showc.names import drone_name
 from showc.plan.conflicts import chord_closest, chord_distances, close_zones
 from showc.plan.qp import ConicProblem, QPBackend, SolverSettings, solve
 from showc.show.model import CylinderZone, Fence, Show
@@ -746,7 +747,7 @@ class SCPOptions:
 
 
 def _drone_list(drones: np.ndarray) -> str:
-    names = ", ".join(f"drone_{d + 1:03d}" for d in drones[:8])
+    names = ", ".join(drone_name(d) for d in drones[:8])
     return names + (" ..." if len(drones) > 8 else "")
 
 
