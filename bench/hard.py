@@ -1,6 +1,6 @@
 """Hard planning cases: dense exchanges, a whole fleet crossing, exactly head-on swaps.
 
-    .venv/bin/python bench/hard.py [--case dense|reversed|head-on] [--time-limit 600] [--workers N]
+    .venv/bin/python bench/hard.py [--case dense|reversed|head-on] [--time-limit 120] [--workers N]
 
 Plans and verifies (in process, no files written) the scripts in bench/shows/:
 - dense_exchange_64.yaml: 64 drones between a 4x4x4 grid and a sphere, both at a slot
@@ -102,7 +102,7 @@ def head_on(time_limit_s: float, workers: int | None) -> dict[str, Any]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--case", choices=["dense", "reversed", "head-on"], action="append")
-    parser.add_argument("--time-limit", type=float, default=600.0, help="per case, seconds")
+    parser.add_argument("--time-limit", type=float, default=120.0, help="per case, seconds")
     parser.add_argument("--workers", type=int, default=None, help="default: all cores")
     args = parser.parse_args()
     cases = args.case or ["dense", "reversed", "head-on"]

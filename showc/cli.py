@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -121,9 +122,19 @@ def compile_command(
     )
     tasks: dict[str, Any] = {}
 
+    started = time.perf_counter()
+    log_lines = not quiet and not stderr.is_terminal  # CI, ssh, a pipe: one line per round
+
     def progress(label: str, done: int, total: int) -> None:
         if label not in tasks:
             tasks[label] = bars.add_task(f"planning {label}", total=total)
+            if log_lines:
+                stderr.print(
+                    f"[{time.perf_counter() - started:7.1f} s] planning {label}: "
+                    f"{total} conflict cluster(s)",
+                    highlight=False,
+                    soft_wrap=True,
+                )
         bars.update(tasks[label], completed=done, total=total)
 
     options = CompileOptions(

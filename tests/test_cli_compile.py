@@ -23,7 +23,10 @@ def test_compile_paper_show_writes_a_verified_report(tmp_path: Path) -> None:
         app, ["compile", str(SHOWS / "paper_grid_to_circle.yaml"), "-o", str(out)]
     )
     assert result.exit_code == 0, result.output
-    assert "planning" not in result.output  # no progress bars off a terminal
+    # Off a terminal: no progress bars, one log line per transition and repair round.
+    assert "━" not in result.output
+    lines = [line for line in result.stderr.splitlines() if "planning " in line]
+    assert len(lines) == 1 and lines[0].endswith("planning grid -> circle: 4 conflict cluster(s)")
     report = json.loads((out / "report.json").read_text())
     assert report["schema_version"] == 1 and report["passed"] is True and report["drones"] == 16
     v = report["verification"]

@@ -623,6 +623,8 @@ def plan_transition(
     stats.reference_cost = float(dt_s * (show.control_weight @ (accel**2).sum(axis=(1, 2))))
     pair_i, pair_j, flagged = found.pair_i, found.pair_j, found.flagged
     groups = clusters(n, pair_i, pair_j, flagged)
+    if not groups and progress is not None:
+        progress(label, 0, 0)  # a clean transition is reported too (one line per transition)
     deadline_s, limit_s = (None, None) if time_limit is None else time_limit.deadline()
     for repair_round in range(MAX_REPAIR_ROUNDS):
         pad = round(WINDOW_PAD_S * 2**repair_round / dt_s)
