@@ -11,13 +11,15 @@ Plans and verifies (in process, no files written) the scripts in bench/shows/:
   shortest duration the limits allow: tried from the bound up in 5 % steps (target: within
   20 % of the bound).
 Clusters run on --workers processes (default: all cores, as `showc compile`). For each it
-prints wall time, the hardest transition's SCP iterations, clusters and its
+prints wall time, this process's CPU time (all its threads; with --workers 1 the whole
+plan, and a figure the machine's load does not inflate), the hardest transition's SCP iterations, clusters and its
 initial guess, and the verifier's continuous-time minimum separation.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -39,18 +41,20 @@ SHOWS = Path(__file__).resolve().parent / "shows"
 
 
 def _row(name: str, show: Show, time_limit_s: float, workers: int | None) -> dict[str, Any]:
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     try:
         with cluster_runner(workers) as map_fn:
             plan, verification, _ = plan_and_verify(show, None, map_fn, time_limit_s)
     except ShowcError as exc:
         return {"case": name, "time_s": time.perf_counter() - t0, "error": exc.message}
     elapsed = time.perf_counter() - t0
+    cpu = time.process_time() - cpu0
     reports = [t.to_report() for t in plan.transitions]
     hardest = max(reports, key=lambda r: r["plan_s"])
     return {
         "case": name,
         "time_s": elapsed,
+        "cpu_s": cpu,
         "transition": f"{hardest['from']} -> {hardest['to']}",
         "plan_s": hardest["plan_s"],
         "scp_iterations": hardest["scp_iterations"],
@@ -121,6 +125,7 @@ def main() -> None:
     for column in (
         "case",
         "time",
+        "CPU",
         "hardest transition",
         "SCP it.",
         "clusters",
@@ -136,13 +141,17 @@ def main() -> None:
         table.add_row(
             case,
             f"{row['time_s']:.2f} s",
+            f"{row['cpu_s']:.2f} s",
             f"{row['transition']} ({row['plan_s']:.2f} s)",
             str(row["scp_iterations"]),
             row["clusters"],
             row["guess"],
             f"{row['min_separation_m']:.3f} m (d {row['safety_m']:.2f})",
         )
-    Console(width=160).print(table)
+    console = Console(width=160)
+    console.print(table)
+    # Wall times follow the machine's load: print it beside them.
+    console.print(f"load average (1, 5, 15 min): {', '.join(f'{x:.1f}' for x in os.getloadavg())}")
 
 
 if __name__ == "__main__":
