@@ -7,6 +7,7 @@ so every runner gives identical trajectories; only the wall time differs.
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
@@ -59,7 +60,13 @@ def cluster_runner(
             yield from serial_map(fn, jobs)
             return
         if pool is None:
-            pool = ProcessPoolExecutor(max_workers=count)
+            # Workers are started fresh (forkserver), never forked from this process: its QP
+            # solver may have run multi-threaded (Clarabel's faer), and a fork inherits that
+            # thread pool's locks without its threads, so a forked worker's first large QP
+            # hung forever (measured: the test suite stalled in a pooled compile).
+            pool = ProcessPoolExecutor(
+                max_workers=count, mp_context=multiprocessing.get_context("forkserver")
+            )
         # Largest first, so that one big cluster does not start last and hold up the round.
         ordered = sorted(jobs, key=lambda job: -_work([job]))
         yield from pool.map(fn, ordered, chunksize=1)

@@ -73,8 +73,14 @@ def as_trajectory(
     )
 
 
-def test_cluster_repair_resolves_planted_conflicts_in_a_200_drone_show(grid_show: Show) -> None:
+def test_cluster_repair_resolves_planted_conflicts_in_a_200_drone_show(
+    grid_show: Show, monkeypatch
+) -> None:
+    import showc.plan.show_plan as show_plan
     from showc.verify import verify
+
+    # Planted swaps are exactly head-on: the split guess alone would clear them.
+    monkeypatch.setattr(show_plan, "SYMMETRIC_MISS_SHARE", 0.0)
 
     start, goal, swaps = planted_swaps(grid_show, 12)
     stats = TransitionStats("grid", "grid", 8.0, 80, 0.1)
@@ -92,7 +98,10 @@ def test_cluster_repair_resolves_planted_conflicts_in_a_200_drone_show(grid_show
     assert result.violation_count == 0, result.failure_message()
 
 
-def test_runners_give_identical_trajectories(grid_show: Show) -> None:
+def test_runners_give_identical_trajectories(grid_show: Show, monkeypatch) -> None:
+    import showc.plan.show_plan as show_plan
+
+    monkeypatch.setattr(show_plan, "SYMMETRIC_MISS_SHARE", 0.0)  # clusters, not the split
     start, goal, _ = planted_swaps(grid_show, 6, seed=3)
 
     def plan(**runner) -> np.ndarray:
