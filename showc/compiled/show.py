@@ -15,8 +15,9 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
+import orjson
 
-from showc.errors import OutputError
+from showc.errors import OutputError, ShowcError
 from showc.names import drone_name
 from showc.show.model import CylinderZone, Fence, fence_from_vertices
 from showc.show.schema import Limits
@@ -55,6 +56,35 @@ class VerificationSummary:
     max_accel_mps2: float | None
     terminal_error_max_m: float | None
     violation_count: int
+    # Every figure of report.json's verification (these and the rest), each as compact JSON
+    # text: what a log's 'verification' metadata record holds.
+    figures_json: dict[str, str]
+
+
+@dataclass(frozen=True)
+class IterationFigures:
+    """One SCP iteration of a transition (iteration 0: the initial guess); None where
+    report.json gives no figure for it."""
+
+    iteration: int
+    cost: float | None
+    objective: float | None
+    trust_radius_m: float | None
+    solve_s: float | None
+    build_s: float | None
+    ip_iterations: float | None
+    status: str | None
+
+
+@dataclass(frozen=True)
+class TransitionFigures:
+    """report.json's planner statistics of one transition, per SCP iteration."""
+
+    number: int  # its place in report.json's transitions
+    source: str | None  # formation names ("from", "to"); None when the report lacks them
+    target: str | None
+    iterations: int  # SCP iterations (rows may add iteration 0, the initial guess)
+    rows: tuple[IterationFigures, ...]
 
 
 @dataclass(frozen=True)
@@ -67,6 +97,22 @@ class DroneMissionSummary:
     max_arrival_error_s: float
     max_deviation_m: float
     landing_spot_m: tuple[float, float]  # show frame, where NAV_LAND touches down
+
+
+@dataclass(frozen=True)
+class ShowHeader:
+    """show.json's header, checked (each field's type, shape and range): where the show is
+    and where each drone starts. What a log's reader needs without the trajectories."""
+
+    homes_m: np.ndarray  # (n, 3) show frame; one row per drone
+    origin: Origin
+    heading_deg: float  # compass bearing of the show frame's +x axis
+    duration_s: float | None  # planned duration, when show.json gives it
+    name: str
+
+    @property
+    def n_drones(self) -> int:
+        return int(self.homes_m.shape[0])
 
 
 @dataclass(frozen=True)
@@ -90,6 +136,7 @@ class CompiledShow:
     show_json_text: str  # show.json as written, for attaching to logs
     report_json_text: str  # report.json as written
     formation_slots_m: dict[str, np.ndarray]  # (m, 3) per formation name
+    transitions: tuple[TransitionFigures, ...]  # the planner's statistics from report.json
 
     @property
     def n_drones(self) -> int:
@@ -104,6 +151,70 @@ class CompiledShow:
         if not self.missions:
             return self.homes_m[:, :2].copy()
         return np.array([m.landing_spot_m for m in self.missions], dtype=float)
+
+
+def shown(value: Any) -> str:
+    """A value for a message, cut short: a hostile file may hold anything."""
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def finite_number(value: Any, what: str, error: type[ShowcError] = OutputError) -> float:
+    """A JSON number as a finite float; else `error` naming `what`."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise error(f"{what} is {shown(value)}, not a number")
+    try:
+        number = float(value)
+    except OverflowError:
+        number = math.inf
+    if not math.isfinite(number):
+        raise error(f"{what} is {shown(value)}, not a finite number")
+    return number
+
+
+def show_header(
+    meta: dict[str, Any], where: str, error: type[ShowcError] = OutputError
+) -> ShowHeader:
+    """The header of a show.json document (from a folder, or recorded in a log), checked;
+    a problem is `error` naming `where` and the field."""
+    try:
+        drones, homes_m, origin = meta["drones"], meta["homes_m"], meta["origin"]
+        heading, name = meta["heading_deg"], meta["name"]
+    except KeyError as exc:
+        raise error(f"{where} lacks {exc}") from None
+    if isinstance(drones, bool) or not isinstance(drones, int) or drones < 1:
+        raise error(f"{where}: drones is {shown(drones)}, not a positive whole number")
+    try:
+        homes = np.asarray(homes_m, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        raise error(f"{where}: homes_m is not a list of [x, y, z] points") from None
+    if homes.shape != (drones, 3):
+        raise error(
+            f"{where}: homes_m has shape {homes.shape}, expected ({drones}, 3) for {drones} drones"
+        )
+    if not np.isfinite(homes).all():
+        raise error(f"{where}: homes_m holds a value that is not finite")
+    if not isinstance(origin, dict):
+        raise error(f"{where}: origin is {shown(origin)}, not an object")
+    try:
+        latitude, longitude, altitude = (
+            finite_number(origin[key], f"{where}: origin.{key}", error)
+            for key in ("latitude_deg", "longitude_deg", "altitude_amsl_m")
+        )
+    except KeyError as exc:
+        raise error(f"{where}: origin lacks {exc}") from None
+    if not (-90.0 <= latitude <= 90.0 and -180.0 <= longitude <= 180.0):
+        raise error(f"{where}: origin ({latitude}, {longitude}) is not a latitude and longitude")
+    duration = meta.get("duration_s")
+    return ShowHeader(
+        homes_m=homes,
+        origin=Origin(latitude, longitude, altitude),
+        heading_deg=finite_number(heading, f"{where}: heading_deg", error),
+        duration_s=None
+        if duration is None
+        else finite_number(duration, f"{where}: duration_s", error),
+        name=str(name),
+    )
 
 
 def _float_or_none(value: Any) -> float | None:
@@ -147,6 +258,68 @@ def _verification(data: dict[str, Any]) -> VerificationSummary:
         max_accel_mps2=_float_or_none(data.get("max_accel_mps2")),
         terminal_error_max_m=_float_or_none(data.get("terminal_error_max_m")),
         violation_count=int(data.get("violation_count", 0)),
+        figures_json={
+            str(key): orjson.dumps(value, option=orjson.OPT_SERIALIZE_NUMPY).decode()
+            for key, value in data.items()
+        },
+    )
+
+
+# Per-iteration figures of a transition in report.json, and the IterationFigures field of each.
+_ITERATION_FIGURES = {
+    "cost": "cost",
+    "objective": "objective",
+    "trust_radius_m": "trust_radius_m",
+    "solve_s": "solve_s",
+    "build_s": "build_s",
+    "ip_iterations": "ip_iterations",
+    "solver_status": "status",
+}
+
+
+def _transition(number: int, data: dict[str, Any]) -> TransitionFigures:
+    """One row per SCP iteration; row 0 is the initial guess when a figure has one more entry.
+
+    The report may be partial: a list shorter than the iterations leaves the rest None, a
+    scalar (e.g. one solver_status for the whole transition) applies to every iteration.
+    """
+    counted = data.get("scp_iterations")
+    lists = {
+        key: list(v) for key in _ITERATION_FIGURES if isinstance(v := data.get(key), list | tuple)
+    }
+    if isinstance(counted, int) and not isinstance(counted, bool):
+        iterations = counted
+    else:
+        iterations = max((len(v) for v in lists.values()), default=0)
+    with_guess = any(len(v) == iterations + 1 for v in lists.values())
+    rows = []
+    for j in range(0 if with_guess else 1, iterations + 1):
+        row: dict[str, Any] = {}
+        for key, name in _ITERATION_FIGURES.items():
+            value = data.get(key)
+            if key in lists:
+                index = j if len(lists[key]) == iterations + 1 else j - 1
+                value = lists[key][index] if 0 <= index < len(lists[key]) else None
+            elif j == 0:
+                value = None  # a scalar describes the iterations, not the initial guess
+            row[name] = (
+                None if value is None else (str(value) if name == "status" else float(value))
+            )
+        rows.append(IterationFigures(iteration=j, **row))
+    source, target = data.get("from"), data.get("to")
+    return TransitionFigures(
+        number,
+        None if source is None else str(source),
+        None if target is None else str(target),
+        iterations,
+        tuple(rows),
+    )
+
+
+def _transitions(data: Any) -> tuple[TransitionFigures, ...]:
+    """report.json's transitions (entries that are not objects are skipped, keeping numbers)."""
+    return tuple(
+        _transition(number, t) for number, t in enumerate(data or []) if isinstance(t, dict)
     )
 
 
@@ -223,8 +396,8 @@ def read_compiled(folder: Path | str) -> CompiledShow:
     folder = Path(folder)
     meta_text, meta = _read_json(folder / "show.json", folder)
     report_text, report = _read_json(folder / "report.json", folder)
+    n = show_header(meta, f"{folder / 'show.json'}").n_drones
     try:
-        n = int(meta["drones"])
         segments = _segments(meta)
     except (KeyError, TypeError, ValueError) as exc:
         raise OutputError(f"{folder / 'show.json'}: malformed: {exc!r}") from exc
@@ -249,25 +422,20 @@ def compiled_from_documents(
 ) -> CompiledShow:
     """A CompiledShow from show.json and report.json documents (read from a folder, or from a
     log's attachments) and the trajectory; an OutputError names what is malformed."""
+    header = show_header(meta, f"{folder / 'show.json'}")
     try:
-        origin = meta["origin"]
-        n = int(meta["drones"])
         return CompiledShow(
             folder=folder,
-            name=str(meta["name"]),
-            origin=Origin(
-                float(origin["latitude_deg"]),
-                float(origin["longitude_deg"]),
-                float(origin["altitude_amsl_m"]),
-            ),
-            heading_deg=float(meta["heading_deg"]),
+            name=header.name,
+            origin=header.origin,
+            heading_deg=header.heading_deg,
             start_time=meta.get("start_time"),
-            homes_m=np.asarray(meta["homes_m"], dtype=float).reshape(n, 3),
+            homes_m=header.homes_m,
             limits=Limits.model_validate(meta["limits"]),
             safety_distance_m=float(meta["safety_distance_m"]),
             zones=tuple(_zone(z) for z in meta.get("no_fly_zones") or []),
             fence=_fence(meta.get("geofence")),
-            duration_s=float(meta.get("duration_s", trajectory.duration_s)),
+            duration_s=trajectory.duration_s if header.duration_s is None else header.duration_s,
             trajectory=trajectory,
             verification=_verification(report["verification"]),
             missions=_missions(report.get("missions")),
@@ -277,6 +445,7 @@ def compiled_from_documents(
                 str(name): np.asarray(f["slots_m"], dtype=float).reshape(-1, 3)
                 for name, f in (meta.get("formations") or {}).items()
             },
+            transitions=_transitions(report.get("transitions")),
         )
     except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
         raise OutputError(f"{folder}: show.json or report.json is malformed: {exc!r}") from exc
