@@ -380,6 +380,7 @@ class MPCController:
                     tolerance=o.solver_tolerance,
                     max_iterations=60,
                     time_limit_s=o.solver_time_limit_s,
+                    presolve=False,
                 ),
                 x0,
             )
