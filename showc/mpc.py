@@ -62,7 +62,7 @@ class MPCOptions:
     single_steps: int = 5
     block_steps: int = 3
     select_margin_m: float = 0.5  # predicted distance below safety + this: re-plan both
-    tracking_threshold_m: float = 0.15  # tracking error above this: re-plan
+    tracking_threshold_m: float = 0.05  # tracking error above this: re-plan
     stay_s: float = 1.0  # a drone stays in MPC this long after it last needed it
     replan_all: bool = False  # every drone in MPC (one cluster per connected component)
     row_margin_m: float = 1.5  # separation/zone rows for predicted distances below d + this
