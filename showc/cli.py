@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 import typer.core
 
-from showc.commands import logs, mavlink, simulate
+from showc.commands import logs, mavlink, simulate, sitl
 from showc.console import stderr, stdout
 from showc.errors import ShowcError
 
@@ -85,6 +86,15 @@ def compile_command(
     scheduler: Annotated[
         str | None, typer.Option("--scheduler", help="plan on a Dask cluster, e.g. tcp://host:8786")
     ] = None,
+    time_limit: Annotated[
+        float,
+        typer.Option(
+            "--time-limit",
+            min=0.001,
+            help="seconds of planning allowed for the whole show (each transition: "
+            "planner.transition_time_limit_s); past it, exit 4 with what was reached",
+        ),
+    ] = 3600.0,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="print only errors")] = False,
 ) -> None:
     """Plan a show, verify it in continuous time, and write its flight files.
@@ -110,13 +120,27 @@ def compile_command(
     )
     tasks: dict[str, Any] = {}
 
+    started = time.perf_counter()
+    log_lines = not quiet and not stderr.is_terminal  # CI, ssh, a pipe: one line per round
+
     def progress(label: str, done: int, total: int) -> None:
         if label not in tasks:
             tasks[label] = bars.add_task(f"planning {label}", total=total)
+            if log_lines:
+                stderr.print(
+                    f"[{time.perf_counter() - started:7.1f} s] planning {label}: "
+                    f"{total} conflict cluster(s)",
+                    highlight=False,
+                    soft_wrap=True,
+                )
         bars.update(tasks[label], completed=done, total=total)
 
     options = CompileOptions(
-        log_rate_hz=log_rate, progress=progress, workers=workers, scheduler=scheduler
+        log_rate_hz=log_rate,
+        progress=progress,
+        workers=workers,
+        scheduler=scheduler,
+        time_limit_s=time_limit,
     )
     with bars:
         result = compile_show(script, output, options)
@@ -162,5 +186,5 @@ def _print_summary(report: dict[str, Any], output: Path) -> None:
 
 
 # The edges' commands (showc/commands/), after the core's own.
-for _module in (logs, mavlink, simulate):
+for _module in (logs, mavlink, simulate, sitl):
     _module.register(app)
