@@ -1,7 +1,7 @@
 """A faulty link between a ground station and a SITL: UDP on one side, the SITL's TCP serial0
 on the other, with loss, duplication, reordering and blackouts applied per MAVLink frame.
 
-The fake vehicles inject these faults themselves (showc.mavlink.fake_vehicle.Faults); a real
+The fake vehicles inject these faults themselves (showc.mavlink.fake.Faults); a real
 autopilot does not, so the SITL tests put this in between: the client talks
 `udpout:127.0.0.1:PORT`, the proxy connects to `127.0.0.1:TCP_PORT` and cuts the TCP byte
 stream into MAVLink 1/2 frames (so each fault hits one whole message, as on a radio).
