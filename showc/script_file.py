@@ -6,6 +6,8 @@ naming the file, the line, the field and what was expected.
 
 from __future__ import annotations
 
+import os
+import stat
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
@@ -16,18 +18,100 @@ from pydantic import BaseModel, ValidationError
 
 from showc.errors import InputError, Problem, ShowScriptError
 from showc.show.model import Loc, Show, field_path, resolve
-from showc.show.schema import ShowScript
+from showc.show.schema import MAX_COUNT, MAX_EXTENT_M, ShowScript
 
-MAX_SCRIPT_BYTES = 16 * 1024 * 1024
+# Bounds on what a script may make us read and build. A bundled 1,000-drone script is 2 kB;
+# these are far above any script written by hand or generated (use CSV files for large
+# point sets), and keep reading, validating and refusing within about a second.
+MAX_SCRIPT_BYTES = 4 * 1024 * 1024
+MAX_CSV_BYTES = 32 * 1024 * 1024
+MAX_DEPTH = 64  # nesting of mappings and lists
+MAX_NODES = 1_000_000  # keys, items and values, counting every alias expansion
 
 
-def _line_map(node: yaml.Node, loc: Loc, out: dict[Loc, int], problems: list[Problem]) -> None:
-    """Record the 1-based line of every key and item; report duplicate keys (YAML would keep the last)."""
+class _Refused(Exception):
+    """A script over one of the loader's bounds (nesting, alias expansion), at a line."""
+
+    def __init__(self, message: str, event: Any) -> None:
+        super().__init__(message)
+        self.message = message
+        mark = getattr(event, "start_mark", None)
+        self.line: int | None = mark.line + 1 if mark is not None else None
+
+
+def _node_size(node: yaml.Node, sizes: dict[int, int]) -> int:
+    """Nodes under `node` with every alias expanded (memoized, so linear in the graph)."""
+    key = id(node)
+    if key not in sizes:
+        if isinstance(node, yaml.MappingNode):
+            total = 1 + sum(_node_size(k, sizes) + _node_size(v, sizes) for k, v in node.value)
+        elif isinstance(node, yaml.SequenceNode):
+            total = 1 + sum(_node_size(item, sizes) for item in node.value)
+        else:
+            total = 1
+        sizes[key] = total
+    return sizes[key]
+
+
+# libyaml's event parser when PyYAML has it (about ten times faster); the composer stays
+# PyYAML's own, in Python, so that the bounds apply node by node.
+_SafeLoader: Any = yaml.CSafeLoader if yaml.__with_libyaml__ else yaml.SafeLoader
+
+
+class _BoundedLoader(yaml.composer.Composer, _SafeLoader):
+    """PyYAML's safe loader with bounded composition: at most MAX_DEPTH levels of nesting,
+    at most MAX_NODES nodes counting alias expansions (billion laughs), no alias to an
+    enclosing anchor."""
+
+    def __init__(self, text: str) -> None:
+        _SafeLoader.__init__(self, text)
+        yaml.composer.Composer.__init__(self)
+        self._depth = 0
+        self._nodes = 0
+        self._open: list[str | None] = []
+        self._sizes: dict[int, int] = {}
+
+    def compose_node(self, parent: yaml.Node | None, index: Any) -> Any:
+        event = self.peek_event()
+        if isinstance(event, yaml.AliasEvent):
+            if event.anchor in self._open:
+                raise _Refused(f"alias *{event.anchor} refers to its own enclosing anchor", event)
+            target = self.anchors.get(event.anchor)
+            self._nodes += _node_size(target, self._sizes) if target is not None else 1
+        else:
+            self._nodes += 1
+        if self._nodes > MAX_NODES:
+            raise _Refused(
+                f"the script has more than {MAX_NODES:,} values once its aliases are expanded",
+                event,
+            )
+        self._depth += 1
+        if self._depth > MAX_DEPTH:
+            raise _Refused(f"the script nests lists and mappings more than {MAX_DEPTH} deep", event)
+        self._open.append(getattr(event, "anchor", None))
+        try:
+            return super().compose_node(parent, index)
+        finally:
+            self._open.pop()
+            self._depth -= 1
+
+
+def _line_map(
+    node: yaml.Node, loc: Loc, out: dict[Loc, int], problems: list[Problem], seen_nodes: set[int]
+) -> None:
+    """Record the 1-based line of every key and item; report duplicate keys (YAML would keep
+    the last). A node reached again through an alias is not walked again: fields under it
+    are located at the alias."""
     out.setdefault(loc, node.start_mark.line + 1)
+    if id(node) in seen_nodes:
+        return
+    seen_nodes.add(id(node))
     if isinstance(node, yaml.MappingNode):
         seen: set[Any] = set()
         for key_node, value_node in node.value:
             key = key_node.value
+            if not isinstance(key, str):
+                continue  # a complex key: the schema refuses it
             child = (*loc, key)
             if key in seen:
                 problems.append(
@@ -35,12 +119,12 @@ def _line_map(node: yaml.Node, loc: Loc, out: dict[Loc, int], problems: list[Pro
                 )
             seen.add(key)
             out[child] = key_node.start_mark.line + 1
-            _line_map(value_node, child, out, problems)
+            _line_map(value_node, child, out, problems, seen_nodes)
     elif isinstance(node, yaml.SequenceNode):
         for index, item in enumerate(node.value):
             child = (*loc, index)
             out[child] = item.start_mark.line + 1
-            _line_map(item, child, out, problems)
+            _line_map(item, child, out, problems, seen_nodes)
 
 
 def _locator(lines: dict[Loc, int]) -> Callable[[Loc], int | None]:
@@ -78,16 +162,18 @@ def read_yaml(
     """Parse YAML text, keeping the line of every key and item; syntax errors and duplicate
     keys become `error` naming the file and line."""
     try:
-        loader = yaml.SafeLoader(text)
+        loader = _BoundedLoader(text)
         try:
             node = loader.get_single_node()
             problems: list[Problem] = []
             lines: dict[Loc, int] = {}
             if node is not None:
-                _line_map(node, (), lines, problems)
+                _line_map(node, (), lines, problems, set())
             data = loader.construct_document(node) if node is not None else None
         finally:
             loader.dispose()
+    except _Refused as exc:
+        raise error(file, [Problem("", f"refused: {exc.message}", exc.line)]) from None
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         line = mark.line + 1 if mark is not None else None
@@ -139,64 +225,128 @@ def parse_script(text: str, file: Path | str) -> tuple[ShowScript, dict[Loc, int
     return validate_model(ShowScript, data, file, lines, ShowScriptError), lines
 
 
-def _read_csv_points(path: Path, script_file: Path, loc: Loc, line: int | None) -> np.ndarray:
+def read_bounded(path: Path, limit: int) -> bytes:
+    """The bytes of a regular file of at most `limit` bytes; OSError or ValueError (with a
+    reason that quotes nothing of the file) otherwise. Reads at most limit + 1 bytes, so a
+    file that grows, or a device that lies about its size, cannot make it read more."""
+    with open(path, "rb") as handle:
+        info = os.fstat(handle.fileno())
+        if not stat.S_ISREG(info.st_mode):
+            raise ValueError("not a regular file")
+        if info.st_size > limit:
+            raise ValueError(
+                f"the file has {info.st_size:,} bytes, more than the {limit:,} allowed"
+            )
+        data = handle.read(limit + 1)
+    if len(data) > limit:
+        raise ValueError(f"the file has more than the {limit:,} bytes allowed")
+    return data
+
+
+def _confined(name: str, script_file: Path, data_dir: Path | None) -> Path:
+    """The file a script names, resolved relative to the script's folder; it must stay inside
+    that folder (or `data_dir`), symbolic links followed. ValueError with the reason otherwise."""
+    base = script_file.resolve().parent
+    roots = [base] + ([data_dir.resolve()] if data_dir is not None else [])
+    candidate = (base / name).resolve()
+    if data_dir is not None and not Path(name).is_absolute() and not candidate.exists():
+        candidate = (data_dir.resolve() / name).resolve()
+    if not any(candidate.is_relative_to(root) for root in roots):
+        where = " or ".join(str(root) for root in roots)
+        raise ValueError(
+            f"'{name}' is outside {where}; data files must lie in the script's folder"
+            + ("" if data_dir is not None else " (or give --data-dir)")
+        )
+    return candidate
+
+
+def _read_csv_points(
+    name: str, script_file: Path, loc: Loc, line: int | None, data_dir: Path | None
+) -> np.ndarray:
+    """Points (m, 3) of a formation's CSV file. Problems with the path or the file itself are
+    reported at the script's field; problems with its rows at the row, by position only
+    (never the row's text)."""
     try:
-        rows = path.read_text(encoding="utf-8").splitlines()
-    except OSError as exc:
+        path = _confined(name, script_file, data_dir)
+        data = read_bounded(path, MAX_CSV_BYTES)
+    except (OSError, ValueError) as exc:
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
         raise ShowScriptError(
-            script_file, [Problem(field_path(loc), f"cannot read {path}: {exc.strerror}", line)]
-        ) from exc
+            script_file, [Problem(field_path(loc), f"cannot use '{name}': {reason}", line)]
+        ) from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ShowScriptError(path, [Problem("", "the file is not UTF-8 text")]) from None
     points: list[list[float]] = []
     header_seen = False
-    for number, row in enumerate(rows, start=1):
+    for number, row in enumerate(text.splitlines(), start=1):
         stripped = row.strip()
         if not stripped or stripped.startswith("#"):
             continue
-        cells = [c.strip() for c in stripped.split(",")]
-        try:
-            values = [float(c) for c in cells]
-        except ValueError:
+        cells = stripped.split(",")
+        if len(cells) != 3:
             if not points and not header_seen:
                 header_seen = True  # the first non-comment row may name the columns
                 continue
             raise ShowScriptError(
-                path, [Problem("", f"expected numbers x,y,z, got '{stripped}'", number)]
-            ) from None
-        if len(values) != 3:
-            raise ShowScriptError(
-                path, [Problem("", f"expected 3 columns x,y,z, got {len(values)}", number)]
+                path, [Problem("", f"expected 3 columns x,y,z, got {len(cells)}", number)]
             )
-        if not all(np.isfinite(values)):
-            raise ShowScriptError(path, [Problem("", "coordinates must be finite", number)])
+        try:
+            values = [float(c) for c in cells]
+        except ValueError:
+            if not points and not header_seen:
+                header_seen = True
+                continue
+            raise ShowScriptError(
+                path, [Problem("", "expected numbers x,y,z (metres) in every column", number)]
+            ) from None
+        if not all(np.isfinite(values)) or max(abs(v) for v in values) > MAX_EXTENT_M:
+            raise ShowScriptError(
+                path,
+                [
+                    Problem(
+                        "", f"coordinates must be finite and within +-{MAX_EXTENT_M:g} m", number
+                    )
+                ],
+            )
         points.append(values)
+        if len(points) > MAX_COUNT:
+            raise ShowScriptError(path, [Problem("", f"more than {MAX_COUNT:,} points", number)])
     if not points:
         raise ShowScriptError(path, [Problem("", "no points in the file", None)])
     return np.asarray(points, dtype=float)
 
 
-def load_show(path: Path | str) -> Show:
-    """Read, validate and resolve a show script."""
-    file = Path(path)
+def read_script_text(file: Path) -> str:
+    """The text of a script file: a regular file of at most MAX_SCRIPT_BYTES, UTF-8."""
     try:
-        if file.stat().st_size > MAX_SCRIPT_BYTES:
-            raise ShowScriptError(
-                file, [Problem("", f"the file is larger than {MAX_SCRIPT_BYTES} bytes")]
-            )
-        text = file.read_text(encoding="utf-8")
-    except FileNotFoundError as exc:
-        raise ShowScriptError(file, [Problem("", "no such file")]) from exc
-    except UnicodeDecodeError as exc:
-        raise ShowScriptError(file, [Problem("", "the file is not UTF-8 text")]) from exc
+        data = read_bounded(file, MAX_SCRIPT_BYTES)
+    except FileNotFoundError:
+        raise ShowScriptError(file, [Problem("", "no such file")]) from None
     except OSError as exc:
-        raise ShowScriptError(file, [Problem("", f"cannot read: {exc.strerror}")]) from exc
+        raise ShowScriptError(file, [Problem("", f"cannot read: {exc.strerror}")]) from None
+    except ValueError as exc:
+        raise ShowScriptError(file, [Problem("", f"refused: {exc}")]) from None
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ShowScriptError(file, [Problem("", "the file is not UTF-8 text")]) from None
+
+
+def load_show(path: Path | str, data_dir: Path | str | None = None) -> Show:
+    """Read, validate and resolve a show script. Data files it names (CSV formations) are
+    read relative to its folder and must lie inside it, or inside `data_dir`."""
+    file = Path(path)
+    text = read_script_text(file)
     script, lines = parse_script(text, file)
     locate = _locator(lines)
     csv_points: dict[int, np.ndarray] = {}
+    folder = Path(data_dir) if data_dir is not None else None
     for i, formation in enumerate(script.formations):
         if formation.shape.csv is not None:
             loc: Loc = ("formations", i, "shape", "csv")
-            csv_path = (file.parent / formation.shape.csv).resolve()
-            csv_points[i] = _read_csv_points(csv_path, file, loc, locate(loc))
+            csv_points[i] = _read_csv_points(formation.shape.csv, file, loc, locate(loc), folder)
     return resolve(
         script, file=file, locate=locate, csv_points=csv_points, script_text=text, lines=lines
     )

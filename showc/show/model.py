@@ -100,6 +100,7 @@ class Show:
 
 
 def _home_points(script: ShowScript) -> np.ndarray:
+    """Homes (n, 3) on the ground, z = 0."""
     homes = script.fleet.homes
     if homes.grid is not None:
         g = homes.grid
@@ -108,6 +109,14 @@ def _home_points(script: ShowScript) -> np.ndarray:
     else:
         xy = np.asarray(homes.points_m, dtype=float).reshape(-1, 2)
     return np.hstack([xy, np.zeros((len(xy), 1))])
+
+
+def _home_count(script: ShowScript) -> int:
+    """How many homes the script gives, without building them."""
+    homes = script.fleet.homes
+    if homes.grid is not None:
+        return homes.grid.rows * homes.grid.columns
+    return len(homes.points_m or [])
 
 
 def _fence(script: ShowScript) -> Fence | None:
@@ -163,36 +172,107 @@ def fence_clearance(fence: Fence, points_m: np.ndarray) -> np.ndarray:
     return np.minimum(sides, fence.ceiling_m - points_m[:, 2])
 
 
-def resolve(
-    script: ShowScript,
-    *,
-    file: Path | str,
-    locate: Locate = lambda loc: None,
-    csv_points: dict[int, np.ndarray] | None = None,
-    script_text: str = "",
-    lines: dict[Loc, int] | None = None,
-) -> Show:
-    """Check the script as a whole and build the `Show`; raises ShowScriptError listing every problem."""
-    problems: list[Problem] = []
+class _Problems:
+    """The problems found so far, each with its field path and script line."""
 
-    def problem(loc: Loc, message: str) -> None:
-        problems.append(Problem(field_path(loc), message, locate(loc)))
+    def __init__(self, locate: Locate) -> None:
+        self.locate = locate
+        self.found: list[Problem] = []
 
+    def add(self, loc: Loc, message: str) -> None:
+        self.found.append(Problem(field_path(loc), message, self.locate(loc)))
+
+
+@dataclass(frozen=True)
+class _Space:
+    """Where drones may be: the altitude limits, outside every zone, inside the fence."""
+
+    limits: Limits
+    zones: tuple[CylinderZone, ...]
+    fence: Fence | None
+
+    def check(self, points: np.ndarray, loc: Loc, what: str, problems: _Problems) -> None:
+        """Report the first point (m, 3) below or above the limits, in a zone, outside the fence."""
+        limits = self.limits
+        low = points[:, 2] < limits.min_altitude_m - 1e-9
+        high = points[:, 2] > limits.max_altitude_m + 1e-9
+        if low.any():
+            problems.add(
+                loc,
+                f"{what} {int(np.argmax(low))} is at z = {points[low][0, 2]:.2f} m, below "
+                f"min_altitude_m {limits.min_altitude_m}",
+            )
+        if high.any():
+            problems.add(
+                loc,
+                f"{what} {int(np.argmax(high))} is at z = {points[high][0, 2]:.2f} m, above "
+                f"max_altitude_m {limits.max_altitude_m}",
+            )
+        for zone in self.zones:
+            inside = zone_clearance(zone, points) < 0
+            if inside.any():
+                k = int(np.argmax(inside))
+                problems.add(
+                    loc,
+                    f"{what} {k} at ({points[k, 0]:.2f}, {points[k, 1]:.2f}, {points[k, 2]:.2f}) "
+                    f"lies inside no-fly zone '{zone.name}'",
+                )
+        if self.fence is not None:
+            outside = fence_clearance(self.fence, points) < 0
+            if outside.any():
+                k = int(np.argmax(outside))
+                problems.add(
+                    loc,
+                    f"{what} {k} at ({points[k, 0]:.2f}, {points[k, 1]:.2f}, {points[k, 2]:.2f}) "
+                    "lies outside the geofence",
+                )
+
+
+# Above this many drone-steps (drones x planning steps of the whole show) a show is refused
+# before anything is allocated: planning and verifying take about 165 bytes and 4.5 us per
+# drone-step at peak (bench/scale.py: 10,000 drones in 100 s with 3.6 GB), so this is about
+# 8 GB and four minutes.
+MAX_DRONE_STEPS = 50_000_000
+BYTES_PER_DRONE_STEP = 165
+
+
+def show_steps(timeline: Timeline) -> list[tuple[Loc, int]]:
+    """Planning steps of every part of the timeline, with the field that sets each."""
+    step = timeline.step_s
+    parts: list[tuple[Loc, float, float]] = []
+    if timeline.takeoff is not None:
+        parts.append((("timeline", "takeoff", "duration_s"), timeline.takeoff.duration_s, step))
+    for k, key in enumerate(timeline.keyframes):
+        loc: Loc = ("timeline", "keyframes", k)
+        parts.append(((*loc, "transition_s"), key.transition_s, key.step_s or step))
+        parts.append(((*loc, "hold_s"), key.hold_s, step))
+    if timeline.landing is not None:
+        landing = timeline.landing
+        parts.append((("timeline", "landing", "transition_s"), landing.transition_s, step))
+        parts.append((("timeline", "landing", "descent_s"), landing.descent_s, step))
+    return [(loc, round(duration / dt)) for loc, duration, dt in parts]
+
+
+def _check_problem_size(script: ShowScript, problems: _Problems) -> bool:
+    """Refuse a show whose trajectory would not fit (drones x steps), before building it."""
     n = script.fleet.drones
-    limits = script.fleet.limits
-    safety = script.fleet.safety_distance_m
-    homes = _home_points(script)
-    if len(homes) != n:
-        problem(
-            ("fleet", "homes"), f"{len(homes)} home positions for {n} drones; give one per drone"
-        )
-    elif min_spacing(homes) < safety:
-        problem(
-            ("fleet", "homes"),
-            f"homes are {min_spacing(homes):.2f} m apart, less than the safety distance {safety} m",
-        )
+    steps = show_steps(script.timeline)
+    total = sum(count for _, count in steps) + 1
+    if n * total <= MAX_DRONE_STEPS:
+        return True
+    loc, _ = max(steps, key=lambda part: part[1])
+    problems.add(
+        loc,
+        f"the show is too large to plan: {n:,} drones x {total:,} steps = {n * total:,} "
+        f"drone-steps (about {n * total * BYTES_PER_DRONE_STEP / 1e9:,.1f} GB), at most "
+        f"{MAX_DRONE_STEPS:,}; this part has the most steps: shorten it, raise step_s or "
+        "use fewer drones",
+    )
+    return False
 
-    zones = tuple(
+
+def _zones(script: ShowScript) -> tuple[CylinderZone, ...]:
+    return tuple(
         CylinderZone(
             z.name,
             np.asarray(z.center_m, dtype=float),
@@ -202,95 +282,173 @@ def resolve(
         )
         for z in script.obstacles.no_fly_zones
     )
+
+
+def _checked_homes(script: ShowScript, problems: _Problems) -> np.ndarray | None:
+    """The homes (n, 3), or None when their number is wrong (then they are not built)."""
+    n = script.fleet.drones
+    count = _home_count(script)
+    if count != n:
+        problems.add(
+            ("fleet", "homes"), f"{count} home positions for {n} drones; give one per drone"
+        )
+        return None
+    homes = _home_points(script)
+    safety = script.fleet.safety_distance_m
+    spacing = min_spacing(homes)
+    if spacing < safety:
+        problems.add(
+            ("fleet", "homes"),
+            f"homes are {spacing:.2f} m apart, less than the safety distance {safety} m",
+        )
+    return homes
+
+
+def _checked_fence(
+    script: ShowScript, homes: np.ndarray | None, problems: _Problems
+) -> Fence | None:
     fence = _fence(script)
-    if (
-        fence is not None
-        and script.obstacles.geofence is not None
-        and script.obstacles.geofence.polygon_m is not None
-        and (len(fence.vertices_xy_m) < 3 or not _fence_is_convex(fence))
+    geofence = script.obstacles.geofence
+    if fence is None or geofence is None:
+        return fence
+    if geofence.polygon_m is not None and (
+        len(fence.vertices_xy_m) < 3 or not _fence_is_convex(fence)
     ):
-        problem(("obstacles", "geofence", "polygon_m"), "the geofence polygon must be convex")
-    if fence is not None and len(homes) == n and np.any(fence_clearance(fence, homes) < 0):
-        problem(("obstacles", "geofence"), "some home positions lie outside the geofence")
+        problems.add(("obstacles", "geofence", "polygon_m"), "the geofence polygon must be convex")
+    if homes is not None and np.any(fence_clearance(fence, homes) < 0):
+        problems.add(("obstacles", "geofence"), "some home positions lie outside the geofence")
+    return fence
 
-    def check_points(points: np.ndarray, loc: Loc, what: str) -> None:
-        low = points[:, 2] < limits.min_altitude_m - 1e-9
-        high = points[:, 2] > limits.max_altitude_m + 1e-9
-        if low.any():
-            problem(
-                loc,
-                f"{what} {int(np.argmax(low))} is at z = {points[low][0, 2]:.2f} m, below "
-                f"min_altitude_m {limits.min_altitude_m}",
-            )
-        if high.any():
-            problem(
-                loc,
-                f"{what} {int(np.argmax(high))} is at z = {points[high][0, 2]:.2f} m, above "
-                f"max_altitude_m {limits.max_altitude_m}",
-            )
-        for zone in zones:
-            inside = zone_clearance(zone, points) < 0
-            if inside.any():
-                k = int(np.argmax(inside))
-                problem(
-                    loc,
-                    f"{what} {k} at ({points[k, 0]:.2f}, {points[k, 1]:.2f}, {points[k, 2]:.2f}) "
-                    f"lies inside no-fly zone '{zone.name}'",
-                )
-        if fence is not None:
-            outside = fence_clearance(fence, points) < 0
-            if outside.any():
-                k = int(np.argmax(outside))
-                problem(
-                    loc,
-                    f"{what} {k} at ({points[k, 0]:.2f}, {points[k, 1]:.2f}, {points[k, 2]:.2f}) "
-                    "lies outside the geofence",
-                )
 
+def _home_loc(script: ShowScript, k: int) -> Loc:
+    if script.fleet.homes.points_m is not None:
+        return ("fleet", "homes", "points_m", k)
+    return ("fleet", "homes")
+
+
+def _column_altitudes(script: ShowScript) -> list[tuple[Loc, str, float]]:
+    """The vertical columns drones fly above their homes: (field, what, top altitude)."""
+    timeline = script.timeline
+    columns: list[tuple[Loc, str, float]] = []
+    if timeline.takeoff is not None:
+        columns.append(
+            (("timeline", "takeoff", "altitude_m"), "takeoff", timeline.takeoff.altitude_m)
+        )
+    if timeline.landing is not None:
+        altitude = timeline.landing.altitude_m or (
+            timeline.takeoff.altitude_m if timeline.takeoff else None
+        )
+        if altitude is not None:
+            loc: Loc = ("timeline", "landing")
+            if timeline.landing.altitude_m is not None:
+                loc = (*loc, "altitude_m")
+            columns.append((loc, "landing descent", altitude))
+    return columns
+
+
+def _check_homes_and_columns(
+    script: ShowScript, homes: np.ndarray, space: _Space, problems: _Problems
+) -> None:
+    """No home inside a zone; every takeoff and descent column (home up to its altitude)
+    clear of the zones and under the fence's ceiling."""
+    for zone in space.zones:
+        inside = zone_clearance(zone, homes) < 0
+        if inside.any():
+            k = int(np.argmax(inside))
+            problems.add(
+                _home_loc(script, k),
+                f"home of drone_{k + 1:03d} at ({homes[k, 0]:.2f}, {homes[k, 1]:.2f}) lies "
+                f"inside no-fly zone '{zone.name}' ({int(inside.sum())} home(s) in all); "
+                "move the homes or the zone",
+            )
+    for loc, what, top in _column_altitudes(script):
+        for zone in space.zones:
+            if not (zone.z_min_m < top and zone.z_max_m > 0.0):
+                continue
+            horizontal = np.linalg.norm(homes[:, :2] - zone.center_xy_m, axis=1) - zone.radius_m
+            over = (horizontal < 0) & ~(zone_clearance(zone, homes) < 0)
+            if over.any():
+                k = int(np.argmax(over))
+                problems.add(
+                    loc,
+                    f"the {what} column of drone_{k + 1:03d} (straight up from its home at "
+                    f"({homes[k, 0]:.2f}, {homes[k, 1]:.2f}) to {top:g} m) crosses no-fly zone "
+                    f"'{zone.name}' ({int(over.sum())} column(s) in all); drones climb and "
+                    "descend vertically above their homes: move the homes or the zone",
+                )
+        fence = space.fence
+        if fence is not None and top > fence.ceiling_m:
+            problems.add(
+                loc,
+                f"the {what} altitude {top:g} m is above the geofence ceiling {fence.ceiling_m:g} m",
+            )
+
+
+def _slot_count(script: ShowScript, i: int, csv_points: dict[int, np.ndarray]) -> int:
+    """How many slots formation i has, without generating them."""
+    shape = script.formations[i].shape
+    if shape.grid is not None:
+        return shape.grid.rows * shape.grid.columns * shape.grid.layers
+    for counted in (shape.circle, shape.line, shape.sphere):
+        if counted is not None:
+            return counted.count
+    if shape.points_m is not None:
+        return len(shape.points_m)
+    return len(csv_points.get(i, ()))
+
+
+def _formations(
+    script: ShowScript,
+    csv_points: dict[int, np.ndarray],
+    space: _Space,
+    problems: _Problems,
+) -> dict[str, FormationTarget]:
+    n = script.fleet.drones
+    safety = script.fleet.safety_distance_m
     formations: dict[str, FormationTarget] = {}
     fleet_parking = np.asarray(script.fleet.parking_m or [], dtype=float).reshape(-1, 3)
     for i, spec in enumerate(script.formations):
         loc: Loc = ("formations", i)
         if spec.name in formations:
-            problem((*loc, "name"), f"formation name '{spec.name}' is used twice")
+            problems.add((*loc, "name"), f"formation name '{spec.name}' is used twice")
+            continue
+        m = _slot_count(script, i, csv_points)
+        if m > n:
+            problems.add(
+                (*loc, "shape"),
+                f"formation '{spec.name}' has {m} slots but the fleet has only "
+                f"{n} drones; remove slots or add drones",
+            )
             continue
         try:
-            slots = place(spec, local_slots(spec, (csv_points or {}).get(i)))
+            slots = place(spec, local_slots(spec, csv_points.get(i)))
         except ValueError as exc:
-            problem((*loc, "shape"), str(exc))
+            problems.add((*loc, "shape"), str(exc))
             continue
-        m = len(slots)
         parking = (
             np.asarray(spec.parking_m, dtype=float).reshape(-1, 3)
             if spec.parking_m is not None
             else fleet_parking
         )
-        spacing = min_spacing(slots)
-        if m > n:
-            problem(
-                (*loc, "shape"),
-                f"formation '{spec.name}' has {m} slots but the fleet has only "
-                f"{n} drones; remove slots or add drones",
-            )
-        elif m < n and len(parking) < n - m:
-            problem(
+        if m < n and len(parking) < n - m:
+            problems.add(
                 (*loc, "parking_m"),
                 f"formation '{spec.name}' has {m} slots for {n} drones: "
                 f"declare at least {n - m} parking positions (fleet.parking_m or the formation's "
                 f"parking_m), {len(parking)} given",
             )
+        spacing = min_spacing(slots)
         if spacing < safety:
-            problem(
+            problems.add(
                 (*loc, "shape"),
                 f"slots of '{spec.name}' are {spacing:.2f} m apart, less than the "
                 f"safety distance {safety} m; increase spacing or scale",
             )
-        check_points(slots, (*loc, "shape"), "slot")
+        space.check(slots, (*loc, "shape"), "slot", problems)
         if m < n and len(parking):
-            check_points(parking, (*loc, "parking_m"), "parking position")
-            all_points = np.vstack([slots, parking])
-            if min_spacing(all_points) < safety:
-                problem(
+            space.check(parking, (*loc, "parking_m"), "parking position", problems)
+            if min_spacing(np.vstack([slots, parking])) < safety:
+                problems.add(
                     (*loc, "parking_m"),
                     "parking positions are closer than the safety distance "
                     "to slots or to each other",
@@ -298,88 +456,134 @@ def resolve(
         formations[spec.name] = FormationTarget(
             spec.name, slots, colour_rgb(spec.color), parking, spacing
         )
+    return formations
 
+
+def _check_multiple(duration: float, step: float, loc: Loc, problems: _Problems) -> None:
+    count = duration / step
+    if abs(count - round(count)) > 1e-6:
+        problems.add(loc, f"{duration} s is not a whole number of {step} s steps")
+
+
+def _check_timeline(script: ShowScript, problems: _Problems) -> None:
+    """Durations in whole steps, altitudes within the limits, keyframes that can be reached."""
     timeline = script.timeline
-
-    def check_multiple(duration: float, step: float, loc: Loc) -> None:
-        count = duration / step
-        if abs(count - round(count)) > 1e-6:
-            problem(loc, f"{duration} s is not a whole number of {step} s steps")
-
+    limits = script.fleet.limits
+    names = [f.name for f in script.formations]
     if timeline.takeoff is not None:
-        check_multiple(
-            timeline.takeoff.duration_s, timeline.step_s, ("timeline", "takeoff", "duration_s")
+        _check_multiple(
+            timeline.takeoff.duration_s,
+            timeline.step_s,
+            ("timeline", "takeoff", "duration_s"),
+            problems,
         )
         if not limits.min_altitude_m <= timeline.takeoff.altitude_m <= limits.max_altitude_m:
-            problem(
+            problems.add(
                 ("timeline", "takeoff", "altitude_m"),
                 "takeoff altitude must lie between the fleet's min_altitude_m and max_altitude_m",
             )
     for k, key in enumerate(timeline.keyframes):
-        loc = ("timeline", "keyframes", k)
-        if key.formation not in formations and all(
-            f.name != key.formation for f in script.formations
-        ):
-            problem(
+        loc: Loc = ("timeline", "keyframes", k)
+        if key.formation not in names:
+            problems.add(
                 (*loc, "formation"),
-                f"unknown formation '{key.formation}'; defined: "
-                + ", ".join(f.name for f in script.formations),
+                f"unknown formation '{key.formation}'; defined: " + ", ".join(names),
             )
-        step = key.step_s or timeline.step_s
         first_without_takeoff = k == 0 and timeline.takeoff is None
         if first_without_takeoff and key.transition_s > 0:
-            problem(
+            problems.add(
                 (*loc, "transition_s"),
                 "the first keyframe has no transition without a takeoff "
                 "(the show starts at rest in it); add timeline.takeoff or remove transition_s",
             )
         if not first_without_takeoff and key.transition_s <= 0:
-            problem((*loc, "transition_s"), "a keyframe needs a transition_s > 0 to be reached")
-        check_multiple(key.transition_s, step, (*loc, "transition_s"))
-        check_multiple(key.hold_s, timeline.step_s, (*loc, "hold_s"))
+            problems.add(
+                (*loc, "transition_s"), "a keyframe needs a transition_s > 0 to be reached"
+            )
+        _check_multiple(
+            key.transition_s, key.step_s or timeline.step_s, (*loc, "transition_s"), problems
+        )
+        _check_multiple(key.hold_s, timeline.step_s, (*loc, "hold_s"), problems)
     if timeline.landing is not None:
         landing = timeline.landing
         altitude = landing.altitude_m or (timeline.takeoff.altitude_m if timeline.takeoff else None)
         if altitude is None:
-            problem(
+            problems.add(
                 ("timeline", "landing", "altitude_m"),
                 "give the landing altitude (there is no takeoff to take it from)",
             )
         elif not limits.min_altitude_m <= altitude <= limits.max_altitude_m:
-            problem(
+            problems.add(
                 ("timeline", "landing", "altitude_m"),
                 "landing altitude must lie between the fleet's min_altitude_m and max_altitude_m",
             )
-        check_multiple(
-            landing.transition_s, timeline.step_s, ("timeline", "landing", "transition_s")
+        _check_multiple(
+            landing.transition_s, timeline.step_s, ("timeline", "landing", "transition_s"), problems
         )
-        check_multiple(landing.descent_s, timeline.step_s, ("timeline", "landing", "descent_s"))
+        _check_multiple(
+            landing.descent_s, timeline.step_s, ("timeline", "landing", "descent_s"), problems
+        )
 
+
+def _group_weights(
+    script: ShowScript, problems: _Problems
+) -> tuple[np.ndarray, np.ndarray, dict[str, list[int]]]:
+    """Per-drone tracking and control weights (n,) and the groups' drones."""
+    n = script.fleet.drones
     planner = script.planner
     tracking = np.full(n, planner.tracking_weight)
     control = np.full(n, planner.control_weight)
     seen: dict[int, str] = {}
     groups: dict[str, list[int]] = {}
     for g, group in enumerate(script.groups):
-        indices = group.indices()
-        bad = [i for i in indices if i >= n]
-        if bad:
-            problem(
-                ("groups", g, "drones"), f"drone {bad[0]} does not exist (drones are 0 to {n - 1})"
+        beyond = [high for _, high in group.ranges() if high >= n]
+        if beyond:
+            problems.add(
+                ("groups", g, "drones"),
+                f"drone {beyond[0]} does not exist (drones are 0 to {n - 1})",
             )
             continue
+        indices = group.indices()
         for i in indices:
             if i in seen:
-                problem(("groups", g, "drones"), f"drone {i} is already in group '{seen[i]}'")
+                problems.add(("groups", g, "drones"), f"drone {i} is already in group '{seen[i]}'")
             seen[i] = group.name
         q = group.tracking_weight if group.tracking_weight is not None else planner.tracking_weight
         r = group.control_weight if group.control_weight is not None else planner.control_weight
         tracking[indices] = group.weight * q
         control[indices] = group.weight * r
         groups[group.name] = indices
+    return tracking, control, groups
 
-    if problems:
-        raise ShowScriptError(file, problems)
+
+def resolve(
+    script: ShowScript,
+    *,
+    file: Path | str,
+    locate: Locate = lambda loc: None,
+    csv_points: dict[int, np.ndarray] | None = None,
+    script_text: str = "",
+    lines: dict[Loc, int] | None = None,
+) -> Show:
+    """Check the script as a whole and build the `Show`; raises ShowScriptError listing every problem.
+
+    The size of the problem is checked first, from the script's numbers alone: nothing
+    larger than `MAX_DRONE_STEPS` (or a formation larger than the fleet) is ever built.
+    """
+    problems = _Problems(locate)
+    if not _check_problem_size(script, problems):
+        raise ShowScriptError(file, problems.found)
+    homes = _checked_homes(script, problems)
+    zones = _zones(script)
+    fence = _checked_fence(script, homes, problems)
+    space = _Space(script.fleet.limits, zones, fence)
+    if homes is not None:
+        _check_homes_and_columns(script, homes, space, problems)
+    formations = _formations(script, csv_points or {}, space, problems)
+    _check_timeline(script, problems)
+    tracking, control, groups = _group_weights(script, problems)
+    if problems.found or homes is None:
+        raise ShowScriptError(file, problems.found)
     info = script.show
     return Show(
         name=info.name,
@@ -389,13 +593,13 @@ def resolve(
         heading_deg=info.heading_deg,
         start_time=info.start_time,
         homes_m=homes,
-        limits=limits,
-        safety_distance_m=safety,
+        limits=script.fleet.limits,
+        safety_distance_m=script.fleet.safety_distance_m,
         zones=zones,
         fence=fence,
         formations=formations,
-        timeline=timeline,
-        planner=planner,
+        timeline=script.timeline,
+        planner=script.planner,
         tracking_weight=tracking,
         control_weight=control,
         script=script,

@@ -12,14 +12,53 @@ from datetime import datetime
 from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import Strict as StrictType
 
 FORMAT_VERSION = 1
 
-PositiveFloat = Annotated[float, Field(gt=0)]
-NonNegativeFloat = Annotated[float, Field(ge=0)]
-PositiveInt = Annotated[int, Field(gt=0)]
-Point2 = tuple[float, float]
-Point3 = tuple[float, float, float]
+# Declared ranges. Every number of a script is finite, of its own type (a string such as
+# "2.0" or a boolean is not a number) and inside one of these ranges; what they multiply
+# into (drones x steps) is bounded separately before anything is allocated
+# (`showc.show.model.problem_size`).
+MAX_EXTENT_M = 100_000.0  # |coordinate| in the show frame, and any length
+MAX_ALTITUDE_M = 10_000.0
+MAX_DURATION_S = 86_400.0  # one transition, hold, takeoff or landing
+MIN_STEP_S = 1e-3
+MAX_STEP_S = 10.0
+MAX_SPEED_MPS = 100.0
+MAX_ACCEL_MPS2 = 100.0
+MAX_COUNT = 1_000_000  # drones, slots, rows, columns, layers
+MAX_WEIGHT = 1e9
+MAX_ITERATIONS = 10_000
+
+
+Number = Annotated[float, StrictType(), Field(allow_inf_nan=False)]
+Coordinate = Annotated[
+    float, StrictType(), Field(ge=-MAX_EXTENT_M, le=MAX_EXTENT_M, allow_inf_nan=False)
+]
+PositiveLength = Annotated[float, StrictType(), Field(gt=0.0, le=MAX_EXTENT_M, allow_inf_nan=False)]
+NonNegativeLength = Annotated[
+    float, StrictType(), Field(ge=0.0, le=MAX_EXTENT_M, allow_inf_nan=False)
+]
+Altitude = Annotated[float, StrictType(), Field(ge=0.0, le=MAX_ALTITUDE_M, allow_inf_nan=False)]
+PositiveAltitude = Annotated[
+    float, StrictType(), Field(gt=0.0, le=MAX_ALTITUDE_M, allow_inf_nan=False)
+]
+Duration = Annotated[float, StrictType(), Field(ge=0.0, le=MAX_DURATION_S, allow_inf_nan=False)]
+PositiveDuration = Annotated[
+    float, StrictType(), Field(gt=0.0, le=MAX_DURATION_S, allow_inf_nan=False)
+]
+Step = Annotated[float, StrictType(), Field(ge=MIN_STEP_S, le=MAX_STEP_S, allow_inf_nan=False)]
+Speed = Annotated[float, StrictType(), Field(gt=0.0, le=MAX_SPEED_MPS, allow_inf_nan=False)]
+Accel = Annotated[float, StrictType(), Field(gt=0.0, le=MAX_ACCEL_MPS2, allow_inf_nan=False)]
+Angle = Annotated[float, StrictType(), Field(ge=-360.0, le=360.0, allow_inf_nan=False)]
+Weight = Annotated[float, StrictType(), Field(ge=0.0, le=MAX_WEIGHT, allow_inf_nan=False)]
+PositiveWeight = Annotated[float, StrictType(), Field(gt=0.0, le=MAX_WEIGHT, allow_inf_nan=False)]
+Fraction = Annotated[float, StrictType(), Field(gt=0.0, le=1.0, allow_inf_nan=False)]
+Count = Annotated[int, StrictType(), Field(gt=0, le=MAX_COUNT)]
+Index = Annotated[int, StrictType(), Field(ge=0, le=MAX_COUNT)]
+Point2 = tuple[Coordinate, Coordinate]
+Point3 = tuple[Coordinate, Coordinate, Coordinate]
 
 _HEX_COLOUR = re.compile(r"^#?([0-9a-fA-F]{6})$")
 
@@ -29,9 +68,9 @@ class Strict(BaseModel):
 
 
 class Origin(Strict):
-    latitude_deg: Annotated[float, Field(ge=-90, le=90)]
-    longitude_deg: Annotated[float, Field(ge=-180, le=180)]
-    altitude_amsl_m: float = Field(
+    latitude_deg: Annotated[Number, Field(ge=-90, le=90)]
+    longitude_deg: Annotated[Number, Field(ge=-180, le=180)]
+    altitude_amsl_m: Annotated[Number, Field(ge=-1_000.0, le=MAX_ALTITUDE_M)] = Field(
         description="ground altitude at the origin, metres above mean sea level"
     )
 
@@ -39,7 +78,7 @@ class Origin(Strict):
 class ShowInfo(Strict):
     name: Annotated[str, Field(min_length=1)]
     origin: Origin
-    heading_deg: float = Field(
+    heading_deg: Number = Field(
         90.0,
         description="compass bearing of the show frame's +x axis, degrees clockwise from north; "
         "the default 90 makes the show frame east-north-up",
@@ -57,9 +96,9 @@ class ShowInfo(Strict):
 
 
 class HomeGrid(Strict):
-    rows: PositiveInt
-    columns: PositiveInt
-    spacing_m: PositiveFloat
+    rows: Count
+    columns: Count
+    spacing_m: PositiveLength
     origin_m: Point2 = (0.0, 0.0)  # show-frame x, y of the grid's first home
 
 
@@ -75,14 +114,12 @@ class Homes(Strict):
 
 
 class Limits(Strict):
-    max_speed_xy_mps: PositiveFloat
-    max_speed_up_mps: PositiveFloat
-    max_speed_down_mps: PositiveFloat
-    max_accel_mps2: PositiveFloat
-    min_altitude_m: NonNegativeFloat = Field(
-        description="lowest altitude above the origin in flight"
-    )
-    max_altitude_m: PositiveFloat
+    max_speed_xy_mps: Speed
+    max_speed_up_mps: Speed
+    max_speed_down_mps: Speed
+    max_accel_mps2: Accel
+    min_altitude_m: Altitude = Field(description="lowest altitude above the origin in flight")
+    max_altitude_m: PositiveAltitude
 
     @model_validator(mode="after")
     def _ordered(self) -> Limits:
@@ -92,10 +129,10 @@ class Limits(Strict):
 
 
 class Fleet(Strict):
-    drones: PositiveInt
+    drones: Count
     homes: Homes
     limits: Limits
-    safety_distance_m: PositiveFloat = Field(description="minimum centre-to-centre distance")
+    safety_distance_m: PositiveLength = Field(description="minimum centre-to-centre distance")
     parking_m: list[Point3] | None = Field(
         None,
         description="where drones without a slot wait (lights off) when a formation is smaller than the fleet",
@@ -105,9 +142,9 @@ class Fleet(Strict):
 class NoFlyZone(Strict):
     name: Annotated[str, Field(min_length=1)]
     center_m: Point2
-    radius_m: PositiveFloat
-    z_min_m: float | None = None  # None: from the ground
-    z_max_m: float | None = None  # None: unbounded above
+    radius_m: PositiveLength
+    z_min_m: Coordinate | None = None  # None: from the ground
+    z_max_m: Coordinate | None = None  # None: unbounded above
 
     @model_validator(mode="after")
     def _z_ordered(self) -> NoFlyZone:
@@ -130,7 +167,7 @@ class Box2(Strict):
 class Geofence(Strict):
     box_m: Box2 | None = None
     polygon_m: Annotated[list[Point2], Field(min_length=3)] | None = None  # convex, any winding
-    ceiling_m: PositiveFloat | None = None  # altitude limit above the origin
+    ceiling_m: PositiveAltitude | None = None  # altitude limit above the origin
 
     @model_validator(mode="after")
     def _one_shape(self) -> Geofence:
@@ -148,28 +185,28 @@ Plane = Literal["horizontal", "vertical"]  # horizontal: x-y plane; vertical: x-
 
 
 class GridShape(Strict):
-    rows: PositiveInt
-    columns: PositiveInt
-    layers: PositiveInt = 1
-    spacing_m: PositiveFloat
+    rows: Count
+    columns: Count
+    layers: Count = 1
+    spacing_m: PositiveLength
     plane: Plane = "horizontal"
 
 
 class CircleShape(Strict):
-    count: PositiveInt
-    radius_m: PositiveFloat
+    count: Count
+    radius_m: PositiveLength
     plane: Plane = "horizontal"
 
 
 class LineShape(Strict):
-    count: PositiveInt
-    spacing_m: PositiveFloat
+    count: Count
+    spacing_m: PositiveLength
     direction: Point3 = (1.0, 0.0, 0.0)
 
 
 class SphereShape(Strict):
-    count: PositiveInt
-    radius_m: PositiveFloat
+    count: Count
+    radius_m: PositiveLength
 
 
 class Shape(Strict):
@@ -195,15 +232,18 @@ class Shape(Strict):
         return self
 
 
-Colour = str | tuple[int, int, int]
+Channel = Annotated[int, StrictType()]
+Colour = str | tuple[Channel, Channel, Channel]
 
 
 class Formation(Strict):
     name: Annotated[str, Field(min_length=1)]
     shape: Shape
     offset_m: Point3 = (0.0, 0.0, 0.0)
-    rotation_deg: float | Point3 = 0.0  # yaw about +z, or (roll, pitch, yaw) applied yaw-pitch-roll
-    scale: PositiveFloat = 1.0
+    rotation_deg: Angle | tuple[Angle, Angle, Angle] = (
+        0.0  # yaw about +z, or (roll, pitch, yaw) applied yaw-pitch-roll
+    )
+    scale: Annotated[float, StrictType(), Field(gt=0, le=1_000.0, allow_inf_nan=False)] = 1.0
     color: Colour = "#ffffff"
     parking_m: list[Point3] | None = None  # overrides the fleet's parking for this formation
 
@@ -220,26 +260,32 @@ class Formation(Strict):
 
 class Group(Strict):
     name: Annotated[str, Field(min_length=1)]
-    drones: Annotated[list[int | str], Field(min_length=1)]  # indices from 0, or "a-b" ranges
-    weight: PositiveFloat = 1.0  # alpha_m in J = sum_m alpha_m J_m
-    tracking_weight: NonNegativeFloat | None = None  # Q_i; None: the planner default
-    control_weight: NonNegativeFloat | None = None  # R_i; None: the planner default
+    drones: Annotated[list[Index | str], Field(min_length=1)]  # indices from 0, or "a-b" ranges
+    weight: PositiveWeight = 1.0  # alpha_m in J = sum_m alpha_m J_m
+    tracking_weight: Weight | None = None  # Q_i; None: the planner default
+    control_weight: Weight | None = None  # R_i; None: the planner default
 
-    def indices(self) -> list[int]:
-        """The drone indices this group names, in the order given."""
-        out: list[int] = []
+    def ranges(self) -> list[tuple[int, int]]:
+        """The drones this group names as inclusive (first, last) ranges, in the order given,
+        without expanding them (a range may be far larger than the fleet)."""
+        out: list[tuple[int, int]] = []
         for item in self.drones:
             if isinstance(item, int):
-                out.append(item)
+                out.append((item, item))
                 continue
-            match = re.fullmatch(r"\s*(\d+)\s*-\s*(\d+)\s*", item)
+            match = re.fullmatch(r"\s*(\d{1,12})\s*-\s*(\d{1,12})\s*", item)
             if not match:
                 raise ValueError(f"'{item}' is not a drone index or a range like '0-15'")
             low, high = int(match.group(1)), int(match.group(2))
             if high < low:
                 raise ValueError(f"range '{item}' runs backwards")
-            out.extend(range(low, high + 1))
+            out.append((low, high))
         return out
+
+    def indices(self) -> list[int]:
+        """The drone indices this group names, in the order given (check `ranges` against
+        the fleet first)."""
+        return [i for low, high in self.ranges() for i in range(low, high + 1)]
 
     @field_validator("drones")
     @classmethod
@@ -247,22 +293,22 @@ class Group(Strict):
         for item in value:
             if isinstance(item, int) and item < 0:
                 raise ValueError("drone indices start at 0")
-            if isinstance(item, str) and not re.fullmatch(r"\s*\d+\s*-\s*\d+\s*", item):
+            if isinstance(item, str) and not re.fullmatch(r"\s*\d{1,12}\s*-\s*\d{1,12}\s*", item):
                 raise ValueError(f"'{item}' is not a drone index or a range like '0-15'")
         return value
 
 
 class Takeoff(Strict):
-    altitude_m: PositiveFloat
-    duration_s: PositiveFloat
+    altitude_m: PositiveAltitude
+    duration_s: PositiveDuration
 
 
 class Landing(Strict):
-    altitude_m: PositiveFloat | None = (
+    altitude_m: PositiveAltitude | None = (
         None  # where drones gather above their homes; default: takeoff's
     )
-    transition_s: PositiveFloat  # last formation to above-home
-    descent_s: PositiveFloat  # vertical descent to the ground
+    transition_s: PositiveDuration  # last formation to above-home
+    descent_s: PositiveDuration  # vertical descent to the ground
     # own: every drone lands where it took off (a fixed assignment, so paths may cross);
     # any: the fleet lands on the home grid by the minimum-distance assignment, each drone on
     # its assigned spot (far fewer crossings; large fleets need it).
@@ -271,38 +317,40 @@ class Landing(Strict):
 
 class Keyframe(Strict):
     formation: Annotated[str, Field(min_length=1)]
-    transition_s: NonNegativeFloat = 0.0  # time to reach this formation from the previous one
-    hold_s: NonNegativeFloat = 0.0
-    step_s: PositiveFloat | None = None  # planning step of the transition; default: timeline.step_s
+    transition_s: Duration = 0.0  # time to reach this formation from the previous one
+    hold_s: Duration = 0.0
+    step_s: Step | None = None  # planning step of the transition; default: timeline.step_s
 
 
 class Timeline(Strict):
-    step_s: PositiveFloat = 0.1
+    step_s: Step = 0.1
     takeoff: Takeoff | None = None  # None: the show starts at rest in the first formation
     keyframes: Annotated[list[Keyframe], Field(min_length=1)]
     landing: Landing | None = None  # None: the show ends in the last formation
 
 
 class Planner(Strict):
-    trust_region_m: PositiveFloat = 2.0  # initial radius, adapted per iteration
-    trust_region_min_m: PositiveFloat = 1e-3
-    trust_region_max_m: PositiveFloat = 10.0
-    max_iterations: PositiveInt = 30
-    convergence_tolerance: PositiveFloat = (
+    trust_region_m: PositiveLength = 2.0  # initial radius, adapted per iteration
+    trust_region_min_m: PositiveLength = 1e-3
+    trust_region_max_m: PositiveLength = 10.0
+    max_iterations: Annotated[int, StrictType(), Field(gt=0, le=MAX_ITERATIONS)] = 30
+    convergence_tolerance: Fraction = (
         1e-2  # stop once an iteration improves the cost by less than this share
     )
-    ip_tolerance: PositiveFloat = 1e-4  # Clarabel's gap and feasibility tolerances
-    regularization: PositiveFloat = 1e-8  # Clarabel's static KKT regularization
-    barrier_reduction: Annotated[float, Field(gt=0, lt=1)] | None = Field(
+    ip_tolerance: Fraction = 1e-4  # Clarabel's gap and feasibility tolerances
+    regularization: Fraction = 1e-8  # Clarabel's static KKT regularization
+    barrier_reduction: Annotated[Number, Field(gt=0, lt=1)] | None = Field(
         None,
         description="not exposed by Clarabel (it picks the centring adaptively); accepted and recorded",
     )
-    tracking_weight: NonNegativeFloat = 1.0  # Q for drones outside any group
-    control_weight: NonNegativeFloat = 0.1  # R for drones outside any group
-    neighbour_margin_m: NonNegativeFloat = 0.5  # extra distance at which pairs get constraints
-    slack_penalty: PositiveFloat = 1e4  # L1 penalty on linearized-constraint violation
-    solver_buffer_m: NonNegativeFloat = 2e-3  # covers the interior-point tolerance
-    workers: PositiveInt | None = None
+    tracking_weight: Weight = 1.0  # Q for drones outside any group
+    control_weight: Weight = 0.1  # R for drones outside any group
+    neighbour_margin_m: NonNegativeLength = 0.5  # extra distance at which pairs get constraints
+    slack_penalty: Annotated[float, StrictType(), Field(gt=0, le=1e12, allow_inf_nan=False)] = (
+        1e4  # L1 penalty on linearized-constraint violation
+    )
+    solver_buffer_m: NonNegativeLength = 2e-3  # covers the interior-point tolerance
+    workers: Annotated[int, StrictType(), Field(gt=0, le=4_096)] | None = None
 
 
 class ShowScript(Strict):
@@ -314,3 +362,10 @@ class ShowScript(Strict):
     groups: list[Group] = []
     timeline: Timeline
     planner: Planner = Planner()
+
+    @field_validator("showc", mode="before")
+    @classmethod
+    def _version_is_an_integer(cls, value: object) -> object:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ValueError("the format version is the integer 1")
+        return value
