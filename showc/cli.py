@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import signal
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -30,8 +33,36 @@ class _ShowcGroup(typer.core.TyperGroup):
             )
             raise typer.Exit(exc.exit_code) from exc
         except KeyboardInterrupt as exc:
-            stderr.print("interrupted")
-            raise typer.Exit(130) from exc
+            signum = getattr(exc, "signum", signal.SIGINT)
+            stderr.print("terminated" if signum == signal.SIGTERM else "interrupted")
+            raise typer.Exit(128 + signum) from exc
+
+
+class _Signalled(KeyboardInterrupt):
+    """SIGTERM or SIGINT arrived: unwinds like Ctrl-C, so every `with` block cleans up."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+@contextmanager
+def _signals_unwind() -> Iterator[None]:
+    """While the block runs, SIGTERM and SIGINT raise `_Signalled` in it (so the staging
+    folder is removed and the worker processes are stopped on the way out); a second signal
+    during that clean-up is ignored, so it completes."""
+
+    def handler(signum: int, frame: object) -> None:
+        for name in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(name, signal.SIG_IGN)
+        raise _Signalled(signum)
+
+    previous = {name: signal.signal(name, handler) for name in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        yield
+    finally:
+        for name, old in previous.items():
+            signal.signal(name, old)
 
 
 app = typer.Typer(
@@ -49,14 +80,29 @@ def _main() -> None:
     """Compile drone light shows into verified, collision-free flight plans."""
 
 
+DataDir = Annotated[
+    Path | None,
+    typer.Option(
+        "--data-dir",
+        help="a folder data files (CSV formations) may also come from; by default they must "
+        "lie in the script's folder",
+    ),
+]
+
+
 @app.command()
 def validate(
     script: Annotated[Path, typer.Argument(help="show script (YAML)")],
+    data_dir: DataDir = None,
 ) -> None:
-    """Check a show script without planning: schema, formations, limits, obstacles."""
+    """Check a show script without planning: schema, formations, limits, obstacles, and
+    every duration against the lower bounds the fleet's limits set (what compile checks
+    before planning)."""
+    from showc.preflight import preflight
     from showc.script_file import load_show
 
-    show = load_show(script)
+    show = load_show(script, data_dir)
+    preflight(show)
     stdout.print(
         f"{script}: valid: '{show.name}', {show.n_drones} drones, "
         f"{len(show.formations)} formations, {len(show.zones)} no-fly zones"
@@ -69,7 +115,13 @@ def compile_command(
         Path, typer.Argument(help="show script (YAML), e.g. shows/paper_grid_to_circle.yaml")
     ],
     output: Annotated[
-        Path, typer.Option("-o", "--output", help="output folder; replaced whole, only on success")
+        Path,
+        typer.Option(
+            "-o",
+            "--output",
+            help="output folder; replaced whole, only on success, and only when it is absent, "
+            "empty or written by an earlier compile",
+        ),
     ],
     log_rate: Annotated[
         float,
@@ -88,6 +140,11 @@ def compile_command(
         str | None, typer.Option("--scheduler", help="plan on a Dask cluster, e.g. tcp://host:8786")
     ] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="print only errors")] = False,
+    force: Annotated[
+        bool,
+        typer.Option("--force", help="replace the output folder even if showc did not write it"),
+    ] = False,
+    data_dir: DataDir = None,
 ) -> None:
     """Plan a show, verify it in continuous time, and write its flight files.
 
@@ -101,26 +158,36 @@ def compile_command(
 
     from showc.compile import CompileOptions, compile_show
 
-    # A bar per transition (clusters solved / total); silent when stderr is not a terminal.
+    # On a terminal, a bar per transition and repair round (clusters solved / total); off a
+    # terminal (CI, ssh, a log file), one line per transition and repair round.
+    on_terminal = stderr.is_terminal
     bars = Progress(
         TextColumn("{task.description}"),
         BarColumn(),
         MofNCompleteColumn(),
         TimeElapsedColumn(),
         console=stderr,
-        disable=quiet or not stderr.is_terminal,
+        disable=quiet or not on_terminal,
     )
     tasks: dict[str, Any] = {}
 
     def progress(label: str, done: int, total: int) -> None:
         if label not in tasks:
             tasks[label] = bars.add_task(f"planning {label}", total=total)
+            if not quiet and not on_terminal:
+                clusters = f"{total} conflict cluster(s)" if total else "no conflicts"
+                stderr.print(f"planning {label}: {clusters}", highlight=False, soft_wrap=True)
         bars.update(tasks[label], completed=done, total=total)
 
     options = CompileOptions(
-        log_rate_hz=log_rate, progress=progress, workers=workers, scheduler=scheduler
+        log_rate_hz=log_rate,
+        progress=progress,
+        workers=workers,
+        scheduler=scheduler,
+        force=force,
+        data_dir=data_dir,
     )
-    with bars:
+    with _signals_unwind(), bars:
         result = compile_show(script, output, options)
     if not quiet:
         _print_summary(result.report, output)
@@ -137,12 +204,15 @@ def _print_summary(report: dict[str, Any], output: Path) -> None:
     table.add_column("value", justify="right")
     table.add_column("limit", justify="right")
     sep = v["min_separation_at"]
-    table.add_row(
-        "min separation (continuous)",
-        f"{v['min_separation_m']:.3f} m",
-        f">= {report['safety_distance_m']:.3f} m",
-    )
-    table.add_row("  between", f"{' & '.join(sep['drones'])} at {sep['t_s']:.2f} s", "")
+    if v["min_separation_m"] is None:  # one drone: no pair to separate
+        table.add_row("min separation (continuous)", "no pairs", "")
+    else:
+        table.add_row(
+            "min separation (continuous)",
+            f"{v['min_separation_m']:.3f} m",
+            f">= {report['safety_distance_m']:.3f} m",
+        )
+        table.add_row("  between", f"{' & '.join(sep['drones'])} at {sep['t_s']:.2f} s", "")
     if v.get("min_obstacle_clearance_m") is not None:
         table.add_row("min no-fly clearance", f"{v['min_obstacle_clearance_m']:.3f} m", ">= 0")
     table.add_row("max horizontal speed", f"{v['max_speed_xy_mps']:.2f} m/s", "")

@@ -13,13 +13,20 @@ from pathlib import Path
 from typing import Any
 
 from showc import __version__
-from showc.emit.compiled import SCHEMA_VERSION, show_metadata, staged_output, write_json
+from showc.emit.compiled import (
+    SCHEMA_VERSION,
+    check_replaceable,
+    show_metadata,
+    staged_output,
+    write_json,
+)
 from showc.emit.drones import write_drone_files
 from showc.emit.pool import EmitPool
 from showc.errors import VerificationError
 from showc.mcaplog.writer import show_mcap_emitter
 from showc.parallel import cluster_runner
 from showc.plan.show_plan import MapFn, PlanResult, ProgressFn, plan_show, serial_map
+from showc.preflight import preflight
 from showc.script_file import load_show
 from showc.show.model import Show
 from showc.trajectory import ShowTrajectory
@@ -36,6 +43,8 @@ class CompileOptions:
     workers: int | None = None  # None: all cores
     scheduler: str | None = None  # a Dask scheduler address, e.g. tcp://host:8786
     extra_emitters: list[Emitter] = field(default_factory=list)
+    force: bool = False  # replace the output folder even when showc did not write it
+    data_dir: Path | None = None  # data files may also lie here (besides the script's folder)
 
 
 @dataclass(frozen=True)
@@ -104,7 +113,11 @@ def compile_show(
 ) -> CompileResult:
     options = options or CompileOptions()
     t0 = time.perf_counter()
-    show = load_show(script)
+    show = load_show(script, options.data_dir)
+    # Everything that needs no planner first: a show that cannot work is refused at once, and
+    # an output folder we may not replace before minutes of planning.
+    preflight(show)
+    check_replaceable(Path(output), options.force)
     load_s = time.perf_counter() - t0
     with cluster_runner(options.workers, options.scheduler) as map_fn:
         plan, verification, timing = plan_and_verify(show, options.progress, map_fn)
@@ -127,7 +140,7 @@ def write_outputs(
     timing.total_s (since `started_s`, a time.perf_counter())."""
     t_emit = time.perf_counter()
     # The pool closes (its running jobs finish) before the staging folder is renamed or removed.
-    with staged_output(output) as stage, EmitPool(show, options.workers) as pool:
+    with staged_output(output, options.force) as stage, EmitPool(show, options.workers) as pool:
         (stage / "show.yaml").write_text(show.script_text, encoding="utf-8")
         write_json(stage / "show.json", show_metadata(show, trajectory, __version__))
         report["outputs"] = {

@@ -7,7 +7,10 @@ so every runner gives identical trajectories; only the wall time differs.
 
 from __future__ import annotations
 
+import ctypes
 import os
+import signal
+import sys
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import contextmanager
@@ -25,6 +28,35 @@ POOL_FROM_DRONE_STEPS = 2_000
 
 def _work(jobs: list[ClusterJob]) -> int:
     return sum(len(job.cluster.drones) * job.cluster.steps for job in jobs)
+
+
+def quiet_worker() -> None:
+    """Start of every worker process: the parent alone handles Ctrl-C (and stops the workers);
+    SIGTERM ends a worker at once; on Linux a worker also ends when its parent dies."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if sys.platform.startswith("linux"):
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):  # pragma: no cover
+            pass
+
+
+def stop_pool(pool: ProcessPoolExecutor, *, finish: bool) -> None:
+    """Shut a pool down. finish: let the running jobs end (they may be writing files); else
+    (an error, a signal) terminate the workers now, so that none outlives this process."""
+    if finish:
+        pool.shutdown(wait=True, cancel_futures=True)
+        return
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        process.terminate()
+    for process in processes:
+        process.join(timeout=5.0)
+        if process.is_alive():  # pragma: no cover
+            process.kill()
+            process.join()
 
 
 def default_workers() -> int:
@@ -59,16 +91,18 @@ def cluster_runner(
             yield from serial_map(fn, jobs)
             return
         if pool is None:
-            pool = ProcessPoolExecutor(max_workers=count)
+            pool = ProcessPoolExecutor(max_workers=count, initializer=quiet_worker)
         # Largest first, so that one big cluster does not start last and hold up the round.
         ordered = sorted(jobs, key=lambda job: -_work([job]))
         yield from pool.map(fn, ordered, chunksize=1)
 
+    finished = False
     try:
         yield pooled
+        finished = True
     finally:
         if pool is not None:
-            pool.shutdown(cancel_futures=True)
+            stop_pool(pool, finish=finished)
 
 
 @contextmanager

@@ -23,7 +23,9 @@ def test_compile_paper_show_writes_a_verified_report(tmp_path: Path) -> None:
         app, ["compile", str(SHOWS / "paper_grid_to_circle.yaml"), "-o", str(out)]
     )
     assert result.exit_code == 0, result.output
-    assert "planning" not in result.output  # no progress bars off a terminal
+    # Off a terminal: no bars, one log line per transition and repair round (issue 13).
+    assert result.output.count("planning grid -> circle:") == 1
+    assert "━" not in result.output
     report = json.loads((out / "report.json").read_text())
     assert report["schema_version"] == 1 and report["passed"] is True and report["drones"] == 16
     v = report["verification"]
@@ -222,11 +224,12 @@ def test_failed_compile_leaves_an_existing_output_untouched(tmp_path: Path, writ
     assert (out / "keep.txt").read_text() == "previous show"
 
 
-def test_successful_compile_replaces_an_existing_output_whole(tmp_path: Path, write_script) -> None:
+def test_successful_compile_replaces_a_previous_output_whole(tmp_path: Path, write_script) -> None:
     out = tmp_path / "out"
-    out.mkdir()
+    script = str(write_script(base_script()))
+    assert runner.invoke(app, ["compile", script, "-o", str(out)]).exit_code == 0
     (out / "stale.txt").write_text("old")
-    result = runner.invoke(app, ["compile", str(write_script(base_script())), "-o", str(out)])
+    result = runner.invoke(app, ["compile", script, "-o", str(out)])
     assert result.exit_code == 0, result.output
     assert not (out / "stale.txt").exists()
     assert (out / "report.json").exists()
@@ -271,13 +274,32 @@ def test_bundled_scale_show_of_1000_drones_compiles_and_verifies(tmp_path: Path)
     assert len(spots) == 1000  # every drone on its own spot of the home grid
 
 
-def test_infeasible_landing_on_own_homes_suggests_any_home(tmp_path: Path, write_script) -> None:
+def test_infeasible_landing_on_own_homes_suggests_any_home(write_script) -> None:
+    """The planner's own verdict on a landing (here reached without compile's pre-checks,
+    which refuse 0.4 s whatever the assignment and so suggest no other assignment)."""
+    from showc.errors import InfeasibleError
+    from showc.plan.show_plan import plan_show
+    from showc.script_file import load_show
+
+    data = base_script()
+    data["timeline"]["landing"]["transition_s"] = 0.4
+    with pytest.raises(InfeasibleError) as raised:
+        plan_show(load_show(write_script(data)))
+    assert "timeline.landing.transition_s" in raised.value.message
+    assert "timeline.landing.homes: any" in (raised.value.hint or "")
+    data["timeline"]["landing"]["homes"] = "any"
+    with pytest.raises(InfeasibleError) as raised:
+        plan_show(load_show(write_script(data)))
+    assert "homes: any" not in (raised.value.hint or "")
+
+
+def test_compile_refuses_an_impossible_landing_before_planning(
+    tmp_path: Path, write_script
+) -> None:
     data = base_script()
     data["timeline"]["landing"]["transition_s"] = 0.4
     result = runner.invoke(app, ["compile", str(write_script(data)), "-o", str(tmp_path / "o")])
     assert result.exit_code == 3
-    assert "timeline.landing.transition_s" in result.output
-    assert "timeline.landing.homes: any" in result.output
-    data["timeline"]["landing"]["homes"] = "any"
-    result = runner.invoke(app, ["compile", str(write_script(data)), "-o", str(tmp_path / "o")])
-    assert result.exit_code == 3 and "homes: any" not in result.output
+    assert "show.yaml:" in result.output and "timeline.landing.transition_s" in result.output
+    assert "whatever the assignment" in result.output
+    assert "planning" not in result.output  # refused before the planner started

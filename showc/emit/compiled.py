@@ -178,10 +178,45 @@ def write_json(path: Path, data: Any) -> None:
 Emitter = Callable[[Show, ShowTrajectory, dict[str, Any], Path], dict[str, Any] | None]
 
 
-@contextmanager
-def staged_output(out_dir: Path) -> Iterator[Path]:
-    """Yield an empty staging folder beside out_dir; on success it replaces out_dir whole."""
+# Written into every compiled folder: a folder that holds it is ours to replace.
+OUTPUT_MARKER = ".showc-output"
+
+
+def check_replaceable(out_dir: Path, force: bool = False) -> None:
+    """OutputError unless out_dir is absent, an empty folder, or a folder a previous compile
+    wrote (it holds OUTPUT_MARKER); `force` allows replacing any folder."""
     out_dir = Path(out_dir)
+    if not out_dir.exists() and not out_dir.is_symlink():
+        return
+    if not out_dir.is_dir():
+        raise OutputError(f"{out_dir} exists and is not a folder; choose another -o")
+    if force or (out_dir / OUTPUT_MARKER).is_file():
+        return
+    try:
+        empty = next(out_dir.iterdir(), None) is None
+    except OSError as exc:
+        raise OutputError(f"cannot read the output folder {out_dir}: {exc.strerror}") from exc
+    if not empty:
+        raise OutputError(
+            f"{out_dir} is not empty and was not written by 'showc compile' (it has no "
+            f"{OUTPUT_MARKER}); it is left untouched",
+            hint="choose another -o, or give --force to replace that folder whole",
+        )
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+@contextmanager
+def staged_output(out_dir: Path, force: bool = False) -> Iterator[Path]:
+    """Yield an empty staging folder beside out_dir; on success it replaces out_dir whole
+    (only when `check_replaceable` allows it, checked again just before). The folder gets
+    the permissions of the umask (mkdtemp's are 0700) and holds OUTPUT_MARKER."""
+    out_dir = Path(out_dir)
+    check_replaceable(out_dir, force)
     parent = out_dir.resolve().parent
     try:
         parent.mkdir(parents=True, exist_ok=True)
@@ -191,9 +226,13 @@ def staged_output(out_dir: Path) -> Iterator[Path]:
             f"cannot create the output folder next to {out_dir}: {exc.strerror}"
         ) from exc
     try:
+        os.chmod(staging, 0o777 & ~_umask())
+        (staging / OUTPUT_MARKER).write_text(
+            "written by 'showc compile'; the next compile to this folder replaces it whole\n",
+            encoding="utf-8",
+        )
         yield staging
-        if out_dir.exists() and not out_dir.is_dir():
-            raise OutputError(f"{out_dir} exists and is not a folder; choose another -o")
+        check_replaceable(out_dir, force)
         backup = None
         if out_dir.exists():
             backup = parent / f".{out_dir.name}.old-{os.getpid()}"

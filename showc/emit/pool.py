@@ -16,7 +16,7 @@ from concurrent.futures.process import BrokenProcessPool
 from typing import Any, TypeVar
 
 from showc.errors import OutputError
-from showc.parallel import default_workers
+from showc.parallel import default_workers, quiet_worker, stop_pool
 from showc.show.model import Show
 
 J = TypeVar("J")
@@ -33,6 +33,7 @@ _worker_show: Show | None = None  # set in each worker process by `_start_worker
 
 def _start_worker(show: Show) -> None:
     global _worker_show
+    quiet_worker()
     _worker_show = show
 
 
@@ -55,13 +56,14 @@ class EmitPool:
     def __enter__(self) -> EmitPool:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type: type[BaseException] | None, *exc: object) -> None:
+        self.close(finish=exc_type is None)
 
-    def close(self) -> None:
-        """Wait for the running jobs (they may be writing files) and drop the queued ones."""
+    def close(self, finish: bool = True) -> None:
+        """Wait for the running jobs (they may be writing files) and drop the queued ones;
+        finish=False (an error or a signal): stop the workers at once."""
         if self._executor is not None:
-            self._executor.shutdown(wait=True, cancel_futures=True)
+            stop_pool(self._executor, finish=finish)
             self._executor = None
 
     def processes(self, values: int) -> int:

@@ -459,11 +459,11 @@ def plan_transition(
     groups = clusters(n, pair_i, pair_j, flagged)
     for repair_round in range(MAX_REPAIR_ROUNDS):
         pad = round(WINDOW_PAD_S * 2**repair_round / dt_s)
-        if not groups:
-            break
         round_label = label if repair_round == 0 else f"{label} (repair round {repair_round + 1})"
         if progress is not None:
-            progress(round_label, 0, len(groups))
+            progress(round_label, 0, len(groups))  # also a transition without conflicts
+        if not groups:
+            break
         neighbourhood = _Neighbourhood(positions, reach)
         first_k, last_k = _conflict_spans(n, steps, found)
         jobs = []

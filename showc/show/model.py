@@ -172,7 +172,7 @@ def fence_clearance(fence: Fence, points_m: np.ndarray) -> np.ndarray:
     return np.minimum(sides, fence.ceiling_m - points_m[:, 2])
 
 
-class _Problems:
+class Problems:
     """The problems found so far, each with its field path and script line."""
 
     def __init__(self, locate: Locate) -> None:
@@ -191,7 +191,7 @@ class _Space:
     zones: tuple[CylinderZone, ...]
     fence: Fence | None
 
-    def check(self, points: np.ndarray, loc: Loc, what: str, problems: _Problems) -> None:
+    def check(self, points: np.ndarray, loc: Loc, what: str, problems: Problems) -> None:
         """Report the first point (m, 3) below or above the limits, in a zone, outside the fence."""
         limits = self.limits
         low = points[:, 2] < limits.min_altitude_m - 1e-9
@@ -253,7 +253,7 @@ def show_steps(timeline: Timeline) -> list[tuple[Loc, int]]:
     return [(loc, round(duration / dt)) for loc, duration, dt in parts]
 
 
-def _check_problem_size(script: ShowScript, problems: _Problems) -> bool:
+def _check_problem_size(script: ShowScript, problems: Problems) -> bool:
     """Refuse a show whose trajectory would not fit (drones x steps), before building it."""
     n = script.fleet.drones
     steps = show_steps(script.timeline)
@@ -284,7 +284,7 @@ def _zones(script: ShowScript) -> tuple[CylinderZone, ...]:
     )
 
 
-def _checked_homes(script: ShowScript, problems: _Problems) -> np.ndarray | None:
+def _checked_homes(script: ShowScript, problems: Problems) -> np.ndarray | None:
     """The homes (n, 3), or None when their number is wrong (then they are not built)."""
     n = script.fleet.drones
     count = _home_count(script)
@@ -305,7 +305,7 @@ def _checked_homes(script: ShowScript, problems: _Problems) -> np.ndarray | None
 
 
 def _checked_fence(
-    script: ShowScript, homes: np.ndarray | None, problems: _Problems
+    script: ShowScript, homes: np.ndarray | None, problems: Problems
 ) -> Fence | None:
     fence = _fence(script)
     geofence = script.obstacles.geofence
@@ -347,11 +347,13 @@ def _column_altitudes(script: ShowScript) -> list[tuple[Loc, str, float]]:
 
 
 def _check_homes_and_columns(
-    script: ShowScript, homes: np.ndarray, space: _Space, problems: _Problems
+    script: ShowScript, homes: np.ndarray, space: _Space, problems: Problems
 ) -> None:
     """No home inside a zone; every takeoff and descent column (home up to its altitude)
-    clear of the zones and under the fence's ceiling."""
-    for zone in space.zones:
+    clear of the zones and under the fence's ceiling. Only for a show that takes off or lands
+    (otherwise it starts and ends in formation, and the homes are not flown)."""
+    columns = _column_altitudes(script)
+    for zone in space.zones if columns else ():
         inside = zone_clearance(zone, homes) < 0
         if inside.any():
             k = int(np.argmax(inside))
@@ -361,7 +363,7 @@ def _check_homes_and_columns(
                 f"inside no-fly zone '{zone.name}' ({int(inside.sum())} home(s) in all); "
                 "move the homes or the zone",
             )
-    for loc, what, top in _column_altitudes(script):
+    for loc, what, top in columns:
         for zone in space.zones:
             if not (zone.z_min_m < top and zone.z_max_m > 0.0):
                 continue
@@ -401,7 +403,7 @@ def _formations(
     script: ShowScript,
     csv_points: dict[int, np.ndarray],
     space: _Space,
-    problems: _Problems,
+    problems: Problems,
 ) -> dict[str, FormationTarget]:
     n = script.fleet.drones
     safety = script.fleet.safety_distance_m
@@ -459,13 +461,13 @@ def _formations(
     return formations
 
 
-def _check_multiple(duration: float, step: float, loc: Loc, problems: _Problems) -> None:
+def _check_multiple(duration: float, step: float, loc: Loc, problems: Problems) -> None:
     count = duration / step
     if abs(count - round(count)) > 1e-6:
         problems.add(loc, f"{duration} s is not a whole number of {step} s steps")
 
 
-def _check_timeline(script: ShowScript, problems: _Problems) -> None:
+def _check_timeline(script: ShowScript, problems: Problems) -> None:
     """Durations in whole steps, altitudes within the limits, keyframes that can be reached."""
     timeline = script.timeline
     limits = script.fleet.limits
@@ -526,7 +528,7 @@ def _check_timeline(script: ShowScript, problems: _Problems) -> None:
 
 
 def _group_weights(
-    script: ShowScript, problems: _Problems
+    script: ShowScript, problems: Problems
 ) -> tuple[np.ndarray, np.ndarray, dict[str, list[int]]]:
     """Per-drone tracking and control weights (n,) and the groups' drones."""
     n = script.fleet.drones
@@ -570,7 +572,7 @@ def resolve(
     The size of the problem is checked first, from the script's numbers alone: nothing
     larger than `MAX_DRONE_STEPS` (or a formation larger than the fleet) is ever built.
     """
-    problems = _Problems(locate)
+    problems = Problems(locate)
     if not _check_problem_size(script, problems):
         raise ShowScriptError(file, problems.found)
     homes = _checked_homes(script, problems)
