@@ -10,7 +10,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from showc import __version__
 from showc.emit.compiled import (
@@ -20,17 +20,18 @@ from showc.emit.compiled import (
     staged_output,
     write_json,
 )
-from showc.emit.drones import write_drone_files
-from showc.emit.pool import EmitPool
 from showc.errors import VerificationError
-from showc.mcaplog.writer import show_mcap_emitter
-from showc.parallel import cluster_runner
-from showc.plan.show_plan import MapFn, PlanResult, ProgressFn, plan_show, serial_map
 from showc.preflight import preflight
 from showc.script_file import load_show
 from showc.show.model import Show
 from showc.trajectory import ShowTrajectory
-from showc.verify import Verification, verify
+
+if TYPE_CHECKING:
+    from showc.plan.show_plan import MapFn, PlanResult, ProgressFn
+    from showc.verify import Verification
+
+# The planner, the verifier and the writers are imported when a show gets that far, so that
+# a script or an output folder that is refused is refused without loading them.
 
 # An emitter adds files to the staging folder and returns entries for report.json.
 Emitter = Callable[[Show, ShowTrajectory, dict[str, Any], Path], dict[str, Any] | None]
@@ -85,11 +86,15 @@ def build_report(
 
 
 def plan_and_verify(
-    show: Show, progress: ProgressFn | None = None, map_fn: MapFn = serial_map
+    show: Show, progress: ProgressFn | None = None, map_fn: MapFn | None = None
 ) -> tuple[PlanResult, Verification, dict[str, float]]:
-    """The in-process core: plan the show, verify it independently; raises on an unsafe plan."""
+    """The in-process core: plan the show, verify it independently; raises on an unsafe plan.
+    `map_fn` runs the cluster jobs (default: in this process)."""
+    from showc.plan.show_plan import plan_show, serial_map
+    from showc.verify import verify
+
     t0 = time.perf_counter()
-    plan = plan_show(show, progress, map_fn)
+    plan = plan_show(show, progress, map_fn or serial_map)
     t1 = time.perf_counter()
     verification = verify(show, plan.trajectory)
     t2 = time.perf_counter()
@@ -119,6 +124,8 @@ def compile_show(
     preflight(show)
     check_replaceable(Path(output), options.force)
     load_s = time.perf_counter() - t0
+    from showc.parallel import cluster_runner
+
     with cluster_runner(options.workers, options.scheduler) as map_fn:
         plan, verification, timing = plan_and_verify(show, options.progress, map_fn)
     timing = {"load_s": load_s, **timing}
@@ -138,6 +145,10 @@ def write_outputs(
     """Write the compiled folder of a verified plan: built in a staging folder beside
     `output` and renamed into place whole; report.json last, with timing.emit_s and
     timing.total_s (since `started_s`, a time.perf_counter())."""
+    from showc.emit.drones import write_drone_files
+    from showc.emit.pool import EmitPool
+    from showc.mcaplog.writer import show_mcap_emitter
+
     t_emit = time.perf_counter()
     # The pool closes (its running jobs finish) before the staging folder is renamed or removed.
     with staged_output(output, options.force) as stage, EmitPool(show, options.workers) as pool:

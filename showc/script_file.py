@@ -229,9 +229,11 @@ def read_bounded(path: Path, limit: int) -> bytes:
     """The bytes of a regular file of at most `limit` bytes; OSError or ValueError (with a
     reason that quotes nothing of the file) otherwise. Reads at most limit + 1 bytes, so a
     file that grows, or a device that lies about its size, cannot make it read more."""
-    with open(path, "rb") as handle:
+    if not stat.S_ISREG(os.stat(path).st_mode):  # before opening: a FIFO would block
+        raise ValueError("not a regular file")
+    with open(os.open(path, os.O_RDONLY | os.O_NONBLOCK), "rb") as handle:
         info = os.fstat(handle.fileno())
-        if not stat.S_ISREG(info.st_mode):
+        if not stat.S_ISREG(info.st_mode):  # replaced since
             raise ValueError("not a regular file")
         if info.st_size > limit:
             raise ValueError(
