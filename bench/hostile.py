@@ -141,7 +141,7 @@ def _fleet(drones: int, transition_s: float) -> Callable[[Path], str]:
 
     def build(folder: Path) -> str:
         data = copy.deepcopy(BASE)
-        side = int(round(drones**0.5))
+        side = round(drones**0.5)
         data["fleet"]["drones"] = side * side
         data["fleet"]["homes"] = {"grid": {"rows": side, "columns": side, "spacing_m": 3.0}}
         data["formations"] = [
