@@ -49,7 +49,11 @@ def stop_pool(pool: ProcessPoolExecutor, *, finish: bool) -> None:
         pool.shutdown(wait=True, cancel_futures=True)
         return
     processes = list((getattr(pool, "_processes", None) or {}).values())
-    pool.shutdown(wait=False, cancel_futures=True)
+    call_queue = getattr(pool, "_call_queue", None)
+    if call_queue is not None:
+        # Its feeder thread may be stuck writing jobs to the dead workers; do not wait for
+        # it, here or at exit (CPython gh-107219, fixed on Windows only).
+        call_queue.cancel_join_thread()
     for process in processes:
         process.terminate()
     for process in processes:
@@ -57,6 +61,10 @@ def stop_pool(pool: ProcessPoolExecutor, *, finish: bool) -> None:
         if process.is_alive():  # pragma: no cover
             process.kill()
             process.join()
+    # The pool's manager thread sees its workers gone, fails the queued jobs and ends; joined
+    # here, not at exit. (Cancelling them too would race it: CPython 3.11 sets their
+    # exception without checking.)
+    pool.shutdown(wait=True)
 
 
 def default_workers() -> int:
@@ -94,7 +102,11 @@ def cluster_runner(
             pool = ProcessPoolExecutor(max_workers=count, initializer=quiet_worker)
         # Largest first, so that one big cluster does not start last and hold up the round.
         ordered = sorted(jobs, key=lambda job: -_work([job]))
-        yield from pool.map(fn, ordered, chunksize=1)
+        # Not pool.map: its generator cancels the queued jobs when it is closed (an error or a
+        # signal), which races the pool's own clean-up when `stop_pool` stops the workers.
+        futures = [pool.submit(fn, job) for job in ordered]
+        for future in futures:
+            yield future.result()
 
     finished = False
     try:
