@@ -29,6 +29,7 @@ from showc.show.schema import Limits
 # Durations are refused only below the bound by more than this share (the verifier's own
 # tolerance on the limits is 1e-6).
 BOUND_TOLERANCE = 1e-6
+BOUND_TOLERANCE_S = 1e-6  # and by more than this (rounding in distances of ~0 m)
 
 
 def rest_to_rest_s(distance_m: np.ndarray, speed_mps: float, accel_mps2: float) -> np.ndarray:
@@ -136,7 +137,7 @@ def _check_transition(
     goal: tuple[np.ndarray, np.ndarray],
 ) -> None:
     need, where = transition_bound_s(start[0], start[1], goal[0], goal[1], limits)
-    if duration_s < need * (1.0 - BOUND_TOLERANCE):
+    if duration_s < need * (1.0 - BOUND_TOLERANCE) - BOUND_TOLERANCE_S:
         found.add(
             loc,
             f"transition {label} lasts {duration_s:g} s, but some drone (the one at "
