@@ -13,13 +13,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from showc import __version__
-from showc.emit.compiled import (
-    SCHEMA_VERSION,
-    check_replaceable,
-    show_metadata,
-    staged_output,
-    write_json,
-)
+from showc.compiled.show import SCHEMA_VERSION
+from showc.emit.compiled import check_replaceable, show_metadata, staged_output, write_json
 from showc.errors import VerificationError
 from showc.preflight import preflight
 from showc.script_file import load_show

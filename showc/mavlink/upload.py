@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from showc import geo
-from showc.emit.missions import Mission
+from showc.compiled.mission import Mission
 from showc.errors import LinkError
 from showc.mavlink import mavlink, mavutil
 from showc.mavlink.protocol import (
@@ -439,7 +439,7 @@ def upload_fleet(
 
 def default_endpoints(count: int, base_port: int, host: str = "127.0.0.1") -> list[Endpoint]:
     """Drone i at udpout:host:(base_port + i), system id i + 1."""
-    from showc.emit.compiled import drone_name
+    from showc.names import drone_name
 
     return [
         Endpoint(i, drone_name(i), f"udpout:{host}:{base_port + i}", i + 1) for i in range(count)
