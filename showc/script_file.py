@@ -27,6 +27,7 @@ MAX_SCRIPT_BYTES = 4 * 1024 * 1024
 MAX_CSV_BYTES = 32 * 1024 * 1024
 MAX_DEPTH = 64  # nesting of mappings and lists
 MAX_NODES = 1_000_000  # keys, items and values, counting every alias expansion
+MAX_INT_DIGITS = 100
 
 
 class _Refused(Exception):
@@ -94,6 +95,16 @@ class _BoundedLoader(yaml.composer.Composer, _SafeLoader):
         finally:
             self._open.pop()
             self._depth -= 1
+
+    def _construct_int(self, node: yaml.ScalarNode) -> Any:
+        # Python refuses to convert integers of more than 4,300 digits (a ValueError, not a
+        # YAML error); no field takes more than a few.
+        if len(str(node.value)) > MAX_INT_DIGITS:
+            raise _Refused(f"an integer of more than {MAX_INT_DIGITS} digits", node)
+        return self.construct_yaml_int(node)
+
+
+_BoundedLoader.add_constructor("tag:yaml.org,2002:int", _BoundedLoader._construct_int)
 
 
 def _line_map(

@@ -274,3 +274,15 @@ def test_validate_of_a_huge_fleet_stays_bounded(write_script) -> None:
     assert "timeline.keyframes[1].transition_s" in result.output
     assert "whatever the assignment" in result.output
     assert os.path.getsize(write_script(data)) < 10_000
+
+
+def test_an_integer_of_thousands_of_digits_is_refused_at_its_line(write_script) -> None:
+    """Python refuses to convert it (a ValueError, not a YAML error): before, a traceback."""
+    text = _text(base_script()).replace("  drones: 4", "  drones: " + "9" * 5000, 1)
+    script = write_script(text)
+    line = text.splitlines().index("  drones: " + "9" * 5000) + 1
+    _refused(script, f"show.yaml:{line}:", "more than 100 digits")
+
+
+def test_a_list_as_mapping_key_is_a_yaml_error(write_script) -> None:
+    _refused(write_script("showc: 1\n? [a, b]\n: 3\n"), "show.yaml:2:", "unhashable key")
