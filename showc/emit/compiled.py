@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
 import tempfile
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -201,11 +202,19 @@ def staged_output(out_dir: Path, force: bool = False) -> Iterator[Path]:
         )
         yield staging
         check_replaceable(out_dir, force)
-        backup = None
-        if out_dir.exists():
-            backup = parent / f".{out_dir.name}.old-{os.getpid()}"
-            os.replace(out_dir, backup)
-        os.replace(staging, out_dir)
+        # The swap runs with SIGTERM and SIGINT held back, so that a signal cannot leave the
+        # previous output renamed away and the new one unplaced.
+        mask = getattr(signal, "pthread_sigmask", None)  # POSIX only
+        held = mask(signal.SIG_BLOCK, {signal.SIGTERM, signal.SIGINT}) if mask else None
+        try:
+            backup = None
+            if out_dir.exists():
+                backup = parent / f".{out_dir.name}.old-{os.getpid()}"
+                os.replace(out_dir, backup)
+            os.replace(staging, out_dir)
+        finally:
+            if mask is not None and held is not None:
+                mask(signal.SIG_SETMASK, held)
         if backup is not None:
             shutil.rmtree(backup, ignore_errors=True)
     except OSError as exc:
