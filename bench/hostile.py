@@ -3,8 +3,9 @@
     .venv/bin/python bench/hostile.py                 # every case, validate and compile
     .venv/bin/python bench/hostile.py --only bomb     # cases whose name contains "bomb"
 
-Prints, per case and command, the exit code, the wall time and the peak resident memory of
-the process (ru_maxrss from wait4), and the first line of its error. Target (issue 13):
+Prints, per case and command, the exit code, the wall and CPU time and the peak resident
+memory of the process (from wait4), and the first line of its error; the first row is a valid
+script (compiled in full), for the start-up cost every row includes. Target (issue 13):
 every hostile input refused in at most 2 s and 200 MB, with exit code 2 (or 3 for a show
 the fleet's limits cannot fly), never a traceback. The script files are generated in a
 temporary folder; the 40 MB CSV and the 12.5 MB script are written there too.
@@ -169,12 +170,18 @@ def _fleet(drones: int, transition_s: float) -> Callable[[Path], str]:
     return build
 
 
+def _dump_base(folder: Path) -> str:
+    """Not hostile: the start-up and checks of a valid 4-drone script, for comparison."""
+    return _dump(BASE)
+
+
 def _day_of_100_000(folder: Path) -> str:
     text = _fleet(100_000, 5.0)(folder)
     return text.replace("transition_s: 20.0", "transition_s: 20.0\n    hold_s: 86400.0", 1)
 
 
 CASES: dict[str, Callable[[Path], str]] = {
+    "baseline: a valid script": _dump_base,
     "billion laughs": _billion_laughs,
     "alias bomb in a field": _bomb_in_field,
     "recursive alias": _replace("  name: hostile", "  name: &n [*n]"),
@@ -210,8 +217,10 @@ CASES: dict[str, Callable[[Path], str]] = {
 }
 
 
-def run(command: list[str]) -> tuple[int, float, float, str]:
-    """(exit code, wall seconds, peak RSS in MB, first line of stderr) of one process."""
+def run(command: list[str]) -> tuple[int, float, float, float, str]:
+    """(exit code, wall seconds, CPU seconds, peak RSS in MB, first line of stderr) of one
+    process. CPU time (user + system) is what the process itself spent: on a shared machine
+    the wall time also counts the waits for a core."""
     t0 = time.perf_counter()
     process = subprocess.Popen(
         command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
@@ -224,7 +233,8 @@ def run(command: list[str]) -> tuple[int, float, float, str]:
     first = next((line for line in err.splitlines() if line.strip()), "")
     if "Traceback" in err:
         first = "TRACEBACK: " + err.strip().splitlines()[-1]
-    return process.returncode, elapsed, usage.ru_maxrss / 1024.0, first
+    cpu = usage.ru_utime + usage.ru_stime
+    return process.returncode, elapsed, cpu, usage.ru_maxrss / 1024.0, first
 
 
 def main() -> None:
@@ -233,7 +243,7 @@ def main() -> None:
     args = parser.parse_args()
     showc = [sys.executable, "-c", "from showc.cli import app; app()"]
     worst_s, worst_mb, failures = 0.0, 0.0, 0
-    print(f"{'case':30} {'command':9} {'exit':>4} {'time s':>7} {'peak MB':>8}  error")
+    print(f"{'case':30} {'command':9} {'exit':>4} {'wall s':>7} {'cpu s':>6} {'peak MB':>8}  error")
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp) / "shows"
         root.mkdir()
@@ -249,12 +259,13 @@ def main() -> None:
                 script.write_text(build(folder), encoding="utf-8")
             for verb in ("validate", "compile"):
                 extra = ["-o", str(folder / "out"), "--workers", "1"] if verb == "compile" else []
-                code, seconds, peak_mb, first = run([*showc, verb, str(script), *extra])
-                ok = code in (2, 3) and seconds <= 2.0 and peak_mb <= 200.0
+                code, seconds, cpu, peak_mb, first = run([*showc, verb, str(script), *extra])
+                expected = (0,) if name == "baseline: a valid script" else (2, 3)
+                ok = code in expected and seconds <= 2.0 and peak_mb <= 200.0
                 failures += not ok
                 worst_s, worst_mb = max(worst_s, seconds), max(worst_mb, peak_mb)
                 print(
-                    f"{name:30} {verb:9} {code:>4} {seconds:7.2f} {peak_mb:8.0f}  "
+                    f"{name:30} {verb:9} {code:>4} {seconds:7.2f} {cpu:6.2f} {peak_mb:8.0f}  "
                     f"{'' if ok else 'OVER TARGET '}{first[:110]}"
                 )
     print(

@@ -57,8 +57,9 @@ def reach_bound_s(
     both ends. The largest of three bounds, each minimized over the candidates on its own: 3-D
     distance with the acceleration limit, horizontal and vertical distance with their speeds."""
     a = limits.max_accel_mps2
-    d3, _ = cKDTree(candidates_m).query(from_m, k=1)
-    dxy, _ = cKDTree(candidates_m[:, :2]).query(from_m[:, :2], k=1)
+    fast = {"balanced_tree": False, "compact_nodes": False}  # built once, queried once
+    d3, _ = cKDTree(candidates_m, **fast).query(from_m, k=1)
+    dxy, _ = cKDTree(candidates_m[:, :2], **fast).query(from_m[:, :2], k=1)
     bound = np.maximum(
         2.0 * np.sqrt(d3 / a), rest_to_rest_s(dxy, limits.max_speed_xy_mps, limits.max_accel_mps2)
     )
@@ -94,18 +95,41 @@ def _possible(formation: FormationTarget, n: int) -> np.ndarray:
     return formation.slots_m
 
 
+def _most_s(points_m: np.ndarray, limits: Limits) -> float:
+    """An upper bound on `reach_bound_s` between any of these points (k, 3): each of its
+    three parts at the extent of their bounding box (so checks below it can be skipped)."""
+    extent = points_m.max(axis=0) - points_m.min(axis=0)
+    a = limits.max_accel_mps2
+    slowest_z = min(limits.max_speed_up_mps, limits.max_speed_down_mps)
+    return float(
+        max(
+            2.0 * np.sqrt(np.linalg.norm(extent) / a),
+            rest_to_rest_s(np.array([np.linalg.norm(extent[:2])]), limits.max_speed_xy_mps, a)[0],
+            rest_to_rest_s(np.array([extent[2]]), slowest_z, a)[0],
+        )
+    )
+
+
 def transition_bound_s(
     start_occupied_m: np.ndarray,
     start_possible_m: np.ndarray,
     goal_required_m: np.ndarray,
     goal_possible_m: np.ndarray,
     limits: Limits,
+    duration_s: float = 0.0,
 ) -> tuple[float, np.ndarray]:
     """A lower bound on a transition's duration whatever the assignment: (seconds, the point
-    that needs it, (3,))."""
+    that needs it, (3,)). Work is skipped once the answer cannot exceed `duration_s`: below
+    the bounding-box bound, or after a first direction that already exceeds it."""
+    every = np.vstack([start_possible_m, goal_possible_m])
+    if _most_s(every, limits) <= duration_s:
+        return 0.0, every[0]
     forward = reach_bound_s(start_occupied_m, goal_possible_m, limits, towards=True)
+    i = int(np.argmax(forward))
+    if forward[i] > duration_s:
+        return float(forward[i]), start_occupied_m[i]
     backward = reach_bound_s(goal_required_m, start_possible_m, limits, towards=False)
-    i, j = int(np.argmax(forward)), int(np.argmax(backward))
+    j = int(np.argmax(backward))
     if forward[i] >= backward[j]:
         return float(forward[i]), start_occupied_m[i]
     return float(backward[j]), goal_required_m[j]
@@ -136,7 +160,7 @@ def _check_transition(
     start: tuple[np.ndarray, np.ndarray],
     goal: tuple[np.ndarray, np.ndarray],
 ) -> None:
-    need, where = transition_bound_s(start[0], start[1], goal[0], goal[1], limits)
+    need, where = transition_bound_s(start[0], start[1], goal[0], goal[1], limits, duration_s)
     if duration_s < need * (1.0 - BOUND_TOLERANCE) - BOUND_TOLERANCE_S:
         found.add(
             loc,
