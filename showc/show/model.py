@@ -300,7 +300,8 @@ def _checked_homes(script: ShowScript, problems: Problems) -> np.ndarray | None:
         return None
     homes = _home_points(script)
     safety = script.fleet.safety_distance_m
-    spacing = min_spacing(homes)
+    grid = script.fleet.homes.grid
+    spacing = grid.spacing_m if grid is not None and n > 1 else min_spacing(homes)
     if spacing < safety:
         problems.add(
             ("fleet", "homes"),
@@ -444,7 +445,9 @@ def _formations(
                 f"declare at least {n - m} parking positions (fleet.parking_m or the formation's "
                 f"parking_m), {len(parking)} given",
             )
-        spacing = min_spacing(slots)
+        grid = spec.shape.grid
+        # A grid's spacing is known (scaling and rotating keep it): no tree over its slots.
+        spacing = grid.spacing_m * spec.scale if grid is not None and m > 1 else min_spacing(slots)
         if spacing < safety:
             problems.add(
                 (*loc, "shape"),
