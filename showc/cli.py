@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import signal
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -137,6 +138,15 @@ def compile_command(
     scheduler: Annotated[
         str | None, typer.Option("--scheduler", help="plan on a Dask cluster, e.g. tcp://host:8786")
     ] = None,
+    time_limit: Annotated[
+        float,
+        typer.Option(
+            "--time-limit",
+            min=0.001,
+            help="seconds of planning allowed for the whole show (each transition: "
+            "planner.transition_time_limit_s); past it, exit 4 with what was reached",
+        ),
+    ] = 3600.0,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="print only errors")] = False,
     force: Annotated[
         bool,
@@ -169,12 +179,19 @@ def compile_command(
     )
     tasks: dict[str, Any] = {}
 
+    started = time.perf_counter()
+    log_lines = not quiet and not stderr.is_terminal  # CI, ssh, a pipe: one line per round
+
     def progress(label: str, done: int, total: int) -> None:
         if label not in tasks:
             tasks[label] = bars.add_task(f"planning {label}", total=total)
-            if not quiet and not on_terminal:
-                clusters = f"{total} conflict cluster(s)" if total else "no conflicts"
-                stderr.print(f"planning {label}: {clusters}", highlight=False, soft_wrap=True)
+            if log_lines:
+                stderr.print(
+                    f"[{time.perf_counter() - started:7.1f} s] planning {label}: "
+                    f"{total} conflict cluster(s)",
+                    highlight=False,
+                    soft_wrap=True,
+                )
         bars.update(tasks[label], completed=done, total=total)
 
     options = CompileOptions(
@@ -184,6 +201,7 @@ def compile_command(
         scheduler=scheduler,
         force=force,
         data_dir=data_dir,
+        time_limit_s=time_limit,
     )
     with _signals_unwind(), bars:
         result = compile_show(script, output, options)

@@ -44,6 +44,7 @@ class CompileOptions:
     progress: ProgressFn | None = None
     workers: int | None = None  # None: all cores
     scheduler: str | None = None  # a Dask scheduler address, e.g. tcp://host:8786
+    time_limit_s: float | None = None  # planning the whole show; None: the planner's default
     extra_emitters: list[Emitter] = field(default_factory=list)
     force: bool = False  # replace the output folder even when showc did not write it
     data_dir: Path | None = None  # data files may also lie here (besides the script's folder)
@@ -87,7 +88,10 @@ def build_report(
 
 
 def plan_and_verify(
-    show: Show, progress: ProgressFn | None = None, map_fn: MapFn | None = None
+    show: Show,
+    progress: ProgressFn | None = None,
+    map_fn: MapFn | None = None,
+    time_limit_s: float | None = None,
 ) -> tuple[PlanResult, Verification, dict[str, float]]:
     """The in-process core: plan the show, verify it independently; raises on an unsafe plan.
     `map_fn` runs the cluster jobs (default: in this process)."""
@@ -95,7 +99,7 @@ def plan_and_verify(
     from showc.verify import verify
 
     t0 = time.perf_counter()
-    plan = plan_show(show, progress, map_fn or serial_map)
+    plan = plan_show(show, progress, map_fn or serial_map, time_limit_s)
     t1 = time.perf_counter()
     verification = verify(show, plan.trajectory)
     t2 = time.perf_counter()
@@ -128,7 +132,9 @@ def compile_show(
     from showc.parallel import cluster_runner
 
     with cluster_runner(options.workers, options.scheduler) as map_fn:
-        plan, verification, timing = plan_and_verify(show, options.progress, map_fn)
+        plan, verification, timing = plan_and_verify(
+            show, options.progress, map_fn, options.time_limit_s
+        )
     timing = {"load_s": load_s, **timing}
     report = build_report(show, plan, verification, timing)
     write_outputs(show, plan.trajectory, report, Path(output), options, t0)

@@ -8,6 +8,7 @@ so every runner gives identical trajectories; only the wall time differs.
 from __future__ import annotations
 
 import ctypes
+import multiprocessing
 import os
 import signal
 import sys
@@ -99,7 +100,15 @@ def cluster_runner(
             yield from serial_map(fn, jobs)
             return
         if pool is None:
-            pool = ProcessPoolExecutor(max_workers=count, initializer=quiet_worker)
+            # Workers are started fresh (forkserver), never forked from this process: its QP
+            # solver may have run multi-threaded (Clarabel's faer), and a fork inherits that
+            # thread pool's locks without its threads, so a forked worker's first large QP
+            # hung forever (measured: the test suite stalled in a pooled compile).
+            pool = ProcessPoolExecutor(
+                max_workers=count,
+                mp_context=multiprocessing.get_context("forkserver"),
+                initializer=quiet_worker,
+            )
         # Largest first, so that one big cluster does not start last and hold up the round.
         ordered = sorted(jobs, key=lambda job: -_work([job]))
         # Not pool.map: its generator cancels the queued jobs when it is closed (an error or a

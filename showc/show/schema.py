@@ -351,6 +351,8 @@ class Planner(Strict):
     )
     solver_buffer_m: NonNegativeLength = 2e-3  # covers the interior-point tolerance
     workers: Annotated[int, StrictType(), Field(gt=0, le=4_096)] | None = None
+    # Wall-clock limit on planning one transition (s); None: only the show's (--time-limit).
+    transition_time_limit_s: PositiveDuration | None = None
 
 
 class ShowScript(Strict):
