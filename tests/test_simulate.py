@@ -117,3 +117,20 @@ def test_simulate_refuses_a_bad_wind_file(paper, tmp_path) -> None:
     result = CliRunner().invoke(app, ["simulate", str(paper.folder), "--wind", str(bad)])
     assert result.exit_code == 2
     assert "wind.yaml" in result.output and "speed_mps" in result.output
+
+
+def test_the_vehicle_model_comes_from_the_fleet_section(write_script, tmp_path) -> None:
+    from conftest import base_script
+
+    data = base_script()
+    data["fleet"]["vehicle"] = {"mass_kg": 2.0, "max_tilt_deg": 25.0, "response_time_s": 0.2}
+    out = tmp_path / "out"
+    result = CliRunner().invoke(app, ["compile", str(write_script(data)), "-o", str(out)])
+    assert result.exit_code == 0, result.output
+    params = read_compiled(out).vehicle
+    assert (params.mass_kg, params.max_tilt_deg, params.response_time_s) == (2.0, 25.0, 0.2)
+    assert params.max_thrust_to_weight == vehicle.VehicleParams().max_thrust_to_weight
+    data["fleet"]["vehicle"] = {"max_thrust_to_weight": 0.9}  # could not hover
+    bad = CliRunner().invoke(app, ["validate", str(write_script(data, "bad.yaml"))])
+    assert bad.exit_code == 2
+    assert "bad.yaml" in bad.output and "fleet.vehicle.max_thrust_to_weight" in bad.output

@@ -139,7 +139,6 @@ def simulate(
     from showc.compiled.show import read_compiled
     from showc.mpc import FleetLimits, MPCController, MPCOptions
     from showc.simulate import PlanTracker, SimulationOptions, flight_figures, fly_closed_loop
-    from showc.vehicle import VehicleParams
     from showc.wind import WindField
 
     show = read_compiled(compiled)
@@ -155,7 +154,7 @@ def simulate(
     started = time.perf_counter()
     field = WindField(spec, show.n_drones, show.heading_deg)
     options = SimulationOptions(control_period_s=control_period)
-    params = VehicleParams()
+    params = show.vehicle
     limits = show.limits
     loop: PlanTracker | MPCController
     if controller == "mpc":

@@ -20,8 +20,9 @@ import orjson
 from showc.errors import OutputError, ShowcError
 from showc.names import drone_name
 from showc.show.model import CylinderZone, Fence, fence_from_vertices
-from showc.show.schema import Limits
+from showc.show.schema import Limits, VehicleModel
 from showc.trajectory import Segment, ShowTrajectory
+from showc.vehicle import VehicleParams
 
 SCHEMA_VERSION = 1
 CSV_HEADER = "t,x,y,z,vx,vy,vz,ax,ay,az,r,g,b"
@@ -126,6 +127,7 @@ class CompiledShow:
     start_time: str | None  # ISO 8601, when the script gives one
     homes_m: np.ndarray  # (n, 3) show frame
     limits: Limits
+    vehicle: VehicleParams  # the multicopter model for closed-loop simulation
     safety_distance_m: float  # centre to centre
     zones: tuple[CylinderZone, ...]
     fence: Fence | None
@@ -432,6 +434,9 @@ def compiled_from_documents(
             start_time=meta.get("start_time"),
             homes_m=header.homes_m,
             limits=Limits.model_validate(meta["limits"]),
+            vehicle=VehicleParams(
+                **VehicleModel.model_validate(meta.get("vehicle", {})).model_dump()
+            ),
             safety_distance_m=float(meta["safety_distance_m"]),
             zones=tuple(_zone(z) for z in meta.get("no_fly_zones") or []),
             fence=_fence(meta.get("geofence")),

@@ -48,6 +48,7 @@ def show_metadata(show: Show, trajectory: ShowTrajectory, showc_version: str) ->
         "drones": show.n_drones,
         "homes_m": show.homes_m.round(6).tolist(),
         "limits": show.limits.model_dump(),
+        "vehicle": show.script.fleet.vehicle.model_dump(),
         "safety_distance_m": show.safety_distance_m,
         "no_fly_zones": [
             {

@@ -128,6 +128,29 @@ class Limits(Strict):
         return self
 
 
+class VehicleModel(Strict):
+    """The multicopter the closed-loop simulation and MPC fly (showc/vehicle.py); defaults
+    are a 1.5 kg show drone. The offline plan does not use it: it is proven for the fleet's
+    limits."""
+
+    mass_kg: Annotated[float, StrictType(), Field(gt=0.0, le=50.0, allow_inf_nan=False)] = 1.5
+    max_thrust_to_weight: Annotated[
+        float, StrictType(), Field(gt=1.0, le=20.0, allow_inf_nan=False)
+    ] = 2.0
+    min_thrust_to_weight: Annotated[
+        float, StrictType(), Field(ge=0.0, lt=1.0, allow_inf_nan=False)
+    ] = 0.2
+    max_tilt_deg: Annotated[float, StrictType(), Field(gt=0.0, lt=89.0, allow_inf_nan=False)] = 35.0
+    drag_coefficient_kg_per_m: Annotated[
+        float,
+        StrictType(),
+        Field(ge=0.0, le=10.0, allow_inf_nan=False, description="½ ρ C_d A: drag N = this · v²"),
+    ] = 0.03
+    response_time_s: Annotated[float, StrictType(), Field(gt=0.0, le=5.0, allow_inf_nan=False)] = (
+        0.15
+    )
+
+
 class Fleet(Strict):
     drones: Count
     homes: Homes
@@ -137,6 +160,7 @@ class Fleet(Strict):
         None,
         description="where drones without a slot wait (lights off) when a formation is smaller than the fleet",
     )
+    vehicle: VehicleModel = Field(default_factory=VehicleModel)
 
 
 class NoFlyZone(Strict):
