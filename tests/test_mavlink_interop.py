@@ -1,6 +1,7 @@
 """Interoperation with MAVLink implementations no one here wrote: MAVSDK and MAVProxy.
 
-Each test skips (with the reason) when its peer cannot start; here they are expected to run.
+A test skips only when its peer is not installed (no `mavsdk` package, no mavproxy.py); an
+installed peer that cannot start, finds nothing or misbehaves is a failure.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ import socket
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -32,12 +34,16 @@ def compiled(tmp_path_factory) -> Path:
 
 def mavsdk_modules():
     try:
+        import mavsdk  # noqa: F401
+    except ModuleNotFoundError as exc:
+        pytest.skip(f"MAVSDK is not installed: {exc}")
+    try:
         from mavsdk import ComponentType, Configuration, Mavsdk
         from mavsdk.plugins.mission_raw import MissionItem as RawItem
         from mavsdk.plugins.mission_raw import MissionRaw
         from mavsdk.plugins.mission_raw_server import MissionRawServer
-    except Exception as exc:  # the native library may fail to load
-        pytest.skip(f"MAVSDK cannot be loaded: {exc}")
+    except Exception as exc:  # installed, but its native library does not load
+        pytest.fail(f"MAVSDK is installed but cannot be loaded: {exc}")
     return ComponentType, Configuration, Mavsdk, MissionRaw, RawItem, MissionRawServer
 
 
@@ -48,7 +54,7 @@ def mavsdk_ground_station(port: int):
     system = sdk.first_autopilot(5.0)
     if system is None:
         sdk.destroy()
-        pytest.skip("MAVSDK found no autopilot on the fake vehicle within 5 s")
+        pytest.fail("MAVSDK found no autopilot on the fake vehicle within 5 s")
     return sdk, MissionRaw(system)
 
 
@@ -119,19 +125,18 @@ def test_our_uploader_against_mavsdk_mission_raw_server(compiled: Path) -> None:
         sdk.add_any_connection(f"udpin://127.0.0.1:{port}")
         component = sdk.server_component(0)
         if component is None:
-            pytest.skip("MAVSDK gave no server component")
+            pytest.fail("MAVSDK gave no server component")
         server = MissionRawServer(component)
         received: list = []
         server.subscribe_incoming_mission(lambda result, plan, _ud: received.append((result, plan)))
-        result = upload_one(
-            Endpoint(0, "drone_007", f"udpout:127.0.0.1:{port}", 1), mission, skip_home=False
-        )
+        result = upload_one(Endpoint(0, "drone_007", f"udpout:127.0.0.1:{port}", 1), mission)
         deadline = time.monotonic() + 2
         while not received and time.monotonic() < deadline:
             time.sleep(0.02)
     finally:
         sdk.destroy()
     assert result.ok, result.message  # uploaded and read back identical from MAVSDK's vehicle side
+    assert not result.vehicle.startswith("ArduPilot")  # so item 0 was compared too
     assert received and len(received[0][1].mission_items) == len(mission.items)
     for got, want in zip(received[0][1].mission_items, mission.items, strict=True):
         assert item_differences(want, from_raw(got)) == []
@@ -180,11 +185,13 @@ def test_mavproxy_loads_our_waypoints_into_our_vehicle(compiled: Path, tmp_path:
         stored = fleet.vehicles[9].mission_items()
     ack = [line for line in lines if "MISSION_ACK" in line]
     if not ack and not any("Loaded" in line for line in lines):
-        pytest.skip("MAVProxy did not start: " + " | ".join(lines[-5:]))
+        pytest.fail("MAVProxy did not load the mission: " + " | ".join(lines[-5:]))
     assert ack and "ACCEPTED" in ack[0], lines[-10:]
     assert len(stored) == len(mission.items)
     for got, want in zip(stored, mission.items, strict=True):
-        assert item_differences(want, got) == []
+        # MAVProxy reads degrees as floats and truncates degrees * 1e7: one unit (1 cm) off
+        assert abs(got.x - want.x) <= 1 and abs(got.y - want.y) <= 1
+        assert item_differences(want, replace(got, x=want.x, y=want.y)) == []
 
 
 def test_mavsdk_qgc_importer_reads_our_plan_as_our_waypoints(compiled: Path) -> None:

@@ -120,8 +120,30 @@ def format_waypoints(mission: Mission) -> str:
     return "\n".join(lines) + "\n"
 
 
+MAX_ITEMS = 65535  # MISSION_COUNT.count and MISSION_ITEM_INT.seq are uint16
+FLOAT32_MAX = float(np.finfo(np.float32).max)
+
+
+def _item_range_problem(frame: int, command: int, params: list[float], alt: float) -> str:
+    """What MISSION_ITEM_INT cannot carry in these fields ("" when all fit): FRAME is a uint8,
+    COMMAND a uint16, P1-P4 float32 (NaN allowed: "unset"), ALT a finite float32."""
+    if not 0 <= frame <= 255:
+        return f"FRAME {frame} is not a MAV_FRAME (0-255)"
+    if not 0 <= command <= 65535:
+        return f"COMMAND {command} is not a MAV_CMD (0-65535)"
+    for k, value in enumerate(params, start=1):
+        if math.isinf(value) or (math.isfinite(value) and abs(value) > FLOAT32_MAX):
+            return f"P{k} {value} is not a float32 (finite, or nan for unset)"
+    if math.isfinite(alt) and abs(alt) > FLOAT32_MAX:
+        return f"ALT {alt} is not a float32"
+    return ""
+
+
 def parse_waypoints(text: str, file: Path | str) -> Mission:
-    """Parse QGC WPL 110 text; every problem is an InputError naming the file and line."""
+    """Parse QGC WPL 110 text; every problem is an InputError naming the file and line.
+
+    Bounded and range-checked as MISSION_ITEM_INT carries items (see _item_range_problem),
+    at most MAX_ITEMS items, so that nothing read here fails later when it is packed."""
     rows = text.splitlines()
     if not rows or rows[0].strip() != WPL_HEADER:
         got = rows[0].strip()[:40] if rows else "an empty file"
@@ -150,12 +172,20 @@ def parse_waypoints(text: str, file: Path | str) -> Mission:
             autocontinue = int(cells[11])
         except ValueError:
             raise InputError(
-                file, [Problem("", f"not a number in '{row.strip()}'", number)]
+                file, [Problem("", f"not a number in '{row.strip()[:80]}'", number)]
             ) from None
         if seq != len(items):
             raise InputError(
                 file, [Problem("", f"index {seq} out of order; expected {len(items)}", number)]
             )
+        if len(items) >= MAX_ITEMS:
+            raise InputError(
+                file,
+                [Problem("", f"more than {MAX_ITEMS} items (MISSION_COUNT is 16 bits)", number)],
+            )
+        problem = _item_range_problem(frame, command, params, alt)
+        if problem:
+            raise InputError(file, [Problem("", problem, number)])
         if not (-90 <= lat <= 90 and -180 <= lon <= 180) or not math.isfinite(alt):
             raise InputError(
                 file,
@@ -183,8 +213,16 @@ def parse_waypoints(text: str, file: Path | str) -> Mission:
     return Mission(tuple(items))
 
 
-def read_input_text(file: Path) -> str:
-    """A UTF-8 input file's text; an InputError names the file when it cannot be read."""
+def read_input_text(file: Path, max_bytes: int | None = None) -> str:
+    """A UTF-8 input file's text; an InputError names the file when it cannot be read or is
+    larger than `max_bytes`."""
+    if max_bytes is not None:
+        try:
+            size = file.stat().st_size
+        except OSError:
+            size = 0  # reading says why
+        if size > max_bytes:
+            raise InputError(file, [Problem("", f"larger than {max_bytes} bytes")])
     try:
         return file.read_text(encoding="utf-8")
     except FileNotFoundError as exc:
@@ -193,9 +231,12 @@ def read_input_text(file: Path) -> str:
         raise InputError(file, [Problem("", f"cannot read: {exc}")]) from exc
 
 
+MAX_WAYPOINTS_BYTES = 64 << 20  # 65,535 items of ~100 characters fit many times over
+
+
 def read_waypoints(path: Path | str) -> Mission:
     file = Path(path)
-    return parse_waypoints(read_input_text(file), file)
+    return parse_waypoints(read_input_text(file, MAX_WAYPOINTS_BYTES), file)
 
 
 def plan_document(

@@ -12,12 +12,19 @@ measured here against our fake vehicle with a 10-item mission, one try per seed)
 - the fleet file allows serial, UDP and TCP per drone with MAVLink 2 signing; mavutil gives
   all of them, and ArduPilot's legacy MISSION_REQUEST and home at seq 0 are handled here
   explicitly;
+- ArduPilot's own ways (measured on ArduCopter 4.7 SITL, see `VehicleStorage` in protocol.py):
+  MISSION_COUNT answered NO_SPACE while it boots (retried here until BOOT_TIMEOUT_S), a
+  repeated item answered MISSION_ACK(INVALID_SEQUENCE) without ending the transaction, its
+  own cancel after 8 s of silence (the transaction is retried whole, TRANSACTION_ATTEMPTS in
+  all), altitudes kept in centimetres;
 - MAVSDK stays in the tests as the independent peer: its mission_raw client against our fake
   vehicle and its MissionRawServer against this client (tests/test_mavlink_interop.py).
 """
 
 from __future__ import annotations
 
+import functools
+import math
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -28,22 +35,34 @@ import numpy as np
 
 from showc import geo
 from showc.compiled.mission import Mission
+from showc.compiled.params import Parameter
 from showc.errors import LinkError
-from showc.mavlink import mavlink, mavutil
+from showc.mavlink import mavlink
+from showc.mavlink.link import LinkLost, open_link
 from showc.mavlink.protocol import (
     AUTOPILOT_COMPONENT_ID,
-    GCS_COMPONENT_ID,
-    GCS_SYSTEM_ID,
+    GENERIC,
     ITEM_TIMEOUT_S,
     MAX_RETRIES,
     TRANSACTION_TIMEOUT_S,
+    BadItem,
+    VehicleStorage,
+    firmware_version,
     item_from_message,
     item_message,
     mission_differences,
     result_name,
 )
+from showc.names import drone_name
 
 HEARTBEAT_TIMEOUT_S = 5.0
+BOOT_TIMEOUT_S = 30.0  # NO_SPACE answering MISSION_COUNT is retried this long (vehicle booting)
+NOT_READY_PAUSE_S = 0.5  # between those retries
+TRANSACTION_ATTEMPTS = 3  # a timed-out or cancelled upload or read-back is started again
+DUPLICATE_GAP_S = 0.1  # a request for an item sent less than this ago is a duplicate: ignored
+VERSION_TIMEOUT_S = 0.5  # per AUTOPILOT_VERSION request (two requests)
+PARAM_TIMEOUT_S = 0.5  # per PARAM_SET, until its PARAM_VALUE echo
+PARAM_RETRIES = 5
 MAV_IFLAG_SIGNED = 0x01
 
 Progress = Callable[[str, int, int], None]  # (phase, done, total)
@@ -68,11 +87,23 @@ class DroneResult:
     message: str = ""
     items: int = 0
     seconds: float = 0.0
-    resent: int = 0  # messages sent again after a timeout or an out-of-sequence request
+    resent: int = 0  # messages sent again after a timeout or a (non-duplicate) repeated request
+    duplicates: int = 0  # repeated requests ignored as duplicates
+    attempts: int = 0  # upload transactions started (NO_SPACE-while-booting retries included)
+    vehicle: str = ""  # "ArduPilot 4.7.0", "PX4", "generic"
+    parameters: int = 0  # parameters set and confirmed
 
 
 class _Failure(Exception):
     """Ends one drone's upload; its message goes in the result table."""
+
+
+class _Retry(_Failure):
+    """A transaction that timed out or was cancelled: worth starting again."""
+
+
+class _NotReady(_Failure):
+    """MISSION_COUNT answered with NO_SPACE before any item: the vehicle is still booting."""
 
 
 @dataclass
@@ -82,40 +113,41 @@ class MissionLink:
     endpoint: Endpoint
     signing_key: bytes | None = None
     timeout_scale: float = 1.0
+    boot_timeout_s: float = BOOT_TIMEOUT_S
     conn: Any = None
     resent: int = 0
+    duplicates: int = 0
+    attempts: int = 0
     boot_ms: int | None = None
     rebooted: bool = False
     vehicle_signs: bool = False
     bad_signatures: int = 0
+    storage: VehicleStorage = GENERIC
     last_heard: float = 0.0  # monotonic time of the last valid message from the vehicle
     _last_heartbeat_sent: float = field(default=0.0)
 
     def open(self) -> None:
         try:
-            self.conn = mavutil.mavlink_connection(
+            self.conn = open_link(
                 self.endpoint.connection,
+                system_id=self.endpoint.system_id,
                 baud=self.endpoint.baud,
-                source_system=GCS_SYSTEM_ID,
-                source_component=GCS_COMPONENT_ID,
-                autoreconnect=True,
+                signing_key=self.signing_key,
             )
         except Exception as exc:  # mavutil raises OSError, SerialException, ValueError...
             raise _Failure(f"cannot open {self.endpoint.connection}: {exc}") from exc
-        if self.signing_key is not None:
-            self.conn.setup_signing(
-                self.signing_key,
-                sign_outgoing=True,
-                allow_unsigned_callback=lambda _mav, _msg_id: False,
-            )
 
     def close(self) -> None:
         if self.conn is not None:
             try:
                 self.conn.close()
-            except OSError:
+            except (OSError, AttributeError):
                 pass
             self.conn = None
+
+    @property
+    def _target(self) -> tuple[int, int]:
+        return (self.endpoint.system_id, self.endpoint.component_id)
 
     # --- receiving -----------------------------------------------------------------------
     def _heartbeat(self) -> None:
@@ -135,8 +167,8 @@ class MissionLink:
                 return None
             try:
                 msg = self.conn.recv_match(blocking=True, timeout=min(remaining, 0.05))
-            except OSError as exc:
-                raise _Failure(f"link error: {exc}") from exc
+            except OSError as exc:  # LinkLost included
+                raise _Failure(f"link lost: {exc}") from exc
             self._heartbeat()
             if msg is None:
                 continue
@@ -167,6 +199,12 @@ class MissionLink:
                 self.boot_ms = int(boot_ms)
             return msg
 
+    def _pause(self, seconds: float) -> None:
+        """Wait, still receiving (and sending our heartbeat)."""
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.receive(deadline - time.monotonic())
+
     def _signing_hint(self) -> str:
         if self.bad_signatures and self.signing_key is not None:
             return "; messages from the vehicle fail our signature check: the signing key differs"
@@ -174,25 +212,55 @@ class MissionLink:
             return "; the vehicle signs its messages and ignores unsigned ones: give --signing-key-file"
         return ""
 
-    def wait_heartbeat(self, timeout_s: float = HEARTBEAT_TIMEOUT_S) -> None:
+    def wait_heartbeat(self, timeout_s: float = HEARTBEAT_TIMEOUT_S) -> Any:
         deadline = time.monotonic() + timeout_s
         self._last_heartbeat_sent = 0.0
         while time.monotonic() < deadline:
             msg = self.receive(deadline - time.monotonic())
             if msg is not None and msg.get_type() == "HEARTBEAT":
-                return
+                return msg
             if self.bad_signatures >= 3:
                 break  # the vehicle is there, but signs with another key
         raise _Failure(
             f"no valid HEARTBEAT from system {self.endpoint.system_id}" + self._signing_hint()
         )
 
+    def identify(self, heartbeat: Any) -> VehicleStorage:
+        """The vehicle's mission storage, from its HEARTBEAT autopilot and (when it answers
+        REQUEST_MESSAGE or the older capability request) its AUTOPILOT_VERSION."""
+        version = ""
+        for command, params in (
+            (mavlink.MAV_CMD_REQUEST_MESSAGE, (mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,)),
+            (mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, (1,)),
+        ):
+            p = [*params, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0][:7]
+            self.conn.mav.command_long_send(*self._target, command, 0, *p)
+            deadline = time.monotonic() + VERSION_TIMEOUT_S * self.timeout_scale
+            msg = None
+            while time.monotonic() < deadline:
+                msg = self.receive(deadline - time.monotonic())
+                if msg is not None and msg.get_type() == "AUTOPILOT_VERSION":
+                    break
+            if msg is not None and msg.get_type() == "AUTOPILOT_VERSION":
+                version = firmware_version(msg.flight_sw_version)
+                break
+        self.storage = VehicleStorage(int(heartbeat.autopilot), version)
+        return self.storage
+
+    def _alive(self) -> bool:
+        return time.monotonic() - self.last_heard < TRANSACTION_TIMEOUT_S
+
     def _retries_allowed(self) -> int:
         """MAX_RETRIES per protocol step, tripled while the vehicle is evidently alive (still
         heard, and nothing says our messages cannot reach it): at 20 % loss each way a step
         fails 6 times in a row with p = 0.36^6 = 0.2 %, too often for a fleet; 16 make it 1e-7."""
-        alive = time.monotonic() - self.last_heard < TRANSACTION_TIMEOUT_S
-        return 3 * MAX_RETRIES if alive and not self._signing_hint() else MAX_RETRIES
+        return 3 * MAX_RETRIES if self._alive() and not self._signing_hint() else MAX_RETRIES
+
+    def _gave_up(self, text: str) -> _Failure:
+        """A step that got no answer: worth a new transaction if the vehicle is still heard."""
+        if self._alive() and not self._signing_hint():
+            return _Retry(text)
+        return _Failure(text + self._signing_hint())
 
     def _check_reboot(self, phase: str) -> None:
         if self.rebooted:
@@ -201,6 +269,62 @@ class MissionLink:
                 "its mission may be the old one: upload again"
             )
 
+    def _retrying(self, transaction: Callable[[], Any], what: str, not_ready: str = "") -> Any:
+        """Run a transaction; start it again after a timeout or cancel (TRANSACTION_ATTEMPTS
+        in all) and, while the vehicle says NO_SPACE before any item, every NOT_READY_PAUSE_S
+        for up to boot_timeout_s."""
+        boot_deadline = time.monotonic() + self.boot_timeout_s
+        attempt = 0
+        while True:
+            attempt += 1
+            self.attempts += 1
+            try:
+                return transaction()
+            except _NotReady as exc:
+                if time.monotonic() >= boot_deadline:
+                    raise _Failure(f"{exc} for {self.boot_timeout_s:.0f} s{not_ready}") from exc
+                attempt -= 1  # waiting for the vehicle to boot is not a failed attempt
+                self._pause(NOT_READY_PAUSE_S)
+            except _Retry as exc:
+                if attempt >= TRANSACTION_ATTEMPTS:
+                    raise _Failure(f"{exc} ({attempt} {what} attempts)") from exc
+
+    # --- parameters ----------------------------------------------------------------------
+    def set_parameters(self, parameters: Sequence[Parameter]) -> int:
+        """PARAM_SET each one and wait for the vehicle's PARAM_VALUE echo; the count set."""
+        for parameter in parameters:
+            name = parameter.name
+            echoed: float | None = None
+            for attempt in range(PARAM_RETRIES + 1):
+                if attempt:
+                    self.resent += 1
+                self.conn.mav.param_set_send(
+                    *self._target,
+                    name.encode("ascii"),
+                    parameter.value,
+                    mavlink.MAV_PARAM_TYPE_REAL32,
+                )
+                deadline = time.monotonic() + PARAM_TIMEOUT_S * self.timeout_scale
+                while time.monotonic() < deadline:
+                    msg = self.receive(deadline - time.monotonic())
+                    if msg is not None and msg.get_type() == "PARAM_VALUE" and msg.param_id == name:
+                        echoed = float(msg.param_value)
+                        break
+                if echoed is not None:
+                    break
+            if echoed is None:
+                raise _Failure(
+                    f"parameter {name} (line {parameter.line}): no PARAM_VALUE after "
+                    f"{PARAM_RETRIES + 1} PARAM_SETs: the vehicle has no such parameter, or "
+                    "does not hear us" + self._signing_hint()
+                )
+            if not np.float32(echoed) == np.float32(parameter.value):
+                raise _Failure(
+                    f"parameter {name} (line {parameter.line}): set {parameter.value:g}, the "
+                    f"vehicle holds {echoed:g}"
+                )
+        return len(parameters)
+
     # --- upload --------------------------------------------------------------------------
     def upload(
         self,
@@ -208,18 +332,39 @@ class MissionLink:
         progress: Progress | None = None,
         mission_type: int = mavlink.MAV_MISSION_TYPE_MISSION,
     ) -> None:
-        target = (self.endpoint.system_id, self.endpoint.component_id)
         count = len(mission.items)
+        self._retrying(
+            lambda: self._upload_once(mission, progress, mission_type),
+            "upload",
+            f": the vehicle is still booting, or cannot hold {count} items",
+        )
+
+    def _upload_once(self, mission: Mission, progress: Progress | None, mission_type: int) -> None:
+        target = self._target
+        count = len(mission.items)
+        sent_at: dict[int, float] = {}  # seq -> when we last sent it (this transaction)
+        counts_sent = 0
 
         def send_count() -> None:
+            nonlocal counts_sent
+            if counts_sent:
+                self.resent += 1
+            counts_sent += 1
             self.conn.mav.mission_count_send(*target, count, mission_type)
+
+        def send_item(seq: int) -> None:
+            if seq in sent_at:
+                self.resent += 1
+            sent_at[seq] = time.monotonic()
+            self.conn.mav.send(item_message(mission.items[seq], seq, *target, mission_type))
 
         send_count()
         resend: Callable[[], None] = send_count
         timeout = TRANSACTION_TIMEOUT_S * self.timeout_scale
         deadline = time.monotonic() + timeout
         retries = 0
-        highest = -1
+        highest = -1  # the highest item the vehicle asked for
+        wanted = -1  # the item it asked for last (a repeated MISSION_COUNT restarts at 0)
         waiting_for = "MISSION_REQUEST for item 0"
         while True:
             self._check_reboot("upload")
@@ -229,12 +374,10 @@ class MissionLink:
                 if retries > self._retries_allowed() or (
                     self.vehicle_signs and self.signing_key is None
                 ):
-                    raise _Failure(
+                    raise self._gave_up(
                         f"no {waiting_for}"
                         + (f" after {retries - 1} retries" if retries > 1 else "")
-                        + self._signing_hint()
                     )
-                self.resent += 1
                 resend()
                 deadline = time.monotonic() + timeout
                 continue
@@ -245,41 +388,48 @@ class MissionLink:
                 seq = int(msg.seq)
                 if not 0 <= seq < count:
                     raise _Failure(f"the vehicle requested item {seq} of a {count}-item mission")
-                # Legacy MISSION_REQUEST is answered with MISSION_ITEM_INT too (ArduPilot accepts it).
-                self.conn.mav.send(item_message(mission.items[seq], seq, *target, mission_type))
-                if seq < highest:
-                    # A late or repeated request (reordered, duplicated, or our item was lost):
-                    # answered, but our place in the transaction stays where it was.
-                    self.resent += 1
+                if seq in sent_at and time.monotonic() - sent_at[seq] < DUPLICATE_GAP_S:
+                    self.duplicates += 1  # a duplicated or overtaken request: already answered
                     continue
-                if seq == highest:
-                    self.resent += 1
-                highest = seq
-
-                def send_item(seq: int = seq) -> None:
-                    self.conn.mav.send(item_message(mission.items[seq], seq, *target, mission_type))
-
-                resend = send_item
+                # Legacy MISSION_REQUEST is answered with MISSION_ITEM_INT too (ArduPilot accepts it).
+                send_item(seq)
+                wanted = seq
+                highest = max(highest, seq)
+                resend = functools.partial(send_item, seq)
                 retries = 0
-                timeout = (
-                    ITEM_TIMEOUT_S if seq < count - 1 else TRANSACTION_TIMEOUT_S
-                ) * self.timeout_scale
+                last = seq == count - 1
+                timeout = (TRANSACTION_TIMEOUT_S if last else ITEM_TIMEOUT_S) * self.timeout_scale
                 deadline = time.monotonic() + timeout
-                waiting_for = (
-                    f"MISSION_REQUEST for item {seq + 1}" if seq < count - 1 else "MISSION_ACK"
-                )
+                waiting_for = "MISSION_ACK" if last else f"MISSION_REQUEST for item {seq + 1}"
                 if progress is not None:
-                    progress("upload", seq + 1, count)
+                    progress("upload", highest + 1, count)
             elif kind == "MISSION_ACK":
                 if getattr(msg, "mission_type", 0) != mission_type:
                     continue
-                if msg.type == mavlink.MAV_MISSION_ACCEPTED:
+                result = int(msg.type)
+                if result == mavlink.MAV_MISSION_ACCEPTED:
                     if highest == count - 1:
                         return
                     continue  # a stale ACK (e.g. of an earlier clear): keep going
+                if result == mavlink.MAV_MISSION_INVALID_SEQUENCE:
+                    continue  # ArduPilot: a repeated or out-of-order item; the upload goes on
+                if result == mavlink.MAV_MISSION_NO_SPACE and highest < 0:
+                    raise _NotReady(
+                        f"the vehicle answered NO_SPACE to MISSION_COUNT ({count} items)"
+                    )
+                if result == mavlink.MAV_MISSION_OPERATION_CANCELLED:
+                    raise _Retry(
+                        f"the vehicle cancelled the upload after {highest + 1} of {count} items"
+                    )
+                item = f" (item {wanted} was the last sent)" if wanted >= 0 else ""
                 raise _Failure(
-                    f"the vehicle rejected the mission with {result_name(msg.type)} "
-                    f"after {highest + 1} of {count} items were sent"
+                    f"the vehicle rejected the mission with {result_name(result)} "
+                    f"after {highest + 1} of {count} items were sent{item}"
+                    + (
+                        "; ArduPilot keeps the items it received: its mission is now partial"
+                        if self.storage.ardupilot and highest >= 0
+                        else ""
+                    )
                 )
 
     # --- download ------------------------------------------------------------------------
@@ -297,7 +447,8 @@ class MissionLink:
                     break
                 if (
                     msg.get_type() == "MISSION_ACK"
-                    and msg.type != mavlink.MAV_MISSION_ACCEPTED
+                    and msg.type
+                    not in (mavlink.MAV_MISSION_ACCEPTED, mavlink.MAV_MISSION_INVALID_SEQUENCE)
                     and getattr(msg, "mission_type", 0) == mavlink.MAV_MISSION_TYPE_MISSION
                 ):
                     raise _Failure(
@@ -310,14 +461,18 @@ class MissionLink:
                 break
             self.resent += 1
             send()
-        raise _Failure(
-            f"read-back: no answer to {what} after {attempt - 1} retries" + self._signing_hint()
-        )
+        raise self._gave_up(f"read-back: no answer to {what} after {attempt - 1} retries")
 
     def download(
         self, progress: Progress | None = None, mission_type: int = mavlink.MAV_MISSION_TYPE_MISSION
     ) -> Mission:
-        target = (self.endpoint.system_id, self.endpoint.component_id)
+        mission: Mission = self._retrying(
+            lambda: self._download_once(progress, mission_type), "read-back"
+        )
+        return mission
+
+    def _download_once(self, progress: Progress | None, mission_type: int) -> Mission:
+        target = self._target
         count_msg = self._exchange(
             lambda: self.conn.mav.mission_request_list_send(*target, mission_type),
             lambda m: (
@@ -346,7 +501,10 @@ class MissionLink:
                 ITEM_TIMEOUT_S,
                 f"MISSION_REQUEST_INT for item {seq}",
             )
-            items.append(item_from_message(msg))
+            try:
+                items.append(item_from_message(msg))
+            except BadItem as exc:
+                raise _Failure(f"read-back: the vehicle sent an impossible item: {exc}") from exc
             if progress is not None:
                 progress("read-back", seq + 1, count)
         self.conn.mav.mission_ack_send(*target, mavlink.MAV_MISSION_ACCEPTED, mission_type)
@@ -359,32 +517,49 @@ def upload_one(
     *,
     signing_key: bytes | None = None,
     progress: Progress | None = None,
-    skip_home: bool = True,
+    storage: VehicleStorage | None = None,
+    parameters: Sequence[Parameter] = (),
     heartbeat_timeout_s: float = HEARTBEAT_TIMEOUT_S,
+    boot_timeout_s: float = BOOT_TIMEOUT_S,
 ) -> DroneResult:
-    """Upload a mission to one drone, read it back and compare item by item."""
+    """Upload a mission to one drone, read it back and compare item by item, at the precision
+    the vehicle stores (`storage`, or what its HEARTBEAT and AUTOPILOT_VERSION say). On an
+    ArduPilot vehicle `parameters` are set first (and confirmed); other vehicles skip them."""
     result = DroneResult(endpoint, items=len(mission.items))
     started = time.monotonic()
-    link = MissionLink(endpoint, signing_key)
+    link = MissionLink(endpoint, signing_key, boot_timeout_s=boot_timeout_s)
+    notes: list[str] = []
     try:
         link.open()
-        link.wait_heartbeat(heartbeat_timeout_s)
+        heartbeat = link.wait_heartbeat(heartbeat_timeout_s)
+        found = link.identify(heartbeat)
+        used = storage if storage is not None else found
+        result.vehicle = found.name
+        if parameters:
+            if found.ardupilot:
+                result.parameters = link.set_parameters(parameters)
+                notes.append(f"{result.parameters} parameters set")
+            else:
+                notes.append(f"parameters not set ({found.name} is not ArduPilot)")
         link.upload(mission, progress)
         back = link.download(progress)
-        differences = mission_differences(mission, back, skip_home=skip_home)
+        differences = mission_differences(mission, back, used)
         if differences:
             shown = "; ".join(differences[:3]) + (
                 f"; and {len(differences) - 3} more" if len(differences) > 3 else ""
             )
-            raise _Failure(f"read-back differs: {shown}")
+            raise _Failure(f"read-back differs ({used.name} storage): {shown}")
         result.ok = True
-        result.message = f"verified {len(mission.items)} items" + _home_note(
-            mission, back, skip_home
-        )
+        home = _home_note(mission, back, used)
+        result.message = "; ".join([f"verified {len(mission.items)} items", *notes, *home])
     except _Failure as failure:
         result.message = str(failure)
+    except (LinkLost, OSError) as exc:  # a send on a link that went away
+        result.message = f"link lost: {exc}"
     finally:
         result.resent = link.resent
+        result.duplicates = link.duplicates
+        result.attempts = link.attempts
         result.seconds = time.monotonic() - started
         link.close()
     return result
@@ -393,20 +568,22 @@ def upload_one(
 HOME_NOTE_M = 1.0
 
 
-def _home_note(planned: Mission, back: Mission, skip_home: bool) -> str:
+def _home_note(planned: Mission, back: Mission, storage: VehicleStorage) -> list[str]:
     """ArduPilot keeps its own home at seq 0: say so when it is away from the planned home
     (the waypoints are absolute, their altitudes relative to that home)."""
-    if not skip_home or not back.items:
-        return ""
+    if storage.compares_home or not back.items:
+        return []
     want, got = planned.home, back.home
+    if not (math.isfinite(got.z) and abs(got.x) <= 90e7 and abs(got.y) <= 180e7):
+        return ["its home is not a valid position"]
     offset = geo.geodetic_to_ned(
         np.array([got.latitude_deg, got.longitude_deg, got.z]),
         (want.latitude_deg, want.longitude_deg, want.z),
     )
     distance = float(np.hypot(offset[0], offset[1]))
     if distance <= HOME_NOTE_M:
-        return ""
-    return f"; its home is {distance:.1f} m from the planned home (altitudes are relative to it)"
+        return []
+    return [f"its home is {distance:.1f} m from the planned home (altitudes are relative to it)"]
 
 
 def upload_fleet(
@@ -415,7 +592,9 @@ def upload_fleet(
     *,
     signing_key: bytes | None = None,
     per_drone_progress: Callable[[int], Progress] | None = None,
-    skip_home: bool = True,
+    storage: VehicleStorage | None = None,
+    parameters: Sequence[Parameter] = (),
+    boot_timeout_s: float = BOOT_TIMEOUT_S,
 ) -> list[DroneResult]:
     """Upload every mission concurrently (one thread per drone); results in endpoint order.
 
@@ -426,7 +605,13 @@ def upload_fleet(
     def run(k: int) -> DroneResult:
         report = per_drone_progress(k) if per_drone_progress is not None else None
         return upload_one(
-            endpoints[k], missions[k], signing_key=signing_key, progress=report, skip_home=skip_home
+            endpoints[k],
+            missions[k],
+            signing_key=signing_key,
+            progress=report,
+            storage=storage,
+            parameters=parameters,
+            boot_timeout_s=boot_timeout_s,
         )
 
     if not endpoints:
@@ -439,8 +624,6 @@ def upload_fleet(
 
 def default_endpoints(count: int, base_port: int, host: str = "127.0.0.1") -> list[Endpoint]:
     """Drone i at udpout:host:(base_port + i), system id i + 1."""
-    from showc.emit.compiled import drone_name
-
     return [
         Endpoint(i, drone_name(i), f"udpout:{host}:{base_port + i}", i + 1) for i in range(count)
     ]
