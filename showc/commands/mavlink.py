@@ -51,8 +51,10 @@ def upload(
 ) -> None:
     """Upload every drone's mission concurrently, read each back and compare item by item.
 
-    Never arms or moves a drone."""
+    On ArduPilot vehicles the parameters of OUT/ardupilot.parm (when the file exists) are set
+    and confirmed first. Never arms or moves a drone."""
     from showc.compiled.mission import read_waypoints
+    from showc.compiled.params import PARAM_FILE_NAME, read_param_file
     from showc.compiled.show import read_compiled
     from showc.mavlink.protocol import read_signing_key
     from showc.mavlink.upload import upload_fleet
@@ -61,6 +63,8 @@ def upload(
     missions = [
         read_waypoints(compiled / "drones" / f"{drone_name(i)}.waypoints") for i in range(count)
     ]
+    param_file = compiled / PARAM_FILE_NAME
+    parameters = read_param_file(param_file) if param_file.exists() else ()
     endpoints = _endpoints(count, base_port, fleet)
     key = read_signing_key(signing_key_file) if signing_key_file is not None else None
     started = time.monotonic()
@@ -88,26 +92,40 @@ def upload(
 
             return report
 
-        results = upload_fleet(endpoints, missions, signing_key=key, per_drone_progress=reporter)
+        results = upload_fleet(
+            endpoints,
+            missions,
+            signing_key=key,
+            per_drone_progress=reporter,
+            parameters=parameters,
+        )
         for k, result in enumerate(results):
             progress.update(tasks[k], phase="verified" if result.ok else "FAILED")
     elapsed = time.monotonic() - started
     table = Table(title=f"upload to {count} drones ({elapsed:.1f} s)")
-    for column in ("drone", "endpoint", "sysid", "items", "time", "resent", "result"):
-        table.add_column(
-            column, justify="right" if column in ("sysid", "items", "time", "resent") else "left"
-        )
+    numeric = ("sysid", "items", "time", "resent")
+    for column in ("drone", "endpoint", "sysid", "vehicle", "items", "time", "resent", "result"):
+        table.add_column(column, justify="right" if column in numeric else "left")
     for r in results:
         table.add_row(
             r.endpoint.name,
             r.endpoint.connection,
             str(r.endpoint.system_id),
+            r.vehicle or "?",
             str(r.items),
             f"{r.seconds:.2f} s",
             str(r.resent),
             f"[green]{r.message}[/green]" if r.ok else f"[red]{r.message}[/red]",
         )
     stdout.print(table)
+    if parameters:
+        set_on = sum(1 for r in results if r.parameters)
+        stdout.print(
+            f"{param_file}: {len(parameters)} parameters set and confirmed on {set_on} ArduPilot "
+            f"vehicles; {sum(1 for r in results if r.ok and not r.parameters)} other vehicles "
+            "skipped them",
+            highlight=False,
+        )
     failed = [r for r in results if not r.ok]
     if failed:
         names = "; ".join(f"{r.endpoint.name}: {r.message}" for r in failed)

@@ -33,8 +33,9 @@ from showc import geo
 from showc.compiled.mission import read_setpoints
 from showc.compiled.show import CompiledShow
 from showc.errors import LinkError
-from showc.mavlink import mavlink, mavutil
-from showc.mavlink.protocol import COPTER_MODE_NAMES, COPTER_MODES, GCS_COMPONENT_ID, GCS_SYSTEM_ID
+from showc.mavlink import mavlink
+from showc.mavlink.link import open_link
+from showc.mavlink.protocol import COPTER_MODE_NAMES, COPTER_MODES
 from showc.mavlink.upload import Endpoint
 from showc.names import drone_name
 from showc.telemetry import FlownTelemetry, TelemetrySample
@@ -78,18 +79,14 @@ class _Drone:
         self.endpoint = endpoint
         self.home = home
         try:
-            self.conn = mavutil.mavlink_connection(
+            self.conn = open_link(
                 endpoint.connection,
+                system_id=endpoint.system_id,
                 baud=endpoint.baud,
-                source_system=GCS_SYSTEM_ID,
-                source_component=GCS_COMPONENT_ID,
+                signing_key=signing_key,
             )
         except Exception as exc:  # mavutil raises OSError, SerialException, ValueError...
             raise LinkError(f"{endpoint.name}: cannot open {endpoint.connection}: {exc}") from exc
-        if signing_key is not None:
-            self.conn.setup_signing(
-                signing_key, sign_outgoing=True, allow_unsigned_callback=lambda _mav, _msg_id: False
-            )
         self.send_lock = threading.Lock()
         self.acks: deque[Any] = deque(maxlen=32)
         self.last_heard = 0.0

@@ -556,6 +556,8 @@ def upload_one(
         result.message = str(failure)
     except (LinkLost, OSError) as exc:  # a send on a link that went away
         result.message = f"link lost: {exc}"
+    except Exception as exc:  # pymavlink on a hostile packet: this drone fails, not the fleet
+        result.message = f"unexpected {type(exc).__name__} from the link: {exc}"
     finally:
         result.resent = link.resent
         result.duplicates = link.duplicates

@@ -22,6 +22,7 @@ import numpy as np
 from showc import geo
 from showc.errors import LinkError, LogError
 from showc.mavlink import mavlink, mavutil
+from showc.mavlink.link import open_link as open_peer_link
 from showc.mcaplog.reader import ShowLog
 from showc.names import drone_name
 
@@ -180,7 +181,7 @@ def _schedule(drone_streams: list[DroneStream]) -> tuple[np.ndarray, np.ndarray,
 
 def open_link(target: str) -> mavutil.mavfile:
     try:
-        return mavutil.mavlink_connection(target)
+        return open_peer_link(target, source_component=0)  # bound to the target's interface
     except Exception as exc:  # pymavlink raises whatever its transport raises
         raise LinkError(
             f"cannot open {target}: {exc}",
