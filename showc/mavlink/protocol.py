@@ -160,29 +160,32 @@ class VehicleStorage:
     `generic` (and PX4): the read-back must be the upload, item 0 included, params and z as
     float32, latitude/longitude to the 1e-7 degree unit.
 
-    `ardupilot`: measured on ArduCopter V4.7.0-dev SITL (../shared/sitl/arducopter) by
-    `sitl_tests/test_upload_sitl.py::test_ardupilot_stores_missions_as_measured` (which asserts
-    every fact below on the binary) — what it does to an uploaded item:
+    `ardupilot`: measured on ArduCopter V4.7.0-dev SITL (../shared/sitl/arducopter); every fact
+    below is asserted on the binary by sitl_tests/test_upload_sitl.py (`unshare -rn sh -c 'ip
+    link set lo up && .venv/bin/python -m pytest -q sitl_tests/test_upload_sitl.py'`). What
+    it does to an uploaded item:
     - item 0 is its own home (the read-back holds the vehicle's home), so it is not compared;
     - altitudes are whole centimetres, truncated toward zero: 35.4374847 -> 35.43,
       -1.007 -> -1.0, 1.999 -> 1.99 (compared to 1 cm);
     - DO_CHANGE_SPEED comes back in frame 0 whatever frame was sent (frame ignored for the
-      commands without a position), param4 as 0; NaN in its param1-3 is rejected
-      (MISSION_ACK INVALID);
+      commands without a position), param4 as 0; NaN params are rejected (MISSION_ACK
+      INVALID_PARAM1);
     - the *_INT frames come back as their float twins (GLOBAL_RELATIVE_ALT_INT 6 -> 3);
     - NAV_WAYPOINT keeps param1 (hold) as whole seconds in 16 bits (2.5 -> 2, 1.9999 -> 1,
       300 -> 300, -3 -> 65533: these are differences) and returns param2-4 as 0 (NaN -> 0);
-      NaN in param1 is rejected (INVALID);
+      NaN in param1 is rejected (INVALID_PARAM1);
     - NAV_TAKEOFF keeps param1, returns param2-4 as 0 (NaN -> 0);
     - NAV_LAND keeps param1, returns param2-3 as 0, and param4 as 1.0 for 0, NaN, 0.5 and 45
       (-1 stays -1): 0 or NaN sent and 1.0 back is accepted, anything else is a difference;
     - altitude 123456.789 m is rejected (INVALID_PARAM7); latitude/longitude are kept exactly.
-    Anything else that differs is a difference. Seen on the same binary: MISSION_COUNT is
-    answered with NO_SPACE for about a second after boot; a repeated or out-of-sequence item
-    gets MISSION_ACK(INVALID_SEQUENCE) and the transaction goes on; a repeated MISSION_COUNT
-    restarts it at item 0; with no item for 8 s it cancels (OPERATION_CANCELLED, STATUSTEXT
-    "Mission upload timeout"); it writes items as they arrive, so a failed upload leaves a
-    partial mission; PARAM_SET is echoed by PARAM_VALUE at once (an unknown name: no answer).
+    Anything else that differs is a difference. Transactions on the same binary (asserted by
+    the same file, but the first): items are requested with the legacy MISSION_REQUEST; a
+    repeated or out-of-sequence item gets MISSION_ACK(INVALID_SEQUENCE) and the transaction
+    goes on; a repeated MISSION_COUNT restarts it at item 0; without an item it asks again once
+    a second and cancels after about 8 s (OPERATION_CANCELLED, STATUSTEXT "Mission upload
+    timeout"); PARAM_SET is echoed by PARAM_VALUE at once (an unknown name: no answer). Seen
+    in 2 of 3 fresh starts: MISSION_COUNT answered NO_SPACE for about a second after boot. A
+    rejected upload left the new count with the old mission's items behind the rejected one.
     """
 
     autopilot: int

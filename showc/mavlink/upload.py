@@ -426,7 +426,8 @@ class MissionLink:
                     f"the vehicle rejected the mission with {result_name(result)} "
                     f"after {highest + 1} of {count} items were sent{item}"
                     + (
-                        "; ArduPilot keeps the items it received: its mission is now partial"
+                        "; ArduPilot writes items as they arrive: it may now hold a partial "
+                        "mission, upload again before flying"
                         if self.storage.ardupilot and highest >= 0
                         else ""
                     )
