@@ -11,12 +11,18 @@ from test_missions_fixtures import PAPER, compile_with_missions, endpoints_for
 from typer.testing import CliRunner
 
 from showc.cli import app
-from showc.compiled.mission import read_waypoints
+from showc.compiled.mission import Mission, read_waypoints
 from showc.compiled.show import read_compiled
 from showc.errors import InputError
 from showc.mavlink.fake import FakeFleet, Faults
 from showc.mavlink.fleet_file import load_fleet
-from showc.mavlink.protocol import read_signing_key
+from showc.mavlink.protocol import (
+    ARDUPILOT,
+    GENERIC,
+    VehicleStorage,
+    mission_differences,
+    read_signing_key,
+)
 from showc.mavlink.upload import upload_fleet
 
 pytestmark = pytest.mark.timeout(60)
@@ -33,32 +39,68 @@ def missions_of(compiled: Path, count: int) -> list:
     ]
 
 
-def test_clean_upload_verifies_every_mission(compiled: Path) -> None:
+PROFILES = ["ardupilot", "generic"]
+
+
+def storage_of(profile: str) -> VehicleStorage:
+    return ARDUPILOT if profile == "ardupilot" else GENERIC
+
+
+def holds(stored: tuple, mission: Mission, profile: str) -> bool:
+    """The vehicle holds `mission` as its profile stores it (generic: exactly the items)."""
+    if profile == "generic":
+        return stored == mission.items
+    return mission_differences(mission, Mission(stored), storage_of(profile)) == []
+
+
+@pytest.mark.parametrize("profile", PROFILES)
+def test_clean_upload_verifies_every_mission(compiled: Path, profile: str) -> None:
     missions = missions_of(compiled, 16)
-    # generic: until upload compares at ArduPilot storage (the ArduPilot profile rewrites what it stores)
-    with FakeFleet(16, 0, autopilot="generic", boot_scale=0.0) as fleet:
+    with FakeFleet(16, 0, autopilot=profile, boot_scale=0.0) as fleet:
         results = upload_fleet(endpoints_for(fleet), missions)
         stored = [fleet.vehicles[i].mission_items() for i in range(16)]
     assert all(r.ok for r in results), [r.message for r in results if not r.ok]
-    assert [s for s in stored] == [m.items for m in missions]
+    assert all(holds(s, m, profile) for s, m in zip(stored, missions, strict=True))
     assert all(r.resent == 0 for r in results)
+    assert {r.vehicle for r in results} == {
+        "ArduPilot 4.7.0" if profile == "ardupilot" else "generic 4.7.0"
+    }
 
 
-def test_lossy_duplicating_reordering_links_still_verify(compiled: Path) -> None:
+@pytest.mark.parametrize("profile", PROFILES)
+def test_lossy_duplicating_reordering_links_still_verify(compiled: Path, profile: str) -> None:
     missions = missions_of(compiled, 4)
     faults = Faults(loss=0.2, duplicate=0.2, reorder=0.2, latency_s=0.002, seed=11)
-    # generic: until upload compares at ArduPilot storage (the ArduPilot profile rewrites what it stores)
-    with FakeFleet(4, 0, faults=faults, autopilot="generic", boot_scale=0.0) as fleet:
+    with FakeFleet(4, 0, faults=faults, autopilot=profile, boot_scale=0.0) as fleet:
         results = upload_fleet(endpoints_for(fleet), missions)
         stored = [fleet.vehicles[i].mission_items() for i in range(4)]
     assert all(r.ok for r in results), [r.message for r in results if not r.ok]
-    assert stored == [m.items for m in missions]
+    assert all(holds(s, m, profile) for s, m in zip(stored, missions, strict=True))
     assert sum(r.resent for r in results) > 0  # the faults really cost retries
+
+
+def test_a_booting_vehicle_is_waited_for(compiled: Path) -> None:
+    """An ArduPilot-like vehicle answers NO_SPACE until its mission store is ready."""
+    from showc.mavlink.fake.profiles import ARDUPILOT as ARDUPILOT_PROFILE
+    from showc.mavlink.fake.profiles import Boot, with_boot
+
+    missions = missions_of(compiled, 2)
+    booting = with_boot(ARDUPILOT_PROFILE, Boot(mission_store_s=1.5))
+    with FakeFleet(2, 0, autopilot=booting) as fleet:
+        results = upload_fleet(endpoints_for(fleet), missions)
+    assert all(r.ok for r in results), [r.message for r in results]
+    assert all(r.attempts >= 3 for r in results), [r.attempts for r in results]
+    never = with_boot(ARDUPILOT_PROFILE, Boot(mission_store_s=60.0))
+    with FakeFleet(1, 0, autopilot=never) as fleet:
+        result = upload_fleet(endpoints_for(fleet), missions[:1], boot_timeout_s=1.0)[0]
+    assert not result.ok
+    assert "NO_SPACE to MISSION_COUNT (8 items) for 1 s: the vehicle is still booting" in (
+        result.message
+    )
 
 
 def test_legacy_mission_request_is_answered(compiled: Path) -> None:
     missions = missions_of(compiled, 2)
-    # generic: until upload compares at ArduPilot storage (the ArduPilot profile rewrites what it stores)
     with FakeFleet(
         2, 0, faults=Faults(legacy_requests=True), autopilot="generic", boot_scale=0.0
     ) as fleet:
@@ -66,11 +108,11 @@ def test_legacy_mission_request_is_answered(compiled: Path) -> None:
     assert all(r.ok for r in results)
 
 
-def test_no_space_and_reboot_are_reported_per_drone(compiled: Path) -> None:
+@pytest.mark.parametrize("profile", PROFILES)
+def test_no_space_and_reboot_are_reported_per_drone(compiled: Path, profile: str) -> None:
     missions = missions_of(compiled, 4)
     faults = [Faults(), Faults(no_space_after=4), Faults(reboot_after=3, reboot_s=0.6), Faults()]
-    # generic: until upload compares at ArduPilot storage (the ArduPilot profile rewrites what it stores)
-    with FakeFleet(4, 0, faults=faults, autopilot="generic", boot_scale=0.0) as fleet:
+    with FakeFleet(4, 0, faults=faults, autopilot=profile, boot_scale=0.0) as fleet:
         # drone 3 already holds a mission: a failed upload must leave it intact
         old = missions[0].items
         fleet.vehicles[2].missions[0] = list(old)
@@ -78,12 +120,19 @@ def test_no_space_and_reboot_are_reported_per_drone(compiled: Path) -> None:
         stored = [fleet.vehicles[i].mission_items() for i in range(4)]
         fired = (fleet.vehicles[1].no_space_fired, fleet.vehicles[2].reboots)
     assert fired == (True, 1)
-    assert [r.ok for r in results] == [True, False, False, True]
     assert "NO_SPACE" in results[1].message and "after 5 of" in results[1].message
-    assert "rebooted" in results[2].message
-    assert stored[0] == missions[0].items and stored[3] == missions[3].items
+    assert holds(stored[0], missions[0], profile) and holds(stored[3], missions[3], profile)
     assert stored[1] == ()  # nothing was committed
-    assert stored[2] == old  # the partial upload did not replace the old mission
+    if profile == "generic":
+        # its telemetry shows the boot clock restart: the upload stops and says why
+        assert [r.ok for r in results] == [True, False, False, True]
+        assert "rebooted" in results[2].message
+        assert stored[2] == old  # the partial upload did not replace the old mission
+    else:
+        # no telemetry unless asked (as ArduCopter): the silent vehicle's upload is retried
+        # whole, and what counts is the read-back, which verifies
+        assert [r.ok for r in results] == [True, False, True, True], results[2].message
+        assert results[2].attempts >= 3 and holds(stored[2], missions[2], profile)
 
 
 def test_signed_upload_and_signing_failures(compiled: Path, tmp_path: Path) -> None:
@@ -93,9 +142,8 @@ def test_signed_upload_and_signing_failures(compiled: Path, tmp_path: Path) -> N
     wrong = read_signing_key(_write(tmp_path / "wrong.hex", "ab" * 32))
     assert len(key) == 32 and len(wrong) == 32 and key != wrong
     missions = missions_of(compiled, 1)
-    # generic: until upload compares at ArduPilot storage (the ArduPilot profile rewrites what it stores)
     with FakeFleet(
-        1, 0, faults=Faults(signing_key=key), autopilot="generic", boot_scale=0.0, tcp_base_port=0
+        1, 0, faults=Faults(signing_key=key), autopilot="ardupilot", boot_scale=0.0, tcp_base_port=0
     ) as fleet:
         ok = upload_fleet(endpoints_for(fleet), missions, signing_key=key)[0]
         fleet.vehicles[0].missions[0] = []
@@ -118,7 +166,6 @@ def _write(path: Path, text: str) -> Path:
 def test_cli_upload_table_and_exit_code(compiled: Path) -> None:
     runner = CliRunner()
     base = 23100
-    # generic: until upload compares at ArduPilot storage (the ArduPilot profile rewrites what it stores)
     with FakeFleet(
         16,
         base,
@@ -130,16 +177,14 @@ def test_cli_upload_table_and_exit_code(compiled: Path) -> None:
     assert result.exit_code == 7, result.output
     assert "drone_016" in result.output and "NO_SPACE" in result.output
     assert "1 of 16 drones failed" in result.output
-    # generic: until upload compares at ArduPilot storage (the ArduPilot profile rewrites what it stores)
-    with FakeFleet(16, base, autopilot="generic", boot_scale=0.0):
+    with FakeFleet(16, base, autopilot="ardupilot", boot_scale=0.0):
         result = runner.invoke(app, ["upload", str(compiled), "--base-port", str(base)])
     assert result.exit_code == 0, result.output
-    assert "every mission read back identical on 16 drones" in result.output
+    assert "every mission read back as stored on 16 drones" in result.output
 
 
 def test_cli_upload_with_fleet_file_over_udp_and_tcp(compiled: Path, tmp_path: Path) -> None:
-    # generic: until upload compares at ArduPilot storage (the ArduPilot profile rewrites what it stores)
-    with FakeFleet(16, 0, tcp_base_port=0, autopilot="generic", boot_scale=0.0) as fleet:
+    with FakeFleet(16, 0, tcp_base_port=0, autopilot="ardupilot", boot_scale=0.0) as fleet:
         # even drones over UDP, odd ones over TCP, as a mixed field fleet would be
         links = [
             f"udpout:127.0.0.1:{u}" if i % 2 == 0 else f"tcp:127.0.0.1:{t}"
@@ -152,7 +197,8 @@ def test_cli_upload_with_fleet_file_over_udp_and_tcp(compiled: Path, tmp_path: P
         result = CliRunner().invoke(app, ["upload", str(compiled), "--fleet", str(fleet_file)])
         stored = [v.mission_items() for v in fleet.vehicles]
     assert result.exit_code == 0, result.output
-    assert stored == [m.items for m in missions_of(compiled, 16)]
+    missions = missions_of(compiled, 16)
+    assert all(holds(s, m, "ardupilot") for s, m in zip(stored, missions, strict=True))
 
 
 @pytest.mark.parametrize(
@@ -203,12 +249,10 @@ def test_ardupilot_home_at_seq0_is_skipped_and_reported(compiled: Path) -> None:
     moved = geo.ned_to_geodetic(np.array([0.0, 4.0, 0.0]), homes[1])  # drone_002 sits 4 m east
     homes[1] = (float(moved[0]), float(moved[1]), float(moved[2]))
     missions = missions_of(compiled, 2)
-    faults = Faults(legacy_requests=True, home_at_seq0=True)  # as ArduPilot does both
-    # generic: until upload compares at ArduPilot storage (the ArduPilot profile rewrites what it stores)
-    with FakeFleet(2, 0, homes=homes, faults=faults, autopilot="generic", boot_scale=0.0) as fleet:
+    with FakeFleet(2, 0, homes=homes, autopilot="ardupilot", boot_scale=0.0) as fleet:
         results = upload_fleet(endpoints_for(fleet), missions)
         stored = [v.mission_items() for v in fleet.vehicles]
     assert all(r.ok for r in results), [r.message for r in results]
-    assert stored[1][0] != missions[1].items[0] and stored[1][1:] == missions[1].items[1:]
+    assert stored[1][0] != missions[1].items[0] and holds(stored[1], missions[1], "ardupilot")
     assert "home" not in results[0].message
     assert "its home is 4.0 m from the planned home" in results[1].message

@@ -29,7 +29,7 @@ from showc.compiled.mission import (
 )
 from showc.compiled.params import Parameter
 from showc.mavlink import mavlink
-from showc.mavlink.fake_vehicle import FakeFleet, Faults
+from showc.mavlink.fake import FakeFleet, Faults
 from showc.mavlink.link import open_link
 from showc.mavlink.protocol import (
     ARDUPILOT,
@@ -173,7 +173,7 @@ def test_cli_reports_a_dropped_vehicle_in_the_table_with_exit_7(
     compiled: Path, tmp_path: Path
 ) -> None:
     with (
-        FakeFleet(15, 0) as fleet,
+        FakeFleet(15, 0, boot_scale=0.0) as fleet,
         ScriptedVehicle(Script(close_after_items=3), system_id=16, tcp=True) as dropper,
     ):
         links = [f"udpout:127.0.0.1:{p}" for p in fleet.ports] + [dropper.connection]
@@ -220,14 +220,20 @@ def test_non_finite_altitude_in_read_back_is_a_difference(compiled: Path) -> Non
     assert not result.ok and "item 4: z" in result.message and "!= nan" in result.message
 
 
-def test_duplicating_links_cause_no_resend_storm(compiled: Path) -> None:
+@pytest.mark.parametrize("profile", ["ardupilot", "generic"])
+def test_duplicating_links_cause_no_resend_storm(compiled: Path, profile: str) -> None:
     """64 drones at 50 % duplication each way: every mission verifies, <= 3 resends per item."""
     missions = missions_of(compiled, 16) * 4
-    with FakeFleet(64, 0, faults=Faults(duplicate=0.5, seed=5)) as fleet:
+    faults = Faults(duplicate=0.5, seed=5)
+    with FakeFleet(64, 0, faults=faults, autopilot=profile, boot_scale=0.0) as fleet:
         results = upload_fleet(endpoints_for(fleet), missions)
         stored = [v.mission_items() for v in fleet.vehicles]
     assert all(r.ok for r in results), [r.message for r in results if not r.ok][:5]
-    assert stored == [m.items for m in missions]
+    storage = ARDUPILOT if profile == "ardupilot" else GENERIC
+    assert all(
+        mission_differences(m, Mission(s), storage) == []
+        for s, m in zip(stored, missions, strict=True)
+    )
     items = sum(r.items for r in results)
     assert sum(r.resent for r in results) / items <= 3.0
     assert sum(r.duplicates for r in results) > 0  # duplicates were seen, and ignored
@@ -239,7 +245,7 @@ def test_duplicating_links_cause_no_resend_storm(compiled: Path) -> None:
 def test_parameters_are_set_and_confirmed_on_ardupilot_vehicles(compiled: Path) -> None:
     missions = missions_of(compiled, 4)
     parameters = (Parameter("WPNAV_SPEED", 500.0, 3), Parameter("WPNAV_SPEED_UP", 250.0, 4))
-    with FakeFleet(4, 0, faults=Faults(loss=0.2, seed=3)) as fleet:
+    with FakeFleet(4, 0, faults=Faults(loss=0.2, seed=3), boot_scale=0.0) as fleet:
         results = upload_fleet(endpoints_for(fleet), missions, parameters=parameters)
         held = [(v.params["WPNAV_SPEED"], v.params["WPNAV_SPEED_UP"]) for v in fleet.vehicles]
     assert all(r.ok and r.parameters == 2 for r in results), [r.message for r in results]
@@ -249,7 +255,7 @@ def test_parameters_are_set_and_confirmed_on_ardupilot_vehicles(compiled: Path) 
 
 def test_an_unknown_parameter_fails_that_drone(compiled: Path) -> None:
     mission = missions_of(compiled, 1)
-    with FakeFleet(1, 0) as fleet:
+    with FakeFleet(1, 0, boot_scale=0.0) as fleet:
         result = upload_fleet(
             endpoints_for(fleet), mission, parameters=(Parameter("NO_SUCH_PARAM", 1.0, 7),)
         )[0]
@@ -258,15 +264,16 @@ def test_an_unknown_parameter_fails_that_drone(compiled: Path) -> None:
 
 
 def test_generic_vehicles_skip_the_parameters_with_a_note(compiled: Path) -> None:
-    mission = missions_of(compiled, 1)[0]
-    generic = Script(autopilot=mavlink.MAV_AUTOPILOT_GENERIC)
-    with ScriptedVehicle(generic) as vehicle:
-        result = upload_one(
-            endpoint(vehicle), mission, parameters=(Parameter("WPNAV_SPEED", 500.0, 1),)
+    missions = missions_of(compiled, 2)
+    with FakeFleet(2, 0, autopilot="generic", boot_scale=0.0) as fleet:
+        before = [v.params["WPNAV_SPEED"] for v in fleet.vehicles]
+        results = upload_fleet(
+            endpoints_for(fleet), missions, parameters=(Parameter("WPNAV_SPEED", 123.0, 1),)
         )
-        assert "PARAM_SET" not in vehicle.received
-    assert result.ok, result.message
-    assert "parameters not set (generic 4.7.0 is not ArduPilot)" in result.message
+        after = [v.params["WPNAV_SPEED"] for v in fleet.vehicles]
+    assert all(r.ok for r in results), [r.message for r in results]
+    assert after == before != [123.0, 123.0]
+    assert all("parameters not set (generic 4.7.0 is not ArduPilot)" in r.message for r in results)
 
 
 def test_cli_sets_the_parameter_file_of_the_show(compiled: Path, tmp_path: Path) -> None:
@@ -275,7 +282,7 @@ def test_cli_sets_the_parameter_file_of_the_show(compiled: Path, tmp_path: Path)
     out = tmp_path / "out"
     shutil.copytree(compiled, out)
     (out / "ardupilot.parm").write_text("# the arrival model's limits\nWPNAV_SPEED 400\n")
-    with FakeFleet(16, 0) as fleet:
+    with FakeFleet(16, 0, boot_scale=0.0) as fleet:
         lines = ["showc_fleet: 1", "drones:"] + [
             f"  - {{connection: 'udpout:127.0.0.1:{p}', system_id: {i + 1}}}"
             for i, p in enumerate(fleet.ports)

@@ -135,7 +135,7 @@ def upload(
             hint="the other drones hold verified missions; fix these and upload again",
         )
     stdout.print(
-        f"[green]verified[/green]: every mission read back identical on {count} drones",
+        f"[green]verified[/green]: every mission read back as stored on {count} drones",
         highlight=False,
     )
 
