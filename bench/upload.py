@@ -1,9 +1,14 @@
-"""Upload plus read-back to a fleet of fake vehicles: total time and the per-drone spread.
+"""Upload plus read-back to a fleet of fake vehicles: total time, per-drone spread, resends.
 
-The fleet runs in its own process (`showc fake-vehicles`), the uploader here: one thread per
-drone, each uploading ~100 items (home, 49 x DO_CHANGE_SPEED + NAV_WAYPOINT, land) and reading
-them back. Target: 100 drones in 10 s or less.
-Run: .venv/bin/python bench/upload.py [--drones 100] [--items 100] [--base-port 25000] [--loss 0]
+The fleet runs in its own process (`showc fake-vehicles --autopilot P`), the uploader here: one
+thread per drone, each uploading its mission (synthetic: home, DO_CHANGE_SPEED + NAV_WAYPOINT
+pairs, land; or a compiled show's) and reading it back. Each link condition runs on both fake
+profiles (ArduPilot-like and generic). Targets: 100 drones x 100 items in 10 s or less; at 50 %
+duplication at most 3 resends per item on average and no failure.
+Run (in a private namespace, it binds loopback ports):
+  unshare -rn sh -c 'ip link set lo up && .venv/bin/python bench/upload.py'
+  ... bench/upload.py --show out/full64   (the compiled show's missions, its drone count)
+  ... bench/upload.py --drones 64 --items 17 --duplicate 0.5 --profiles ardupilot
 """
 
 from __future__ import annotations
@@ -13,6 +18,7 @@ import statistics
 import subprocess
 import sys
 import time
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from showc.compiled.mission import (
@@ -25,8 +31,11 @@ from showc.compiled.mission import (
     MAV_FRAME_MISSION,
     Mission,
     MissionItem,
+    read_waypoints,
 )
+from showc.compiled.show import read_compiled
 from showc.mavlink.upload import default_endpoints, upload_fleet
+from showc.names import drone_name
 
 SHOWC = Path(sys.executable).parent / "showc"
 
@@ -56,32 +65,47 @@ def mission(drone: int, items: int) -> Mission:
     return Mission(tuple(out[:items]))
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--drones", type=int, default=100)
-    parser.add_argument("--items", type=int, default=100)
-    parser.add_argument("--base-port", type=int, default=25000)
-    parser.add_argument("--loss", type=float, default=0.0, help="fake link loss, each way")
-    parser.add_argument(
-        "--autopilot",
-        choices=("ardupilot", "generic"),
-        default="generic",  # until upload compares at ArduPilot storage
-        help="the fake vehicles' profile",
-    )
-    args = parser.parse_args()
-    missions = [mission(i, args.items) for i in range(args.drones)]
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    drones: int
+    items: int
+    loss: float = 0.0
+    duplicate: float = 0.0
+    reorder: float = 0.0
+
+
+STANDARD = (
+    Scenario("clean", 100, 100),
+    Scenario("20 % loss + dup + reorder", 16, 20, 0.2, 0.2, 0.2),
+    Scenario("64-drone show, 50 % dup", 64, 17, duplicate=0.5),
+)
+
+
+def run(scenario: Scenario, profile: str, base_port: int, show: Path | None) -> list[str]:
+    if show is not None:
+        folder = show / "drones"
+        missions = [
+            read_waypoints(folder / f"{drone_name(i)}.waypoints") for i in range(scenario.drones)
+        ]
+    else:
+        missions = [mission(i, scenario.items) for i in range(scenario.drones)]
     fleet = subprocess.Popen(
         [
             str(SHOWC),
             "fake-vehicles",
             "--count",
-            str(args.drones),
+            str(scenario.drones),
             "--base-port",
-            str(args.base_port),
+            str(base_port),
             "--loss",
-            str(args.loss),
+            str(scenario.loss),
+            "--duplicate",
+            str(scenario.duplicate),
+            "--reorder",
+            str(scenario.reorder),
             "--autopilot",
-            args.autopilot,
+            profile,
             "--boot-scale",
             "0",
             "--duration",
@@ -96,24 +120,52 @@ def main() -> None:
         if "fake vehicles" not in ready:
             raise SystemExit(f"the fake fleet did not start: {ready!r}")
         started = time.perf_counter()
-        results = upload_fleet(default_endpoints(args.drones, args.base_port), missions)
+        results = upload_fleet(default_endpoints(scenario.drones, base_port), missions)
         total = time.perf_counter() - started
     finally:
         fleet.terminate()
         fleet.wait(timeout=10)
     seconds = sorted(r.seconds for r in results)
     failed = [r for r in results if not r.ok]
+    items = sum(r.items for r in results)
     print(
-        f"{'drones':>7} {'items':>6} {'loss':>5} {'total s':>8} {'min s':>6} {'median s':>9} {'max s':>6} "
-        f"{'resent':>7} {'failed':>7}"
+        f"{profile:>9} {scenario.name:>26} {scenario.drones:>6} {items // scenario.drones:>5} "
+        f"{total:>7.2f} {statistics.median(seconds):>8.2f} {seconds[-1]:>6.2f} "
+        f"{sum(r.resent for r in results) / items:>11.2f} "
+        f"{sum(r.duplicates for r in results) / items:>10.2f} {len(failed):>6}",
+        flush=True,
     )
+    return [f"  {profile} {scenario.name}: {r.endpoint.name}: {r.message}" for r in failed[:3]]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--profiles", default="ardupilot,generic", help="fake vehicle profiles")
+    parser.add_argument("--drones", type=int, help="one scenario of this many drones ...")
+    parser.add_argument("--items", type=int, default=100, help="... with this many items")
+    parser.add_argument("--loss", type=float, default=0.0, help="fake link loss, each way")
+    parser.add_argument("--duplicate", type=float, default=0.0)
+    parser.add_argument("--reorder", type=float, default=0.0)
+    parser.add_argument("--show", type=Path, help="upload this compiled show's missions")
+    parser.add_argument("--base-port", type=int, default=25000)
+    args = parser.parse_args()
+    scenarios = STANDARD
+    if args.show is not None:
+        count = read_compiled(args.show).n_drones
+        scenarios = tuple(replace(s, drones=count) for s in STANDARD[1:])
+    if args.drones is not None:
+        scenarios = (
+            Scenario("custom", args.drones, args.items, args.loss, args.duplicate, args.reorder),
+        )
     print(
-        f"{args.drones:>7} {args.items:>6} {args.loss:>5.2f} {total:>8.2f} {seconds[0]:>6.2f} "
-        f"{statistics.median(seconds):>9.2f} {seconds[-1]:>6.2f} {sum(r.resent for r in results):>7} "
-        f"{len(failed):>7}"
+        f"{'profile':>9} {'link':>26} {'drones':>6} {'items':>5} {'total s':>7} {'median s':>8} "
+        f"{'max s':>6} {'resent/item':>11} {'dups/item':>10} {'failed':>6}"
     )
-    for r in failed[:5]:
-        print(f"  {r.endpoint.name}: {r.message}")
+    failures: list[str] = []
+    for scenario in scenarios:
+        for profile in args.profiles.split(","):
+            failures += run(scenario, profile, args.base_port, args.show)
+    print("\n".join(failures))
 
 
 if __name__ == "__main__":

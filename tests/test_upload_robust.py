@@ -397,3 +397,31 @@ def test_udpin_locks_onto_the_first_vehicle_and_ignores_others(compiled: Path) -
     finally:
         other.close()
         conn.close()
+
+
+def test_udpin_with_signing_locks_onto_a_correctly_signed_peer_only() -> None:
+    """Signatures are checked before the peer is chosen: an unsigned sender that speaks first
+    is not locked onto."""
+    key = bytes(range(32))
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = int(probe.getsockname()[1])
+    probe.close()
+    conn = open_link(f"udpin:127.0.0.1:{port}", system_id=1, signing_key=key)
+    unsigned = open_link(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1)
+    signed = open_link(
+        f"udpout:127.0.0.1:{port}", source_system=1, source_component=1, signing_key=key
+    )
+    try:
+        for sender in (unsigned, signed):
+            for _ in range(3):
+                sender.mav.heartbeat_send(13, mavlink.MAV_AUTOPILOT_GENERIC, 0, 0, 3)
+            deadline = time.monotonic() + 0.5
+            while time.monotonic() < deadline:
+                conn.recv_match(blocking=True, timeout=0.05)
+            if sender is unsigned:
+                assert conn.peer is None  # three unsigned heartbeats: BAD_DATA, no peer
+        assert conn.peer == signed.port.getsockname()
+    finally:
+        for link in (conn, unsigned, signed):
+            link.close()
