@@ -25,10 +25,11 @@ ReadBack = Callable[[int, MissionItem], Any]  # (seq, stored item) -> the messag
 class Script:
     autopilot: int = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
     no_space_counts: int = 0  # answer this many MISSION_COUNTs with NO_SPACE (booting)
-    close_after_items: int | None = None  # TCP: close the connection after K items
+    close_after_items: int | None = None  # TCP: the vehicle goes away after K items
     read_back: ReadBack | None = None
     answer_requests: bool = True  # False: a vehicle that heartbeats but never answers missions
     repeat_requests_after_s: float | None = None  # ask for each item again this much later
+    request_delay_s: float = 0.0  # a slow vehicle: wait this long before asking for the next
     cancel_after_items: int | None = None  # OPERATION_CANCELLED after K items ...
     cancels: int = 0  # ... this many times
 
@@ -57,9 +58,10 @@ class ScriptedVehicle:
         self.mission: list[MissionItem] = []
         self.received: list[str] = []  # message types heard from the ground station
         self.counts_seen = 0
+        self.invalid_sequence_acks = 0
         self._upload = _State()
         self._peer: Any = talk_to
-        self._later: list[tuple[float, int]] = []  # (when, seq) requests to repeat
+        self._later: list[tuple[float, int, bool]] = []  # (when, seq, repeat) requests to send
         self._selector = selectors.DefaultSelector()
         self._stop = threading.Event()
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM if tcp else socket.SOCK_DGRAM)
@@ -128,23 +130,33 @@ class ScriptedVehicle:
                         self.received.append(msg.get_type())
                         self._handle(msg)
             now = time.monotonic()
-            for when, seq in [x for x in self._later if x[0] <= now]:
-                self._later.remove((when, seq))
-                self.mav.mission_request_send(255, 190, seq, 0)
+            for when, seq, repeat in [x for x in self._later if x[0] <= now]:
+                self._later.remove((when, seq, repeat))
+                self._request(seq, repeat)
             if self._peer is not None and now >= next_heartbeat:
                 next_heartbeat = now + 0.5
                 self.mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, self.script.autopilot, 0, 0, 3)
 
-    def _request(self, seq: int) -> None:
+    def _ask(self, seq: int) -> None:
+        """Ask for item `seq`, at once or after the script's request_delay_s."""
+        if self.script.request_delay_s:
+            self._later.append((time.monotonic() + self.script.request_delay_s, seq, False))
+        else:
+            self._request(seq, repeat=False)
+
+    def _request(self, seq: int, repeat: bool) -> None:
         self.mav.mission_request_send(255, 190, seq, 0)  # the legacy request, as ArduPilot
-        if self.script.repeat_requests_after_s is not None:
-            self._later.append((time.monotonic() + self.script.repeat_requests_after_s, seq))
+        if not repeat and self.script.repeat_requests_after_s is not None:
+            self._later.append((time.monotonic() + self.script.repeat_requests_after_s, seq, True))
 
     def _drop(self) -> None:
+        """The vehicle is gone: its connection and its listening port close."""
         assert isinstance(self._peer, socket.socket)
         self._selector.unregister(self._peer)
         self._peer.close()
         self._peer = None
+        self._selector.unregister(self.sock)
+        self.sock.close()
 
     def _handle(self, msg: Any) -> None:
         kind = msg.get_type()
@@ -167,10 +179,11 @@ class ScriptedVehicle:
                 self.mav.mission_ack_send(255, 190, mavlink.MAV_MISSION_NO_SPACE, 0)
                 return
             self._upload = _State(0, int(msg.count))  # a repeated COUNT restarts at item 0
-            self._request(0)
+            self._ask(0)
         elif kind == "MISSION_ITEM_INT":
             up = self._upload
             if up.expected < 0 or msg.seq != up.expected:
+                self.invalid_sequence_acks += 1
                 self.mav.mission_ack_send(255, 190, mavlink.MAV_MISSION_INVALID_SEQUENCE, 0)
                 return
             up.items.append(item_from_message(msg))
@@ -192,7 +205,7 @@ class ScriptedVehicle:
                 self._upload = _State()
                 self.mav.mission_ack_send(255, 190, mavlink.MAV_MISSION_ACCEPTED, 0)
             else:
-                self._request(up.expected)
+                self._ask(up.expected)
         elif kind == "MISSION_REQUEST_LIST":
             self.mav.mission_count_send(255, 190, len(self.mission), 0)
         elif kind == "MISSION_REQUEST_INT" and 0 <= msg.seq < len(self.mission):

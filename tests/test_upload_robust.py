@@ -124,9 +124,13 @@ def test_generic_vehicles_compare_item_zero_ardupilot_ones_keep_their_home() -> 
 def test_invalid_sequence_acks_are_not_final(compiled: Path) -> None:
     """ArduPilot answers a repeated item with MISSION_ACK(INVALID_SEQUENCE) and goes on."""
     mission = missions_of(compiled, 1)[0]
-    with ScriptedVehicle(Script(repeat_requests_after_s=0.15)) as vehicle:
+    # a slow vehicle that asks for each item twice: the second request comes after our gap
+    # for duplicates, so the item is sent again and the vehicle answers INVALID_SEQUENCE
+    script = Script(request_delay_s=0.2, repeat_requests_after_s=0.15)
+    with ScriptedVehicle(script) as vehicle:
         result = upload_one(endpoint(vehicle), mission)
         assert vehicle.mission == list(mission.items)
+        assert vehicle.invalid_sequence_acks > 0
     assert result.ok, result.message
     assert result.vehicle == "ArduPilot 4.7.0"
 
@@ -425,3 +429,16 @@ def test_udpin_with_signing_locks_onto_a_correctly_signed_peer_only() -> None:
     finally:
         for link in (conn, unsigned, signed):
             link.close()
+
+
+def test_a_vehicle_without_home_yet_is_noted(compiled: Path) -> None:
+    """ArduCopter reads home back as 0, 0, 0 until it has a position (SITL, first seconds)."""
+    mission = missions_of(compiled, 1)[0]
+
+    def no_home(seq: int, item: MissionItem):
+        return item_message(replace(item, x=0, y=0, z=0.0) if seq == 0 else item, seq, 255, 190)
+
+    with ScriptedVehicle(Script(read_back=no_home)) as vehicle:
+        result = upload_one(endpoint(vehicle), mission)
+    assert result.ok, result.message
+    assert "it has no home yet" in result.message

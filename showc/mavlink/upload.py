@@ -579,6 +579,8 @@ def _home_note(planned: Mission, back: Mission, storage: VehicleStorage) -> list
     want, got = planned.home, back.home
     if not (math.isfinite(got.z) and abs(got.x) <= 90e7 and abs(got.y) <= 180e7):
         return ["its home is not a valid position"]
+    if got.x == 0 and got.y == 0:
+        return ["it has no home yet (ArduPilot sets it once it has a position)"]
     offset = geo.geodetic_to_ned(
         np.array([got.latitude_deg, got.longitude_deg, got.z]),
         (want.latitude_deg, want.longitude_deg, want.z),
