@@ -222,7 +222,8 @@ def _mission_answers(link: MissionLink, seconds: float) -> list[tuple[str, int]]
 
 def test_ardupilot_mission_transactions_as_measured(sitl: Endpoint) -> None:
     """Legacy MISSION_REQUEST; a repeated item gets INVALID_SEQUENCE and the upload goes on; a
-    repeated MISSION_COUNT restarts at item 0; silence is cancelled after about 8 s."""
+    repeated MISSION_COUNT restarts at item 0; the last item again after ACCEPTED gets ERROR; a
+    read-back while receiving is DENIED; silence is cancelled after about 8 s."""
     items = [HOME_ITEM, wp(), land()]
     link = _link(sitl)
     try:
@@ -235,6 +236,16 @@ def test_ardupilot_mission_transactions_as_measured(sitl: Endpoint) -> None:
         assert _mission_answers(link, 0.5) == [("MISSION_ACK", INVALID_SEQUENCE)]
         mav.mission_count_send(*target, 3, 0)  # the COUNT again: back to item 0
         assert _mission_answers(link, 0.5) == [("MISSION_REQUEST", 0)]
+        for seq, item in enumerate(items):
+            mav.send(item_message(item, seq, *target))
+            time.sleep(0.1)
+        assert _mission_answers(link, 0.5)[-1] == ("MISSION_ACK", ACCEPTED_RESULT)
+        mav.send(item_message(items[2], 2, *target))  # the last item again, after ACCEPTED
+        assert _mission_answers(link, 0.5) == [("MISSION_ACK", mavlink.MAV_MISSION_ERROR)]
+        mav.mission_count_send(*target, 3, 0)
+        assert _mission_answers(link, 0.3) == [("MISSION_REQUEST", 0)]
+        mav.mission_request_list_send(*target, 0)  # a read-back while it is receiving
+        assert _mission_answers(link, 0.5) == [("MISSION_ACK", mavlink.MAV_MISSION_DENIED)]
         for seq, item in enumerate(items):
             mav.send(item_message(item, seq, *target))
             time.sleep(0.1)

@@ -32,6 +32,8 @@ class Script:
     request_delay_s: float = 0.0  # a slow vehicle: wait this long before asking for the next
     cancel_after_items: int | None = None  # OPERATION_CANCELLED after K items ...
     cancels: int = 0  # ... this many times
+    lose_accepted: int = 0  # this many final ACCEPTED acks are lost on the way
+    recount_on_read_back: int = 0  # this many read-backs meet a late MISSION_COUNT of ours
 
 
 @dataclass
@@ -182,6 +184,10 @@ class ScriptedVehicle:
             self._ask(0)
         elif kind == "MISSION_ITEM_INT":
             up = self._upload
+            if up.expected < 0 and self.mission and msg.seq == len(self.mission) - 1:
+                # ArduPilot: the last item again once the mission is stored is an ERROR
+                self.mav.mission_ack_send(255, 190, mavlink.MAV_MISSION_ERROR, 0)
+                return
             if up.expected < 0 or msg.seq != up.expected:
                 self.invalid_sequence_acks += 1
                 self.mav.mission_ack_send(255, 190, mavlink.MAV_MISSION_INVALID_SEQUENCE, 0)
@@ -203,11 +209,23 @@ class ScriptedVehicle:
             if up.expected == up.count:
                 self.mission = up.items
                 self._upload = _State()
+                if s.lose_accepted:
+                    s.lose_accepted -= 1
+                    return
                 self.mav.mission_ack_send(255, 190, mavlink.MAV_MISSION_ACCEPTED, 0)
             else:
                 self._ask(up.expected)
         elif kind == "MISSION_REQUEST_LIST":
-            self.mav.mission_count_send(255, 190, len(self.mission), 0)
+            if s.recount_on_read_back:
+                # a MISSION_COUNT of ours came late: receiving again, so the read-back is denied
+                s.recount_on_read_back -= 1
+                self._upload = _State(0, len(self.mission))
+                self.mav.mission_ack_send(255, 190, mavlink.MAV_MISSION_DENIED, 0)
+                self._ask(0)
+            elif self._upload.expected >= 0:
+                self.mav.mission_ack_send(255, 190, mavlink.MAV_MISSION_DENIED, 0)
+            else:
+                self.mav.mission_count_send(255, 190, len(self.mission), 0)
         elif kind == "MISSION_REQUEST_INT" and 0 <= msg.seq < len(self.mission):
             item = self.mission[msg.seq]
             answer = (

@@ -94,8 +94,9 @@ def test_a_booting_vehicle_is_waited_for(compiled: Path) -> None:
     with FakeFleet(1, 0, autopilot=never) as fleet:
         result = upload_fleet(endpoints_for(fleet), missions[:1], boot_timeout_s=1.0)[0]
     assert not result.ok
-    assert "NO_SPACE to MISSION_COUNT (8 items) for 1 s: the vehicle is still booting" in (
-        result.message
+    assert (
+        f"NO_SPACE to MISSION_COUNT ({len(missions[0].items)} items) for 1 s: the vehicle is still"
+        in (result.message)
     )
 
 

@@ -148,8 +148,9 @@ def test_no_space_that_never_ends_says_so(compiled: Path) -> None:
     with ScriptedVehicle(Script(no_space_counts=10**6)) as vehicle:
         result = upload_one(endpoint(vehicle), mission, boot_timeout_s=1.5)
     assert not result.ok
-    assert "NO_SPACE to MISSION_COUNT (8 items) for 2 s" in result.message
-    assert "still booting, or cannot hold 8 items" in result.message
+    n = len(mission.items)
+    assert f"NO_SPACE to MISSION_COUNT ({n} items) for 2 s" in result.message
+    assert f"still booting, or cannot hold {n} items" in result.message
 
 
 def test_a_cancelled_upload_is_retried_whole_a_bounded_number_of_times(compiled: Path) -> None:
@@ -160,7 +161,31 @@ def test_a_cancelled_upload_is_retried_whole_a_bounded_number_of_times(compiled:
     assert once.ok and once.attempts == 4, (once.message, once.attempts)  # 3 uploads + read-back
     with ScriptedVehicle(Script(cancel_after_items=3, cancels=99)) as vehicle:
         never = upload_one(endpoint(vehicle), mission)
-    assert not never.ok and "cancelled the upload after 3 of 8 items (3 upload attempts)" in (
+    n = len(mission.items)
+    assert not never.ok and f"cancelled the upload after 3 of {n} items (3 upload attempts)" in (
+        never.message
+    )
+
+
+def test_a_lost_accepted_is_settled_by_the_read_back(compiled: Path) -> None:
+    """ArduPilot answers the repeated last item with ERROR once it stored the mission."""
+    mission = missions_of(compiled, 1)[0]
+    with ScriptedVehicle(Script(lose_accepted=1)) as vehicle:
+        result = upload_one(endpoint(vehicle), mission)
+        assert vehicle.mission == list(mission.items)
+    assert result.ok, result.message
+
+
+def test_a_late_mission_count_during_the_read_back_means_upload_again(compiled: Path) -> None:
+    mission = missions_of(compiled, 1)[0]
+    with ScriptedVehicle(Script(recount_on_read_back=1)) as vehicle:
+        result = upload_one(endpoint(vehicle), mission)
+        assert vehicle.counts_seen == 2 and vehicle.mission == list(mission.items)
+    assert result.ok, result.message
+    with ScriptedVehicle(Script(recount_on_read_back=99)) as vehicle:
+        never = upload_one(endpoint(vehicle), mission)
+    assert not never.ok
+    assert "answered DENIED to MISSION_REQUEST_LIST (it is receiving a mission) (3 uploads)" in (
         never.message
     )
 

@@ -183,7 +183,9 @@ class VehicleStorage:
     repeated or out-of-sequence item gets MISSION_ACK(INVALID_SEQUENCE) and the transaction
     goes on; a repeated MISSION_COUNT restarts it at item 0; without an item it asks again once
     a second and cancels after about 8 s (OPERATION_CANCELLED, STATUSTEXT "Mission upload
-    timeout"); PARAM_SET is echoed by PARAM_VALUE at once (an unknown name: no answer). Seen
+    timeout"); the last item sent again after its ACCEPTED gets MISSION_ACK(ERROR);
+    MISSION_REQUEST_LIST while it is receiving gets MISSION_ACK(DENIED); PARAM_SET is echoed
+    by PARAM_VALUE at once (an unknown name: no answer). Seen
     in 2 of 3 fresh starts: MISSION_COUNT answered NO_SPACE for about a second after boot. A
     rejected upload left the new count with the old mission's items behind the rejected one.
     """

@@ -102,6 +102,12 @@ class _Retry(_Failure):
     """A transaction that timed out or was cancelled: worth starting again."""
 
 
+class _Restarted(_Failure):
+    """During the read-back the vehicle is receiving a mission again: a late or duplicated
+    MISSION_COUNT of ours started a new upload on it (ArduPilot then asks for item 0 and
+    answers MISSION_REQUEST_LIST with DENIED). The upload is done again, then the read-back."""
+
+
 class _NotReady(_Failure):
     """MISSION_COUNT answered with NO_SPACE before any item: the vehicle is still booting."""
 
@@ -123,6 +129,7 @@ class MissionLink:
     vehicle_signs: bool = False
     bad_signatures: int = 0
     storage: VehicleStorage = GENERIC
+    unconfirmed: bool = False  # the last upload ended without its ACCEPTED (see _upload_once)
     last_heard: float = 0.0  # monotonic time of the last valid message from the vehicle
     _last_heartbeat_sent: float = field(default=0.0)
 
@@ -344,6 +351,8 @@ class MissionLink:
         count = len(mission.items)
         sent_at: dict[int, float] = {}  # seq -> when we last sent it (this transaction)
         counts_sent = 0
+        last_item_sends = 0
+        self.unconfirmed = False
 
         def send_count() -> None:
             nonlocal counts_sent
@@ -353,6 +362,9 @@ class MissionLink:
             self.conn.mav.mission_count_send(*target, count, mission_type)
 
         def send_item(seq: int) -> None:
+            nonlocal last_item_sends
+            if seq == count - 1:
+                last_item_sends += 1
             if seq in sent_at:
                 self.resent += 1
             sent_at[seq] = time.monotonic()
@@ -417,6 +429,15 @@ class MissionLink:
                     raise _NotReady(
                         f"the vehicle answered NO_SPACE to MISSION_COUNT ({count} items)"
                     )
+                if (
+                    result == mavlink.MAV_MISSION_ERROR
+                    and highest == count - 1
+                    and last_item_sends > 1
+                ):
+                    # ArduPilot answers a repeated last item with ERROR once it has stored the
+                    # mission (its ACCEPTED was lost): the read-back decides
+                    self.unconfirmed = True
+                    return
                 if result == mavlink.MAV_MISSION_OPERATION_CANCELLED:
                     raise _Retry(
                         f"the vehicle cancelled the upload after {highest + 1} of {count} items"
@@ -446,15 +467,23 @@ class MissionLink:
                 msg = self.receive(deadline - time.monotonic())
                 if msg is None:
                     break
+                kind = msg.get_type()
+                ours = getattr(msg, "mission_type", 0) == mavlink.MAV_MISSION_TYPE_MISSION
+                if kind in ("MISSION_REQUEST", "MISSION_REQUEST_INT") and ours and msg.seq == 0:
+                    # (a late request for a later item is a leftover of the upload: ignored)
+                    raise _Restarted("read-back: the vehicle asked for item 0 again")
                 if (
-                    msg.get_type() == "MISSION_ACK"
+                    kind == "MISSION_ACK"
                     and msg.type
                     not in (mavlink.MAV_MISSION_ACCEPTED, mavlink.MAV_MISSION_INVALID_SEQUENCE)
-                    and getattr(msg, "mission_type", 0) == mavlink.MAV_MISSION_TYPE_MISSION
+                    and ours
                 ):
-                    raise _Failure(
-                        f"read-back: the vehicle answered {result_name(msg.type)} to {what}"
-                    )
+                    if msg.type == mavlink.MAV_MISSION_ERROR:
+                        continue  # ArduPilot's answer to a repeated last item: late, not ours
+                    text = f"read-back: the vehicle answered {result_name(msg.type)} to {what}"
+                    if msg.type == mavlink.MAV_MISSION_DENIED:
+                        raise _Restarted(text + " (it is receiving a mission)")
+                    raise _Failure(text)
                 if accept(msg):
                     return msg
             attempt += 1
@@ -542,9 +571,7 @@ def upload_one(
                 notes.append(f"{result.parameters} parameters set")
             else:
                 notes.append(f"parameters not set ({found.name} is not ArduPilot)")
-        link.upload(mission, progress)
-        back = link.download(progress)
-        differences = mission_differences(mission, back, used)
+        back, differences = _upload_and_read_back(link, mission, progress, used)
         if differences:
             shown = "; ".join(differences[:3]) + (
                 f"; and {len(differences) - 3} more" if len(differences) > 3 else ""
@@ -566,6 +593,26 @@ def upload_one(
         result.seconds = time.monotonic() - started
         link.close()
     return result
+
+
+def _upload_and_read_back(
+    link: MissionLink, mission: Mission, progress: Progress | None, storage: VehicleStorage
+) -> tuple[Mission, list[str]]:
+    """Upload, read back, compare: the read-back and its differences. Both are done again
+    (TRANSACTION_ATTEMPTS in all) when the vehicle restarted receiving meanwhile, or when an
+    upload that ended without ACCEPTED does not read back as sent."""
+    for attempt in range(1, TRANSACTION_ATTEMPTS + 1):
+        link.upload(mission, progress)
+        try:
+            back = link.download(progress)
+        except _Restarted as exc:
+            if attempt == TRANSACTION_ATTEMPTS:
+                raise _Failure(f"{exc} ({attempt} uploads)") from exc
+            continue
+        differences = mission_differences(mission, back, storage)
+        if not (differences and link.unconfirmed and attempt < TRANSACTION_ATTEMPTS):
+            return back, differences
+    raise AssertionError("unreachable")
 
 
 HOME_NOTE_M = 1.0
