@@ -4,8 +4,9 @@
         ...  # fleet.vehicles[i].mission_items(), .position_ned_m, .mode, ...
 
 Parts: `profiles` (what kind of autopilot), `mission` (the mission server), `params`,
-`commands` (COMMAND_LONG/INT, modes, setpoints, stream requests), `physics` (the point mass),
-`vehicle` (one vehicle: link, telemetry streams, AUTO), `fleet` (sockets, faults, the clock).
+`commands` (COMMAND_LONG/INT, modes, setpoints, stream requests), `telemetry` (the messages
+and their streams), `auto` (flying the mission), `physics` (the point mass), `vehicle` (one
+vehicle: its link, state and modes), `fleet` (sockets, link faults, the clock).
 
 The default profile, `ardupilot`, does what ArduCopter V4.7.0-dev SITL does
 (`../shared/sitl/arducopter`, one instance, copter.parm defaults). Each fact below was
@@ -66,9 +67,10 @@ Flight
 - BRAKE (17) stops and holds: after 5 s, 10.03 m up, 0.1 m/s. LOITER (5) with no RC input
   does not hold altitude: the throttle reads low, it descended at 1.3 m/s and landed within
   5 s. The fake's LOITER descends at LAND_SPEED and disarms on the ground.
-- AUTO: MISSION_ITEM_REACHED for TAKEOFF, for each DO item when it runs and for each
-  waypoint ("Mission: 2 ChangeSpeed", "Reached command #3" ...), none for NAV_LAND (the
-  vehicle disarms on the ground instead).
+- AUTO: MISSION_ITEM_REACHED is sent when an item completes (a waypoint after its hold, a
+  DO item at once), with only the last index of items completed together: for home, TAKEOFF,
+  DO_CHANGE_SPEED, WP (1 s hold), DO_CHANGE_SPEED, WP, LAND the SITL sent seq 2, 4, 5 (never 1
+  or 3, none for NAV_LAND: it disarms on the ground). MISSION_CURRENT is not sent unasked.
 
 Hostile input (the fake differs on purpose)
 - A NaN in SET_MESSAGE_INTERVAL or REQUEST_MESSAGE, or a NaN setpoint, ended the SITL
@@ -78,7 +80,8 @@ Hostile input (the fake differs on purpose)
 The `generic` profile is a PX4-like vehicle: MISSION_REQUEST_INT, exact storage, item 0 an
 ordinary item, an out-of-sequence item dropped and the expected one re-requested (250 ms,
 5 retries), telemetry (position, attitude, status, home) streamed from the start, no boot
-delay, arming at once; the same custom mode numbers (GUIDED 4, BRAKE 17, LOITER 5 hold).
+delay, arming at once; ArduCopter's custom mode numbers (GUIDED 4, AUTO 3, LAND 9; BRAKE 17
+and LOITER 5 hold) plus PX4's Hold (AUTO.LOITER, custom mode 0x03040000), which holds too.
 
 Boot timings are the measured ones by default (`Boot` in profiles.py); `boot_scale` scales
 them (tests pass 0 or a small factor). A fake vehicle boots when its fleet is created (a SITL
