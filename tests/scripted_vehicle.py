@@ -174,6 +174,10 @@ class ScriptedVehicle:
                 self.mav.autopilot_version_send(
                     0, 0x04070000, 0, 0, 0, bytes(8), bytes(8), bytes(8), 0, 0, 0
                 )
+        elif kind == "PARAM_SET":  # echoed at once, as ArduCopter does
+            self.mav.param_value_send(
+                msg.param_id.encode(), msg.param_value, mavlink.MAV_PARAM_TYPE_REAL32, 1, 65535
+            )
         elif kind == "MISSION_COUNT" and s.answer_requests:
             self.counts_seen += 1
             if s.no_space_counts > 0:
