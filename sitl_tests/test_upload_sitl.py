@@ -69,6 +69,8 @@ ACCEPTED = [
     (speed(1, 1.0813, -1), replace(speed(1, 1.0813, -1), frame=0)),
     (land(), land(0, 0, 0, 1.0)),  # NAV_LAND param4 0 -> 1
     (land(0, 0, 0, NAN), land(0, 0, 0, 1.0)),
+    (land(0, 0, 0, -1), land(0, 0, 0, -1)),  # kept
+    (wp(300), wp(300)),  # hold: 16 bits, not one byte
     (
         MissionItem(22, 3, 0, 0, 0, NAN, x=LAT, y=LON, z=10.0),
         MissionItem(22, 3, x=LAT, y=LON, z=10.0),
@@ -84,6 +86,7 @@ DIFFERENT = [
     (wp(7, 1.5, 0.5, 90), wp(7)),
     (land(5, 2, 3, 0), land(5, 0, 0, 1.0)),
     (land(0, 0, 0, 45), land(0, 0, 0, 1.0)),
+    (land(0, 0, 0, 0.5), land(0, 0, 0, 1.0)),
     (speed(1, 2, 50, 7), replace(speed(1, 2, 50), frame=0)),  # param4 dropped
 ]
 
@@ -228,8 +231,14 @@ def test_ardupilot_mission_transactions_as_measured(sitl: Endpoint) -> None:
     link = _link(sitl)
     try:
         mav, target = link.conn.mav, (1, 1)
-        mav.mission_count_send(*target, 3, 0)
-        assert _mission_answers(link, 0.5) == [("MISSION_REQUEST", 0)]
+        deadline = time.monotonic() + 30
+        while True:  # right after boot: no answer, or NO_SPACE (its store is not ready)
+            mav.mission_count_send(*target, 3, 0)
+            answers = _mission_answers(link, 0.5)
+            if answers not in ([], [("MISSION_ACK", mavlink.MAV_MISSION_NO_SPACE)]):
+                break
+            assert time.monotonic() < deadline, f"{answers} for 30 s"
+        assert answers == [("MISSION_REQUEST", 0)]
         mav.send(item_message(items[0], 0, *target))
         assert _mission_answers(link, 0.5) == [("MISSION_REQUEST", 1)]
         mav.send(item_message(items[0], 0, *target))  # item 0 again

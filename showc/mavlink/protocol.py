@@ -185,8 +185,8 @@ class VehicleStorage:
     a second and cancels after about 8 s (OPERATION_CANCELLED, STATUSTEXT "Mission upload
     timeout"); the last item sent again after its ACCEPTED gets MISSION_ACK(ERROR);
     MISSION_REQUEST_LIST while it is receiving gets MISSION_ACK(DENIED); PARAM_SET is echoed
-    by PARAM_VALUE at once (an unknown name: no answer). Seen
-    in 2 of 3 fresh starts: MISSION_COUNT answered NO_SPACE for about a second after boot. A
+    by PARAM_VALUE at once (an unknown name: no answer). Seen with probes, not asserted: in
+    2 of 3 fresh starts MISSION_COUNT was answered NO_SPACE for about a second after boot; a
     rejected upload left the new count with the old mission's items behind the rejected one.
     """
 

@@ -63,6 +63,7 @@ DUPLICATE_GAP_S = 0.1  # a request for an item sent less than this ago is a dupl
 VERSION_TIMEOUT_S = 0.5  # per AUTOPILOT_VERSION request (two requests)
 PARAM_TIMEOUT_S = 0.5  # per PARAM_SET, until its PARAM_VALUE echo
 PARAM_RETRIES = 5
+ALIVE_WINDOW_S = 3 * TRANSACTION_TIMEOUT_S  # a vehicle heard this recently is alive
 MAV_IFLAG_SIGNED = 0x01
 
 Progress = Callable[[str, int, int], None]  # (phase, done, total)
@@ -255,7 +256,9 @@ class MissionLink:
         return self.storage
 
     def _alive(self) -> bool:
-        return time.monotonic() - self.last_heard < TRANSACTION_TIMEOUT_S
+        """Heard within ALIVE_WINDOW_S (its heartbeat is 1 Hz: at 20 % loss a 1.5 s window
+        misses it 4 % of the time, 4.5 s 0.2 %)."""
+        return time.monotonic() - self.last_heard < ALIVE_WINDOW_S
 
     def _retries_allowed(self) -> int:
         """MAX_RETRIES per protocol step, tripled while the vehicle is evidently alive (still
