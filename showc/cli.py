@@ -8,7 +8,7 @@ from typing import Annotated, Any
 import typer
 import typer.core
 
-from showc.commands import logs, mavlink, simulate
+from showc.commands import logs, mavlink, simulate, sitl
 from showc.console import stderr, stdout
 from showc.errors import ShowcError
 
@@ -162,5 +162,5 @@ def _print_summary(report: dict[str, Any], output: Path) -> None:
 
 
 # The edges' commands (showc/commands/), after the core's own.
-for _module in (logs, mavlink, simulate):
+for _module in (logs, mavlink, simulate, sitl):
     _module.register(app)
