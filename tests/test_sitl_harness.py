@@ -76,7 +76,7 @@ def test_readiness_names_what_is_missing_and_the_last_prearm_text() -> None:
 def test_wait_ready_names_a_vehicle_that_is_another_system() -> None:
     """A vehicle answering as system 1 where system 2 was expected (SYSID_THISMAV ignored by
     ArduPilot 4.7) is named at its first HEARTBEAT, not after the whole timeout."""
-    from showc.mavlink.fake_vehicle import FakeFleet
+    from showc.mavlink.fake import FakeFleet
     from showc.mavlink.sitl import wait_ready
     from showc.mavlink.upload import Endpoint
 
