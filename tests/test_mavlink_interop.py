@@ -11,6 +11,7 @@ import socket
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -125,15 +126,14 @@ def test_our_uploader_against_mavsdk_mission_raw_server(compiled: Path) -> None:
         server = MissionRawServer(component)
         received: list = []
         server.subscribe_incoming_mission(lambda result, plan, _ud: received.append((result, plan)))
-        result = upload_one(
-            Endpoint(0, "drone_007", f"udpout:127.0.0.1:{port}", 1), mission, skip_home=False
-        )
+        result = upload_one(Endpoint(0, "drone_007", f"udpout:127.0.0.1:{port}", 1), mission)
         deadline = time.monotonic() + 2
         while not received and time.monotonic() < deadline:
             time.sleep(0.02)
     finally:
         sdk.destroy()
     assert result.ok, result.message  # uploaded and read back identical from MAVSDK's vehicle side
+    assert not result.vehicle.startswith("ArduPilot")  # so item 0 was compared too
     assert received and len(received[0][1].mission_items) == len(mission.items)
     for got, want in zip(received[0][1].mission_items, mission.items, strict=True):
         assert item_differences(want, from_raw(got)) == []
@@ -187,7 +187,9 @@ def test_mavproxy_loads_our_waypoints_into_our_vehicle(compiled: Path, tmp_path:
     assert ack and "ACCEPTED" in ack[0], lines[-10:]
     assert len(stored) == len(mission.items)
     for got, want in zip(stored, mission.items, strict=True):
-        assert item_differences(want, got) == []
+        # MAVProxy reads degrees as floats and truncates degrees * 1e7: one unit (1 cm) off
+        assert abs(got.x - want.x) <= 1 and abs(got.y - want.y) <= 1
+        assert item_differences(want, replace(got, x=want.x, y=want.y)) == []
 
 
 def test_mavsdk_qgc_importer_reads_our_plan_as_our_waypoints(compiled: Path) -> None:

@@ -25,6 +25,7 @@ import numpy as np
 from showc import geo
 from showc.errors import LinkError, LogError
 from showc.mavlink import mavlink, mavutil
+from showc.mavlink.link import open_link as open_peer_link
 from showc.names import drone_name
 from showc.telemetry import FlownTelemetry
 from showc.trajectory import ShowTrajectory
@@ -233,7 +234,7 @@ def open_link(target: str) -> mavutil.mavfile:
     """The link the replay sends on (udpout:HOST:PORT, tcp:HOST:PORT, a serial device): the one
     place where the replay opens its socket."""
     try:
-        return mavutil.mavlink_connection(target)
+        return open_peer_link(target, source_component=0)  # bound to the target's interface
     except Exception as exc:  # pymavlink raises whatever its transport raises
         raise LinkError(
             f"cannot open {target}: {exc}",
