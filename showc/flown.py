@@ -1,12 +1,15 @@
 """Flown against planned: the figures `showc fly` and `showc inspect` both report.
 
-Numpy only, so the fly command and the log reader share one definition of "deviation"
+Numpy and scipy only, so the fly command and the log reader share one definition of "deviation"
 and "separation". Positions are in the show frame (metres); times in seconds from show start.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from scipy.spatial import cKDTree
 
 from showc.telemetry import FlownTelemetry
 from showc.trajectory import ShowTrajectory
@@ -23,6 +26,16 @@ def finite_track(telemetry: FlownTelemetry, drone: int) -> tuple[np.ndarray, np.
     times, positions = telemetry.track(drone)
     keep = np.isfinite(times) & np.isfinite(positions).all(axis=1)
     return times[keep], positions[keep]
+
+
+def finite_tracks(telemetry: FlownTelemetry) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """`finite_track` of every drone that has a finite report, in one pass over the samples."""
+    out = {}
+    for drone, (times, positions) in telemetry.tracks().items():
+        keep = np.isfinite(times) & np.isfinite(positions).all(axis=1)
+        if keep.any():
+            out[drone] = (times[keep], positions[keep])
+    return out
 
 
 def planned_positions(trajectory: ShowTrajectory, drone: int, times_s: np.ndarray) -> np.ndarray:
@@ -51,9 +64,8 @@ def deviation_from_plan(
     planned position (the drone should be standing there).
     """
     worst = (float("nan"), -1, float("nan"))
-    for drone in range(min(telemetry.drones, trajectory.n_drones)):
-        times, flown = finite_track(telemetry, drone)
-        if len(times) == 0:
+    for drone, (times, flown) in sorted(finite_tracks(telemetry).items()):
+        if not 0 <= drone < min(telemetry.drones, trajectory.n_drones):
             continue
         distance = np.linalg.norm(flown - planned_positions(trajectory, drone, times), axis=1)
         k = int(np.argmax(distance))
@@ -104,47 +116,130 @@ def min_separation(positions_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return best, pairs
 
 
-def resample_tracks(telemetry: FlownTelemetry) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Every reporting drone's track linearly interpolated onto one time grid.
-
-    Returns (times_s (T,), positions_m (d, T, 3), drones (d,)): the grid spans the time all
-    reporting drones were reporting, at the median interval between their reports.
+def _instant_positions(
+    tracks: dict[int, tuple[np.ndarray, np.ndarray]],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every reporting drone at the union of all report times: (times_s (T,), positions_m
+    (T, d, 3), drones (d,)). A drone's position between two of its own reports is the straight
+    line between them (exact for the piecewise-linear track); NaN outside its first and last report.
     """
-    tracks = {drone: finite_track(telemetry, drone) for drone in range(telemetry.drones)}
-    tracks = {d: tr for d, tr in tracks.items() if len(tr[0]) > 0}
-    if not tracks:
-        return np.empty(0), np.empty((0, 0, 3)), np.empty(0, dtype=int)
-    t_first = max(float(times[0]) for times, _ in tracks.values())
-    t_last = min(float(times[-1]) for times, _ in tracks.values())
-    intervals = np.concatenate([np.diff(times) for times, _ in tracks.values()])
-    intervals = intervals[intervals > 0]
-    step = float(np.median(intervals)) if len(intervals) else 0.0
-    if t_last < t_first:
-        grid = np.empty(0)
-    elif step <= 0 or t_last == t_first:
-        grid = np.array([t_first])
-    else:
-        grid = np.linspace(t_first, t_last, int(np.floor((t_last - t_first) / step + 1e-9)) + 1)
     drones = np.array(sorted(tracks), dtype=int)
-    positions = np.empty((len(drones), len(grid), 3))
-    for row, drone in enumerate(drones):
-        times, flown = tracks[int(drone)]
+    times = np.unique(np.concatenate([tracks[int(d)][0] for d in drones]))
+    positions = np.full((len(times), len(drones), 3), np.nan)
+    for column, drone in enumerate(drones):
+        own_t, own_p = tracks[int(drone)]
+        inside = (times >= own_t[0]) & (times <= own_t[-1])
         for axis in range(3):
-            positions[row, :, axis] = np.interp(grid, times, flown[:, axis])
-    return grid, positions, drones
+            positions[inside, column, axis] = np.interp(times[inside], own_t, own_p[:, axis])
+    return times, positions, drones
+
+
+_CHUNK = 16  # union intervals per pruning window
+
+
+def _closest_at_instants(positions_m: np.ndarray) -> tuple[float, int]:
+    """Smallest distance between two reporting drones at the instants (T, d, 3) that start a
+    pruning window or where some drone starts or stops reporting (an upper bound on the flight's
+    minimum, and exact at the only instants that may stand alone), and the instant;
+    (inf, -1) when none of them has two drones reporting."""
+    reporting = np.isfinite(positions_m[:, :, 0])
+    changes = np.flatnonzero((reporting[1:] != reporting[:-1]).any(axis=1))
+    chosen = np.unique(
+        np.concatenate([np.arange(0, len(positions_m), _CHUNK), changes, changes + 1])
+    )
+    chosen = chosen[chosen < len(positions_m)]
+    p = positions_m[chosen].copy()
+    absent = ~np.isfinite(p[:, :, 0])
+    # drones not reporting are parked far apart and far from everything (never a pair)
+    far = 1e12 * (1.0 + np.arange(p.shape[1]))
+    p[absent] = 0.0
+    p[:, :, 0] = np.where(absent, far[None, :], p[:, :, 0])
+    per_instant, _ = min_separation(p)
+    per_instant[per_instant > 1e11] = np.inf
+    k = int(np.argmin(per_instant)) if len(per_instant) else -1
+    if k < 0 or not math.isfinite(per_instant[k]):
+        return math.inf, -1
+    return float(per_instant[k]), int(chosen[k])
+
+
+def _candidate_intervals(positions_m: np.ndarray, bound_m: float) -> np.ndarray:
+    """Rows (k, i, j), i < j: every interval k (instants k, k+1) in which drones i and j, both
+    reporting, may come closer than bound_m. Without loss: per window of intervals each drone
+    stays within `spread` of its mean position there (its track is a polyline through points
+    within that ball, which is convex), so a pair whose means are farther apart than bound_m plus
+    twice the largest spread never comes that close in the window."""
+    steps = positions_m.shape[0] - 1
+    rows: list[np.ndarray] = []
+    for k0 in range(0, steps, _CHUNK):
+        k1 = min(k0 + _CHUNK, steps)
+        window = positions_m[k0 : k1 + 1]
+        present = np.isfinite(window[:, :, 0]).any(axis=0)
+        columns = np.flatnonzero(present)
+        if len(columns) < 2:
+            continue
+        mean = np.nanmean(window[:, columns], axis=0)
+        spread = float(np.nanmax(np.linalg.norm(window[:, columns] - mean, axis=2)))
+        pairs = cKDTree(mean).query_pairs(bound_m + 2 * spread + 1e-9, output_type="ndarray")
+        if not len(pairs):
+            continue
+        i, j = columns[pairs[:, 0]], columns[pairs[:, 1]]
+        ks = np.arange(k0, k1)
+        rows.append(
+            np.column_stack([np.repeat(ks, len(i)), np.tile(i, len(ks)), np.tile(j, len(ks))])
+        )
+    if not rows:
+        return np.empty((0, 3), dtype=int)
+    out = np.concatenate(rows)
+    k, i, j = out[:, 0], out[:, 1], out[:, 2]
+    valid = (
+        np.isfinite(positions_m[k, i, 0])
+        & np.isfinite(positions_m[k + 1, i, 0])
+        & np.isfinite(positions_m[k, j, 0])
+        & np.isfinite(positions_m[k + 1, j, 0])
+    )
+    return out[valid]
 
 
 def min_flown_separation(telemetry: FlownTelemetry) -> tuple[float, int, int, float]:
     """Smallest distance between two drones over the flight: (min_m, drone_a, drone_b, t_s).
 
-    Tracks are resampled onto a common grid (see `resample_tracks`), so the figure is exact at
-    the grid's instants and linear between reports. (inf, -1, -1, nan) with fewer than two
-    drones reporting at the same time.
+    Exact for the tracks the reports describe: each drone moves in a straight line between two
+    of its own reports (at their own timestamps), and a pair counts while both are reporting.
+    Between consecutive instants of the union of every drone's report times each drone is
+    linear, so a pair's distance there has its minimum in closed form. Pairs are pruned without
+    loss against the smallest distance at the instants (an upper bound; see
+    `_candidate_intervals`). (inf, -1, -1, nan) with fewer than two drones reporting at the
+    same time.
     """
-    grid, positions, drones = resample_tracks(telemetry)
-    if len(drones) < 2 or len(grid) == 0:
-        return float("inf"), -1, -1, float("nan")
-    per_time, pairs = min_separation(positions.transpose(1, 0, 2))
-    k = int(np.argmin(per_time))
-    a, b = (int(drones[j]) for j in pairs[k])
-    return float(per_time[k]), a, b, float(grid[k])
+    tracks = {}
+    for drone, (times, positions) in finite_tracks(telemetry).items():
+        if 0 <= drone < telemetry.drones:
+            unique, first = np.unique(times, return_index=True)  # one position per instant
+            tracks[drone] = (unique, positions[first])
+    none = (float("inf"), -1, -1, float("nan"))
+    if len(tracks) < 2:
+        return none
+    times, positions, drones = _instant_positions(tracks)
+    bound, k_bound = _closest_at_instants(positions)
+    if k_bound < 0:
+        return none
+    rows = _candidate_intervals(positions, bound)
+    if len(rows):
+        k, i, j = rows[:, 0], rows[:, 1], rows[:, 2]
+        r0 = positions[k, i] - positions[k, j]
+        d = (positions[k + 1, i] - positions[k + 1, j]) - r0
+        dd = np.einsum("ij,ij->i", d, d)
+        s = np.clip(-np.einsum("ij,ij->i", r0, d) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
+        distance = np.linalg.norm(r0 + s[:, None] * d, axis=1)
+        m = int(np.argmin(distance))
+        if distance[m] <= bound:
+            t = float(times[k[m]] + s[m] * (times[k[m] + 1] - times[k[m]]))
+            return float(distance[m]), int(drones[i[m]]), int(drones[j[m]]), t
+    # the minimum is at an isolated instant (a pair reporting together only there)
+    row = positions[k_bound]
+    present = np.flatnonzero(np.isfinite(row[:, 0]))
+    gaps = np.linalg.norm(row[present, None] - row[None, present], axis=2)
+    np.fill_diagonal(gaps, np.inf)
+    row_a, row_b = np.unravel_index(int(np.argmin(gaps)), gaps.shape)
+    pair = sorted((int(drones[present[row_a]]), int(drones[present[row_b]])))
+    return bound, pair[0], pair[1], float(times[k_bound])

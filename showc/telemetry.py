@@ -36,6 +36,26 @@ class FlownTelemetry:
     def add(self, sample: TelemetrySample) -> None:
         self.samples.append(sample)
 
+    def tracks(self) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+        """Every reporting drone's times (m,) and positions (m, 3), sorted by time (one pass)."""
+        if not self.samples:
+            return {}
+        drones = np.array([s.drone for s in self.samples])
+        times = np.array([s.t_s for s in self.samples], dtype=float)
+        positions = np.stack([s.position_m for s in self.samples]).astype(float)
+        order = np.lexsort((times, drones))  # by drone, then time (stable: arrival order)
+        drones, times, positions = drones[order], times[order], positions[order]
+        cuts = np.flatnonzero(np.diff(drones)) + 1
+        return {
+            int(d[0]): (t, p)
+            for d, t, p in zip(
+                np.split(drones, cuts),
+                np.split(times, cuts),
+                np.split(positions, cuts),
+                strict=True,
+            )
+        }
+
     def track(self, drone: int) -> tuple[np.ndarray, np.ndarray]:
         """One drone's times (m,) and positions (m, 3), sorted by time."""
         rows = sorted((s for s in self.samples if s.drone == drone), key=lambda s: s.t_s)

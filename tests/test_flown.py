@@ -13,7 +13,6 @@ from showc.flown import (
     min_flown_separation,
     min_separation,
     planned_positions,
-    resample_tracks,
 )
 from showc.telemetry import FlownTelemetry, TelemetrySample
 
@@ -103,22 +102,79 @@ def test_min_separation_with_one_drone_is_infinite():
 
 def test_flown_separation_interpolates_asynchronous_reports():
     telemetry = FlownTelemetry(start_epoch_s=0.0, drones=3)
-    # Drones 0 and 1 pass each other 1 m apart at t = 5 (closing at 4 m/s); drone 1 reports
-    # 0.05 s after drone 0. Drone 2 stays far away.
+    # Drones 0 and 1 pass each other 1 m apart at t = 5.025 (closing at 4 m/s); drone 1 reports
+    # 0.05 s after drone 0, so the closest approach lies between every drone's reports.
     for t in np.arange(0.0, 10.01, 0.1):
-        telemetry.add(_sample(0, float(t), [2.0 * (t - 5.0), 0.0, 10.0]))
+        telemetry.add(_sample(0, float(t), [2.0 * (t - 5.025), 0.0, 10.0]))
         t1 = float(t + 0.05)
-        telemetry.add(_sample(1, t1, [-2.0 * (t1 - 5.0), 1.0, 10.0]))
+        telemetry.add(_sample(1, t1, [-2.0 * (t1 - 5.025), 1.0, 10.0]))
         telemetry.add(_sample(2, float(t), [100.0, 100.0, 10.0]))
     distance, a, b, t_s = min_flown_separation(telemetry)
     assert (a, b) == (0, 1)
-    # Exact at the grid's instants (0.1 s apart): at most 0.05 s from the closest approach.
-    assert 1.0 <= distance <= math.hypot(1.0, 4.0 * 0.05) + 1e-9
-    assert t_s == pytest.approx(5.0, abs=0.1)
-    grid, positions, drones = resample_tracks(telemetry)
-    assert list(drones) == [0, 1, 2]
-    assert grid[0] == pytest.approx(0.05) and grid[-1] == pytest.approx(10.0)
-    assert positions.shape == (3, len(grid), 3)
+    assert distance == pytest.approx(1.0, abs=1e-9)  # exact between the reports
+    assert t_s == pytest.approx(5.025, abs=1e-9)
+
+
+def _piecewise_linear_brute_force(telemetry: FlownTelemetry, samples: int = 200_001) -> float:
+    """The minimum over a dense grid of the straight lines between each drone's own reports."""
+    tracks = [telemetry.track(d) for d in range(telemetry.drones)]
+    lo = max(t[0] for t, _ in tracks)
+    hi = min(t[-1] for t, _ in tracks)
+    grid = np.linspace(lo, hi, samples)
+    at = np.stack([[np.interp(grid, t, p[:, k]) for k in range(3)] for t, p in tracks])  # (n,3,G)
+    best = math.inf
+    for i in range(len(tracks)):
+        for j in range(i + 1, len(tracks)):
+            best = min(best, float(np.linalg.norm(at[i] - at[j], axis=0).min()))
+    return best
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_flown_separation_is_exact_for_irregular_reports(seed):
+    """Random walks reported at each drone's own irregular times: the exact minimum is never
+    above a dense brute force of the same piecewise-linear tracks, and within its grid error."""
+    rng = np.random.default_rng(seed)
+    n = 6
+    telemetry = FlownTelemetry(start_epoch_s=0.0, drones=n)
+    for drone in range(n):
+        times = np.sort(rng.uniform(0.0, 10.0, 60))
+        times[0], times[-1] = 0.0, 10.0
+        start = rng.uniform(-6, 6, 3)
+        walk = start + np.cumsum(rng.normal(scale=0.6, size=(60, 3)), axis=0)
+        for t, p in zip(times, walk, strict=True):
+            telemetry.add(_sample(drone, float(t), p))
+    distance, a, b, t_s = min_flown_separation(telemetry)
+    brute = _piecewise_linear_brute_force(telemetry)
+    assert distance <= brute + 1e-12
+    assert distance == pytest.approx(brute, abs=2e-3)
+    ta, pa = telemetry.track(a)
+    tb, pb = telemetry.track(b)
+    at_a = np.array([np.interp(t_s, ta, pa[:, k]) for k in range(3)])
+    at_b = np.array([np.interp(t_s, tb, pb[:, k]) for k in range(3)])
+    assert float(np.linalg.norm(at_a - at_b)) == pytest.approx(distance, abs=1e-9)
+
+
+def test_a_minimum_between_reports_is_not_missed():
+    """Two drones cross 3.0009 m apart between their reports, which land at 3.5 m and more:
+    the figure is the crossing, not the closest report."""
+    telemetry = FlownTelemetry(start_epoch_s=0.0, drones=2)
+    for t in np.arange(0.0, 4.01, 0.2):
+        telemetry.add(_sample(0, float(t), [5.0 * (t - 2.1), 0.0, 10.0]))
+        telemetry.add(_sample(1, float(t), [-5.0 * (t - 2.1), 3.0009, 10.0]))
+    distance, a, b, t_s = min_flown_separation(telemetry)
+    assert (a, b) == (0, 1)
+    assert distance == pytest.approx(3.0009, abs=1e-9)
+    assert t_s == pytest.approx(2.1, abs=1e-9)
+
+
+def test_a_drone_counts_only_while_it_reports():
+    telemetry = FlownTelemetry(start_epoch_s=0.0, drones=3)
+    for t in np.arange(0.0, 5.01, 0.5):
+        telemetry.add(_sample(0, float(t), [0.0, 0.0, 10.0]))
+        telemetry.add(_sample(1, float(t), [10.0, 0.0, 10.0]))
+    telemetry.add(_sample(2, 6.0, [0.5, 0.0, 10.0]))  # after the others stopped reporting
+    telemetry.add(_sample(2, 7.0, [0.5, 0.0, 10.0]))
+    assert min_flown_separation(telemetry)[:3] == (pytest.approx(10.0), 0, 1)
 
 
 def test_flown_separation_needs_two_reporting_drones():

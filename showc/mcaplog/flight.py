@@ -30,7 +30,7 @@ from foxglove.messages import (
 
 from showc.compiled.show import CompiledShow
 from showc.errors import OutputError
-from showc.flown import finite_track
+from showc.flown import finite_tracks
 from showc.mcaplog import SHOW_FRAME, TELEMETRY_PREFIX
 from showc.mcaplog.writer import (
     DRONE_DIAMETER_M,
@@ -114,9 +114,8 @@ def _script_text(compiled: CompiledShow) -> str:
 def _flown_positions(telemetry: FlownTelemetry, ticks_s: np.ndarray) -> dict[int, np.ndarray]:
     """Per reporting drone, its position (T, 3) at the ticks (NaN outside its reports)."""
     out = {}
-    for drone in range(telemetry.drones):
-        times, positions = finite_track(telemetry, drone)
-        if len(times) == 0:
+    for drone, (times, positions) in sorted(finite_tracks(telemetry).items()):
+        if not 0 <= drone < telemetry.drones:
             continue
         at = np.stack([np.interp(ticks_s, times, positions[:, axis]) for axis in range(3)], axis=-1)
         at[(ticks_s < times[0]) | (ticks_s > times[-1])] = np.nan
