@@ -112,6 +112,30 @@ class LinkError(ShowcError):
     exit_code = 7
 
 
+class FlightAbortedError(LinkError):
+    """A flight that had begun was cut short (Ctrl-C, a lost link, a drone that did not follow);
+    every reachable drone was told to hold. `result` is what was flown until then (a
+    `showc.mavlink.fly.FlightResult`), so that it can still be recorded and summarized."""
+
+    def __init__(self, message: str, *, result: object, hint: str | None = None) -> None:
+        super().__init__(message, hint=hint)
+        self.result = result
+
+
+class SeparationError(ShowcError):
+    """The drones flew closer together than the operator's --min-separation allows."""
+
+    exit_code = 9
+
+    def __init__(
+        self, message: str, *, distance_m: float, pair: tuple[str, str], t_s: float
+    ) -> None:
+        super().__init__(message)
+        self.distance_m = distance_m
+        self.pair = pair
+        self.t_s = t_s
+
+
 class LogError(ShowcError):
     """A flight log (MCAP) is corrupt, truncated or not one of ours."""
 

@@ -11,6 +11,8 @@ import math
 import numpy as np
 from scipy.spatial import cKDTree
 
+from showc.errors import SeparationError
+from showc.names import drone_name
 from showc.telemetry import FlownTelemetry
 from showc.trajectory import ShowTrajectory
 
@@ -243,3 +245,32 @@ def min_flown_separation(telemetry: FlownTelemetry) -> tuple[float, int, int, fl
     row_a, row_b = np.unravel_index(int(np.argmin(gaps)), gaps.shape)
     pair = sorted((int(drones[present[row_a]]), int(drones[present[row_b]])))
     return bound, pair[0], pair[1], float(times[k_bound])
+
+
+def judge_separation(
+    separation: tuple[float, int, int, float],
+    safety_distance_m: float,
+    min_separation_m: float | None = None,
+) -> str | None:
+    """The verdict on a flown separation (min_m, drone_a, drone_b, t_s) from
+    `min_flown_separation`: a warning naming the pair and the time when it is below the show's
+    safety distance (None otherwise); a SeparationError when it is below min_separation_m."""
+    distance, a, b, t_s = separation
+    if a < 0:
+        return None
+    pair = (drone_name(a), drone_name(b))
+    where = f"{pair[0]} and {pair[1]} at t = {t_s:.2f} s"
+    if min_separation_m is not None and distance < min_separation_m:
+        raise SeparationError(
+            f"flown separation {distance:.3f} m between {where} is below --min-separation "
+            f"{min_separation_m:g} m",
+            distance_m=distance,
+            pair=pair,
+            t_s=t_s,
+        )
+    if distance < safety_distance_m:
+        return (
+            f"warning: flown separation {distance:.3f} m between {where} is below the show's "
+            f"safety distance {safety_distance_m:g} m"
+        )
+    return None

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import threading
 import time
 from pathlib import Path
@@ -13,9 +14,9 @@ from typer.testing import CliRunner
 
 from showc.cli import app
 from showc.compiled.show import read_compiled
-from showc.errors import LinkError
+from showc.errors import FlightAbortedError, LinkError
 from showc.mavlink.fake_vehicle import FakeFleet, Limits, homes_for_show
-from showc.mavlink.fly import FlyOptions, fly_show
+from showc.mavlink.fly import FlightResult, FlyOptions, fly_show
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -55,23 +56,31 @@ def test_lost_link_makes_every_drone_hold(compiled: Path) -> None:
             silenced.rebooting_until = time.monotonic() + 1e6
 
         threading.Thread(target=cut_link, daemon=True).start()
-        with pytest.raises(
-            LinkError, match=r"lost link at t = .* with drone_005; every drone was told to hold"
-        ):
+        with pytest.raises(FlightAbortedError) as raised:
             fly_show(show, endpoints_for(fleet), options=FlyOptions(link_timeout_s=0.5, land=False))
-        time.sleep(0.5)
+        modes = [v.mode_name for i, v in enumerate(fleet.vehicles) if i != 4]
+        time.sleep(1.0)
         speeds = [
             float((v.velocity_ned_mps**2).sum() ** 0.5)
             for i, v in enumerate(fleet.vehicles)
             if i != 4
         ]
-    assert max(speeds) < 0.5  # the others are braking to a hold, not flying on
+    message = str(raised.value)
+    assert re.match(r"lost link at t = [\d.]+ s with drone_005; ", message), message
+    assert "these drones did not confirm a hold: drone_005 (no HEARTBEAT for" in message
+    assert "the others confirmed (BRAKE)" in message
+    assert modes == ["BRAKE"] * 15  # as each vehicle's HEARTBEAT said when fly returned
+    assert max(speeds) < 0.5  # the others have braked to a hold, not flying on
+    result = raised.value.result
+    assert isinstance(result, FlightResult) and result.aborted
+    confirmed = {h.name: h.confirmed for h in result.holds}
+    assert confirmed.pop("drone_005") is False and all(confirmed.values())
+    # what was flown until the link was lost is kept, each drone up to the abort
+    assert len(result.telemetry.samples) > 15 * 5
 
 
 def test_fly_paper_show_on_16_fake_vehicles(compiled: Path, tmp_path: Path) -> None:
     """`showc fly --record`: within 0.5 m of the plan, separation kept, 20 Hz, landed."""
-    import re
-
     from showc.flown import deviation_from_plan, min_flown_separation
     from showc.mcaplog.reader import read_log  # the MCAP engineer's reader
 
@@ -115,39 +124,59 @@ def test_cli_fake_vehicles_runs_for_its_duration(compiled: Path) -> None:
     assert 0.5 <= time.monotonic() - started < 5
 
 
-def test_ctrl_c_makes_every_drone_hold(compiled: Path) -> None:
+def test_ctrl_c_makes_every_drone_hold(compiled: Path, tmp_path: Path) -> None:
     import signal
     import subprocess
     import sys
 
     base = 24400
     showc = Path(sys.executable).parent / "showc"
+    log = tmp_path / "aborted.mcap"
     with show_fleet(compiled, base) as fleet:
         proc = subprocess.Popen(
-            [str(showc), "fly", str(compiled), "--base-port", str(base), "--no-land"],
+            [
+                str(showc),
+                "fly",
+                str(compiled),
+                "--base-port",
+                str(base),
+                "--no-land",
+                "--record",
+                str(log),
+            ],
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,
         )
         try:
             deadline = time.monotonic() + 30
-            # interrupt while the drones fly on position targets (the approach or the show)
+            # interrupt while the drones fly the show (1 s into it)
             while time.monotonic() < deadline and not all(
                 v.guided_target is not None and float((v.velocity_ned_mps**2).sum()) > 1.0
                 for v in fleet.vehicles[:4]
             ):
                 time.sleep(0.02)
+            time.sleep(1.0)
             proc.send_signal(signal.SIGINT)
             output, _ = proc.communicate(timeout=15)
         finally:
             if proc.poll() is None:
                 proc.kill()
                 proc.wait(timeout=5)
+        modes = [v.mode_name for v in fleet.vehicles]
         time.sleep(1.0)
         speeds = [float((v.velocity_ned_mps**2).sum() ** 0.5) for v in fleet.vehicles]
     assert proc.returncode == 7, output
-    assert "interrupted" in output and "every drone was told to hold" in output
+    assert "interrupted at t = " in output and "every drone confirmed a hold (BRAKE)" in output
+    assert modes == ["BRAKE"] * 16
     assert max(speeds) < 0.3
+    # the summary of what was flown is printed, and the log written, aborted as it was
+    assert "worst deviation from the plan" in output and "(aborted)" in output
+    assert f"wrote {log}" in output
+    from showc.mcaplog.reader import read_log
+
+    flown = read_log(log).telemetry
+    assert flown is not None and len({s.drone for s in flown.samples}) == 16
 
 
 SHORT_TAKEOFF_LANDING = """
@@ -208,3 +237,39 @@ def test_fly_refuses_a_drone_off_its_home(compiled: Path) -> None:
         with pytest.raises(LinkError, match=r"not on their planned homes: drone_003 \(3\.0 m\)"):
             fly_show(show, endpoints_for(fleet))
         assert not any(v.armed for v in fleet.vehicles)
+
+
+def test_telemetry_that_does_not_flow_is_named_before_arming(compiled: Path) -> None:
+    """Vehicles that send LOCAL_POSITION_NED at 2 Hz, whatever is asked: fly asks for 10 Hz,
+    measures, and refuses with a per-drone message; nothing is armed."""
+    show = read_compiled(compiled)
+    with FakeFleet(
+        16,
+        0,
+        homes=homes_for_show(show.origin, show.heading_deg, show.homes_m),
+        limits=Limits.of_show(show.limits),
+        telemetry_hz=2.0,
+    ) as fleet:
+        with pytest.raises(LinkError) as raised:
+            fly_show(show, endpoints_for(fleet), options=FlyOptions(ready_timeout_s=4.0))
+        assert not any(v.armed for v in fleet.vehicles)
+    message = str(raised.value)
+    assert not isinstance(raised.value, FlightAbortedError)
+    assert message.startswith("telemetry does not flow within 4 s on 16 of 16 drones")
+    assert re.search(r"drone_016: LOCAL_POSITION_NED at [\d.]+ Hz \(asked 10 Hz\)", message)
+
+
+def test_fly_stops_below_min_separation_with_its_own_exit_code(compiled: Path) -> None:
+    base = 24500
+    with show_fleet(compiled, base):
+        result = CliRunner().invoke(
+            app,
+            ["fly", str(compiled), "--base-port", str(base), "--min-separation", "50"],
+        )
+    assert result.exit_code == 9, result.output
+    assert re.search(
+        r"flown separation [\d.]+ m between drone_\d{3} and drone_\d{3} at t = [\d.]+ s is "
+        r"below --min-separation 50 m",
+        result.output.replace("\n", " "),
+    )
+    assert "smallest separation flown" in result.output  # the figures came first

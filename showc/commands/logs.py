@@ -12,6 +12,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
 from showc.cli import app, stderr, stdout
+from showc.commands.mavlink import MinSeparation
 from showc.names import drone_name
 
 NS_PER_S = 1_000_000_000
@@ -30,10 +31,11 @@ def inspect(
             metavar="LOG.mcap", help="show.mcap (or its compiled folder) or a flight log"
         ),
     ],
+    min_separation_m: MinSeparation = None,
 ) -> None:
     """Summarize a log: duration, drones, topics; for flight logs the worst deviation from the plan
-    and the smallest separation flown."""
-    from showc.flown import deviation_from_plan, min_flown_separation
+    and the smallest separation flown (a warning below the show's safety distance)."""
+    from showc.flown import deviation_from_plan, judge_separation, min_flown_separation
     from showc.mcaplog.reader import read_log
 
     log = read_log(_log_path(log_file))
@@ -66,6 +68,7 @@ def inspect(
             highlight=False,
             soft_wrap=True,
         )
+    separation: tuple[float, int, int, float] | None = None
     if log.telemetry is not None:
         reporting = len({s.drone for s in log.telemetry.samples})
         stdout.print(
@@ -81,7 +84,8 @@ def inspect(
                 highlight=False,
                 soft_wrap=True,
             )
-        distance, a, b, t_sep = min_flown_separation(log.telemetry)
+        separation = min_flown_separation(log.telemetry)
+        distance, a, b, t_sep = separation
         if a >= 0:
             stdout.print(
                 f"  flown       smallest separation {distance:.3f} m ({drone_name(a)}, "
@@ -93,6 +97,10 @@ def inspect(
     for topic in log.topics:
         table.add_row(topic.topic, topic.schema, topic.encoding, str(topic.messages))
     stdout.print(table)
+    if separation is not None:
+        warning = judge_separation(separation, log.compiled.safety_distance_m, min_separation_m)
+        if warning:
+            stderr.print(f"[yellow]{warning}[/yellow]", highlight=False, soft_wrap=True)
 
 
 @app.command()

@@ -34,6 +34,15 @@ KeyOption = Annotated[
     ),
 ]
 
+MinSeparation = Annotated[
+    float | None,
+    typer.Option(
+        "--min-separation",
+        min=0.0,
+        help="metres: a smaller flown separation is an error (exit 9), not a warning",
+    ),
+]
+
 
 def _endpoints(count: int, base_port: int, fleet: Path | None) -> list:
     from showc.mavlink.fleet_file import load_fleet
@@ -264,46 +273,78 @@ def fly(
         bool, typer.Option(help="land vertically after the show (when the final formation allows)")
     ] = True,
     record: Annotated[
-        Path | None, typer.Option("--record", help="write the flight log (MCAP) here")
+        Path | None,
+        typer.Option("--record", help="write the flight log (MCAP) here, an aborted flight too"),
     ] = None,
+    ready_timeout_s: Annotated[
+        float,
+        typer.Option(
+            "--ready-timeout",
+            min=1.0,
+            help="seconds to wait for every drone's home, EKF, GPS, pre-arm and telemetry",
+        ),
+    ] = 120.0,
+    min_separation_m: MinSeparation = None,
 ) -> None:
     """Fly the show by streaming position + velocity + acceleration setpoints in GUIDED.
 
-    Arms and takes off every drone. Ctrl-C or a lost link makes every drone hold position."""
+    Waits for every drone to be ready, arms and takes off every drone. Ctrl-C or a lost link
+    makes every drone hold position (confirmed by each drone)."""
     from showc.compiled.show import read_compiled
-    from showc.mavlink.fly import FlyOptions, fly_show
+    from showc.errors import FlightAbortedError
+    from showc.mavlink.fly import FlightResult, FlyOptions, fly_show
     from showc.mavlink.protocol import read_signing_key
 
     show = read_compiled(compiled)
     count = show.n_drones
     endpoints = _endpoints(count, base_port, fleet)
     key = read_signing_key(signing_key_file) if signing_key_file is not None else None
-    result = fly_show(
-        show,
-        endpoints,
-        signing_key=key,
-        options=FlyOptions(rate_hz=rate_hz, land=land),
-        log=lambda line: stdout.print(line, highlight=False),
-    )
-    if record is not None:
-        from showc.mcaplog.flight import write_flight_log
+    options = FlyOptions(rate_hz=rate_hz, land=land, ready_timeout_s=ready_timeout_s)
+    try:
+        result = fly_show(
+            show,
+            endpoints,
+            signing_key=key,
+            options=options,
+            log=lambda line: stdout.print(line, highlight=False),
+        )
+    except FlightAbortedError as aborted:
+        if isinstance(aborted.result, FlightResult):
+            _flight_summary(show, aborted.result, record, min_separation_m=None)
+        raise
+    _flight_summary(show, result, record, min_separation_m)
 
-        write_flight_log(record, show, result.telemetry)
+
+def _flight_summary(
+    show: Any, result: Any, record: Path | None, min_separation_m: float | None
+) -> None:
+    """Write the log (when asked and anything was flown), print the figures, judge separation."""
+    from showc.flown import judge_separation
+
+    if record is not None:
+        if result.telemetry.samples:
+            from showc.mcaplog.flight import write_flight_log
+
+            write_flight_log(record, show, result.telemetry)
+        else:
+            stderr.print(f"the show had not started: nothing flown, {record} not written")
+            record = None
     deviation, worst_drone, worst_t = result.deviation
     separation, a, b, sep_t = result.separation
     safety = show.safety_distance_m
-    table = Table(title=f"flight of {show.name}: {count} drones")
+    title = f"flight of {show.name}: {show.n_drones} drones"
+    table = Table(title=title + (" (aborted)" if result.aborted else ""))
     table.add_column("figure")
     table.add_column("value", justify="right")
     table.add_column("where")
     table.add_row(
         "worst deviation from the plan",
-        f"{deviation:.3f} m",
+        f"{deviation:.3f} m" if worst_drone >= 0 else "-",
         f"{drone_name(worst_drone)} at {worst_t:.2f} s" if worst_drone >= 0 else "no telemetry",
     )
     table.add_row(
         "smallest separation flown",
-        f"{separation:.3f} m",
+        f"{separation:.3f} m" if a >= 0 else "-",
         f"{drone_name(a)} & {drone_name(b)} at {sep_t:.2f} s (safety {safety} m)" if a >= 0 else "",
     )
     table.add_row("setpoint rate", f"{result.setpoint_rate_hz:.1f} Hz", "per drone")
@@ -311,5 +352,11 @@ def fly(
     stdout.print(table)
     for note in result.notes:
         stdout.print(note, highlight=False)
+    for hold in result.holds:
+        state = "holds" if hold.confirmed else "[red]did not confirm a hold[/red]"
+        stdout.print(f"{hold.name}: {state} ({hold.how})", highlight=False)
     if record is not None:
         stdout.print(f"wrote {record}", highlight=False)
+    warning = judge_separation(result.separation, safety, min_separation_m)
+    if warning:
+        stderr.print(f"[yellow]{warning}[/yellow]", highlight=False, soft_wrap=True)

@@ -1,58 +1,88 @@
 """Flying a compiled show by streaming setpoints (`showc fly`).
 
-Every drone: GUIDED, arm, NAV_TAKEOFF to its first setpoint's altitude, then position
+Before anything is armed: every drone's HEARTBEAT, the telemetry streams fly needs (asked
+with SET_MESSAGE_INTERVAL, REQUEST_DATA_STREAM as fallback) arriving at the rate asked, and
+each vehicle's own readiness (HOME_POSITION, EKF flags, GPS and pre-arm bits in SYS_STATUS)
+within `ready_timeout_s` (a freshly started ArduPilot takes about a minute); then each
+drone's reported home within `home_tolerance_m` of its planned one. See `showc.mavlink.vehicle`.
+
+Every drone: GUIDED (confirmed by HEARTBEAT), armed (retried, with the vehicle's STATUSTEXT
+as the reason when it refuses), NAV_TAKEOFF to its first setpoint's altitude, then position
 targets to its first setpoint until the whole fleet is there. ArduCopter follows no position
 target before a takeoff, so a show that starts on the ground is flown from the first sample
-where every drone is airborne and at rest (`show_start_s`: the end of its takeoff). Then one clock for all: at
-`rate_hz` each drone gets SET_POSITION_TARGET_LOCAL_NED (position + velocity + acceleration,
-exact zero-order-hold state from drone_NNN.setpoints.csv, in the NED frame of its home).
-Ctrl-C, or a drone not heard for `link_timeout_s`, makes every drone hold where it is and
-ends the flight with a LinkError naming the drones. At the end the drones land vertically
-where they are when the final formation leaves them the safety distance apart horizontally;
+where every drone is airborne and at rest (`show_start_s`: the end of its takeoff). Then one
+clock for all: at `rate_hz` each drone gets SET_POSITION_TARGET_LOCAL_NED (position + velocity
++ acceleration, exact zero-order-hold state from drone_NNN.setpoints.csv, in the NED frame of
+its home). Each of these setpoints carries the flight clock in its time_boot_ms field: (show
+time + FLIGHT_CLOCK_OFFSET_S) in milliseconds, so a vehicle that records (the fake fleet's
+`--record`) stamps its log on the same clock.
+
+Ctrl-C, a drone not heard for `link_timeout_s`, or a drone that does not reach its takeoff
+altitude or first setpoint in time ends the flight: every reachable drone is switched to a
+holding mode (ArduCopter: BRAKE, else LOITER; other autopilots: position-hold setpoints until
+echoed), each hold confirmed by the vehicle, and a FlightAbortedError names the drones that did
+not confirm and carries what was flown until then. At the end the drones land vertically where
+they are when the final formation leaves them the safety distance apart horizontally;
 otherwise they hold and the operator decides.
 
 Telemetry (LOCAL_POSITION_NED, ATTITUDE, HEARTBEAT) is collected for the show's span into a
-`FlownTelemetry` in the show frame. LOCAL_NED is taken as the NED frame of the drone's planned
-home: true for the fake vehicles; ArduPilot's local origin is its EKF origin, which is where it
-got its first GPS fix, so power the drones up on their homes.
+`FlownTelemetry` in the show frame, each report at the time the vehicle stamped it
+(time_boot_ms mapped onto the flight clock, `vehicle.BootClock`), not when it arrived. LOCAL_NED
+is taken as the NED frame of the drone's planned home: true for the fake vehicles; ArduPilot's
+local origin is its EKF origin, which is where it got its first GPS fix, so power the drones up
+on their homes.
 """
 
 from __future__ import annotations
 
-import threading
 import time
-from collections import deque
 from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
 from showc import geo
 from showc.compiled.mission import read_setpoints
 from showc.compiled.show import CompiledShow
-from showc.errors import LinkError
-from showc.mavlink import mavlink, mavutil
-from showc.mavlink.protocol import COPTER_MODE_NAMES, COPTER_MODES, GCS_COMPONENT_ID, GCS_SYSTEM_ID
+from showc.errors import FlightAbortedError, LinkError
+from showc.mavlink import mavlink
+from showc.mavlink.protocol import COPTER_MODE_NAMES
 from showc.mavlink.upload import Endpoint
+from showc.mavlink.vehicle import (
+    HoldResult,
+    Vehicle,
+    arm_all,
+    connect,
+    describe_hold,
+    disarm_all,
+    fly_streams,
+    hold_all,
+    open_fleet,
+    parallel,
+    set_mode_all,
+    wait_ready,
+)
 from showc.names import drone_name
 from showc.telemetry import FlownTelemetry, TelemetrySample
 
 # type_mask: use position, velocity, acceleration and yaw; ignore yaw rate (bit 11).
 TYPE_MASK_PVA_YAW = 0b100000000000
-COMMAND_TIMEOUT_S = 1.0
-COMMAND_RETRIES = 3
 MIN_TAKEOFF_M = 1.0  # lowest NAV_TAKEOFF altitude
 REST_SPEED_MPS = 0.05  # planned speed below this counts as at rest
+FLIGHT_CLOCK_OFFSET_S = 1000.0  # setpoint time_boot_ms = (show time + this) * 1000
 
 
 @dataclass(frozen=True)
 class FlyOptions:
     rate_hz: float = 20.0  # setpoint rate, per drone
+    telemetry_hz: float = 10.0  # LOCAL_POSITION_NED (and ATTITUDE) asked of every drone
+    connect_timeout_s: float = 15.0  # first HEARTBEAT
+    ready_timeout_s: float = 120.0  # home, EKF, GPS, pre-arm and telemetry streams
+    arm_timeout_s: float = 30.0
     ready_tolerance_m: float = 0.5  # how close to its first setpoint each drone must get
-    ready_timeout_s: float = 60.0
+    approach_timeout_s: float = 60.0  # takeoff altitude, then the first setpoint
     link_timeout_s: float = 1.5  # not heard for this long: lost
+    hold_timeout_s: float = 5.0  # to confirm a hold
     lead_s: float = 0.5  # between "all ready" and t = 0
     land: bool = True
     land_timeout_s: float = 120.0
@@ -67,141 +97,16 @@ class FlightResult:
     setpoint_rate_hz: float  # achieved, per drone
     landed: bool
     notes: list[str] = field(default_factory=list)
+    holds: list[HoldResult] = field(default_factory=list)  # after an abort
+    aborted: str | None = None  # why the flight was cut short
 
 
-class _Drone:
-    """One vehicle's link: a receiver thread keeps its latest state and raw telemetry."""
+class _Abort(Exception):
+    """Inside a flight: stop, hold every drone, raise FlightAbortedError(reason)."""
 
-    def __init__(
-        self, endpoint: Endpoint, home: tuple[float, float, float], signing_key: bytes | None
-    ) -> None:
-        self.endpoint = endpoint
-        self.home = home
-        try:
-            self.conn = mavutil.mavlink_connection(
-                endpoint.connection,
-                baud=endpoint.baud,
-                source_system=GCS_SYSTEM_ID,
-                source_component=GCS_COMPONENT_ID,
-            )
-        except Exception as exc:  # mavutil raises OSError, SerialException, ValueError...
-            raise LinkError(f"{endpoint.name}: cannot open {endpoint.connection}: {exc}") from exc
-        if signing_key is not None:
-            self.conn.setup_signing(
-                signing_key, sign_outgoing=True, allow_unsigned_callback=lambda _mav, _msg_id: False
-            )
-        self.send_lock = threading.Lock()
-        self.acks: deque[Any] = deque(maxlen=32)
-        self.last_heard = 0.0
-        self.mode = -1
-        self.armed = False
-        self.ned_m = np.full(3, np.nan)
-        self.attitude = np.zeros(3)
-        self.reported_home: tuple[float, float, float] | None = None  # from HOME_POSITION
-        self.recording_since: float | None = None
-        self.raw: list[tuple[float, np.ndarray, np.ndarray, np.ndarray, int, bool, float]] = []
-        self._arrivals: deque[float] = deque(maxlen=64)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(
-            target=self._receive, name=f"fly-{endpoint.name}", daemon=True
-        )
-        self._thread.start()
-
-    def _receive(self) -> None:
-        while not self._stop.is_set():
-            try:
-                msg = self.conn.recv_match(blocking=True, timeout=0.1)
-            except OSError:
-                time.sleep(0.05)
-                continue
-            if msg is None or msg.get_type() == "BAD_DATA":
-                continue
-            if (
-                msg.get_srcSystem() != self.endpoint.system_id
-                or msg.get_srcComponent() != self.endpoint.component_id
-            ):
-                continue
-            now = time.monotonic()
-            self.last_heard = now
-            kind = msg.get_type()
-            if kind == "HEARTBEAT":
-                self.mode = int(msg.custom_mode)
-                self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-            elif kind == "COMMAND_ACK":
-                self.acks.append(msg)
-            elif kind == "ATTITUDE":
-                self.attitude = np.array([msg.roll, msg.pitch, msg.yaw])
-            elif kind == "HOME_POSITION":
-                self.reported_home = (msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000)
-            elif kind == "LOCAL_POSITION_NED":
-                self.ned_m = np.array([msg.x, msg.y, msg.z])
-                self._arrivals.append(now)
-                if self.recording_since is not None:
-                    recent = sum(1 for t in self._arrivals if now - t <= 1.0)
-                    self.raw.append(
-                        (
-                            now,
-                            self.ned_m,
-                            np.array([msg.vx, msg.vy, msg.vz]),
-                            self.attitude.copy(),
-                            self.mode,
-                            self.armed,
-                            min(1.0, recent / 10.0),
-                        )
-                    )
-
-    def heartbeat(self) -> None:
-        with self.send_lock:
-            self.conn.mav.heartbeat_send(
-                mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0
-            )
-
-    def command(self, command: int, *params: float) -> int:
-        """COMMAND_LONG with retries; the MAV_RESULT, or -1 when never acknowledged."""
-        p = [*params, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0][:7]
-        for confirmation in range(COMMAND_RETRIES):
-            self.acks.clear()
-            with self.send_lock:
-                self.conn.mav.command_long_send(
-                    self.endpoint.system_id, self.endpoint.component_id, command, confirmation, *p
-                )
-            deadline = time.monotonic() + COMMAND_TIMEOUT_S
-            while time.monotonic() < deadline:
-                for ack in list(self.acks):
-                    if ack.command == command:
-                        return int(ack.result)
-                time.sleep(0.005)
-        return -1
-
-    def setpoint(
-        self, ned_m: np.ndarray, vel_mps: np.ndarray, acc_mps2: np.ndarray, yaw_rad: float
-    ) -> None:
-        with self.send_lock:
-            self.conn.mav.set_position_target_local_ned_send(
-                0,
-                self.endpoint.system_id,
-                self.endpoint.component_id,
-                mavlink.MAV_FRAME_LOCAL_NED,
-                TYPE_MASK_PVA_YAW,
-                *ned_m,
-                *vel_mps,
-                *acc_mps2,
-                yaw_rad,
-                0.0,
-            )
-
-    def hold(self) -> None:
-        """Hold where it is now (a position target with zero velocity)."""
-        if np.all(np.isfinite(self.ned_m)):
-            self.setpoint(self.ned_m, np.zeros(3), np.zeros(3), float(self.attitude[2]))
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=2.0)
-        try:
-            self.conn.close()
-        except OSError:
-            pass
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.reason = reason
 
 
 def state_at(table: np.ndarray, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
@@ -216,26 +121,6 @@ def state_at(table: np.ndarray, t_s: float) -> tuple[np.ndarray, np.ndarray, np.
     return p, v, a, float(np.radians(table[k, 10]))
 
 
-def _parallel(count: int, action: Callable[[int], Any]) -> list[Any]:
-    with ThreadPoolExecutor(max_workers=max(1, min(count, 64))) as pool:
-        return list(pool.map(action, range(count)))
-
-
-def _command_all(
-    drones: Sequence[_Drone], refusal: str, command: int, params: Callable[[int], Sequence[float]]
-) -> None:
-    """Send one command to every drone at once; a LinkError names those that did not accept."""
-    results = _parallel(len(drones), lambda i: drones[i].command(command, *params(i)))
-    bad = [
-        f"{d.endpoint.name} ({'no answer' if r < 0 else f'result {r}'})"
-        for d, r in zip(drones, results, strict=True)
-        if r != 0
-    ]
-    if bad:
-        _hold_all(drones)
-        raise LinkError(f"these drones {refusal}: {', '.join(bad)}; the others were told to hold")
-
-
 def fly_show(
     compiled: CompiledShow,
     endpoints: Sequence[Endpoint],
@@ -244,7 +129,8 @@ def fly_show(
     options: FlyOptions | None = None,
     log: Callable[[str], None] = lambda _m: None,
 ) -> FlightResult:
-    """Fly the show; raises LinkError (after telling every drone to hold) on a lost link or Ctrl-C."""
+    """Fly the show. Raises LinkError before anything is armed (nothing moved), and
+    FlightAbortedError (after every reachable drone confirmed a hold, or was named) once it has."""
     options = options or FlyOptions()
     n = compiled.n_drones
     if len(endpoints) != n:
@@ -253,136 +139,287 @@ def fly_show(
         read_setpoints(compiled.folder / "drones" / f"{drone_name(i)}.setpoints.csv")
         for i in range(n)
     ]
-    origin = compiled.origin
-    homes_lla = geo.show_to_geodetic(compiled.homes_m, origin, compiled.heading_deg)
+    homes_lla = geo.show_to_geodetic(compiled.homes_m, compiled.origin, compiled.heading_deg)
     homes = [(float(h[0]), float(h[1]), float(h[2])) for h in homes_lla]
-    drones: list[_Drone] = []
+    vehicles = open_fleet(endpoints, signing_key)
     try:
-        for i, endpoint in enumerate(endpoints):
-            drones.append(_Drone(endpoint, homes[i], signing_key))
-        _connect(drones)
-        _check_homes(drones, options)
-        log(f"{n} drones answering, each on its home; GUIDED, arm, take off")
-        return _fly(drones, tables, compiled, options, log)
-    except KeyboardInterrupt:
-        _hold_all(drones)
-        raise LinkError("interrupted: every drone was told to hold its position") from None
-    finally:
-        for d in drones:
-            d.close()
-
-
-def _fly(
-    drones: Sequence[_Drone],
-    tables: Sequence[np.ndarray],
-    compiled: CompiledShow,
-    options: FlyOptions,
-    log: Callable[[str], None],
-) -> FlightResult:
-    from showc.flown import deviation_from_plan, min_flown_separation
-
-    guided = (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, COPTER_MODES["GUIDED"])
-    _command_all(drones, "refused GUIDED", mavlink.MAV_CMD_DO_SET_MODE, lambda _i: guided)
-    _command_all(drones, "refused to arm", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, lambda _i: (1,))
-    t_first = show_start_s(tables)
-    starts = [state_at(table, t_first) for table in tables]
-    altitudes = [max(-float(start[0][2]), MIN_TAKEOFF_M) for start in starts]
-    _command_all(
-        drones,
-        "refused to take off",
-        mavlink.MAV_CMD_NAV_TAKEOFF,
-        lambda i: (0, 0, 0, 0, 0, 0, altitudes[i]),
-    )
-    _wait(
-        drones,
-        lambda i, d: -d.ned_m[2] >= altitudes[i] - 0.3,
-        options.ready_timeout_s,
-        "reach takeoff altitude",
-        hold=None,
-        link_timeout_s=options.link_timeout_s,
-    )
-    _go_to_start(drones, starts, options)
-    log(f"every drone on its setpoint for t = {t_first:.1f} s; the show starts")
-    duration = float(tables[0][-1, 0]) - t_first
-    t0 = time.monotonic() + options.lead_s
-    start_epoch = time.time() + options.lead_s - t_first
-    for d in drones:
-        d.recording_since = t0
-    sent = _stream(drones, tables, t0, t_first, duration, options)
-    rate = sent / max(duration, 1e-9)
-    landed = False
-    notes: list[str] = []
-    if t_first > float(tables[0][0, 0]):
-        notes.append(
-            f"the show starts on the ground: flown from t = {t_first:.1f} s, when every "
-            f"drone's plan is {MIN_TAKEOFF_M:.0f} m up (ArduCopter takes off first)"
+        connect(vehicles, options.connect_timeout_s)
+        log(
+            f"{n} drones answering; waiting for each to be ready (home, EKF, GPS, pre-arm, "
+            f"telemetry at {options.telemetry_hz:g} Hz), at most {options.ready_timeout_s:.0f} s"
         )
-    if options.land:
-        landed, note = _land(drones, tables, compiled, options)
-        notes.append(note)
-    telemetry = _telemetry(
-        drones, t0, t_first, duration, start_epoch, compiled.origin, compiled.heading_deg
-    )
-    return FlightResult(
-        telemetry,
-        deviation_from_plan(compiled.trajectory, telemetry),
-        min_flown_separation(telemetry),
-        rate,
-        landed,
-        notes,
-    )
+        ready = wait_ready(
+            vehicles, fly_streams(options.telemetry_hz), options.ready_timeout_s, log
+        )
+        slowest = max((t for t in ready.ready_s.values() if t is not None), default=0.0)
+        _check_homes(vehicles, homes, options)
+        log(f"every drone ready after {slowest:.1f} s, each on its home; GUIDED, arm, take off")
+        flight = _Flight(vehicles, homes, tables, compiled, options, log)
+        return flight.run()
+    finally:
+        for v in vehicles:
+            v.close()
 
 
-def _connect(drones: Sequence[_Drone], timeout_s: float = 10.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        for d in drones:
-            d.heartbeat()
-        if all(d.mode >= 0 for d in drones):
-            return
-        time.sleep(0.1)
-    silent = [d.endpoint.name for d in drones if d.mode < 0]
-    raise LinkError(
-        f"no HEARTBEAT within {timeout_s:.0f} s from: {', '.join(silent)}",
-        hint="nothing was armed; check the fleet file or --base-port (and --signing-key-file)",
-    )
+class _Flight:
+    """One flight from GUIDED to landing; any abort holds the fleet and keeps what was flown."""
+
+    def __init__(
+        self,
+        vehicles: Sequence[Vehicle],
+        homes: Sequence[tuple[float, float, float]],
+        tables: Sequence[np.ndarray],
+        compiled: CompiledShow,
+        options: FlyOptions,
+        log: Callable[[str], None],
+    ) -> None:
+        self.vehicles = vehicles
+        self.homes = homes
+        self.tables = tables
+        self.compiled = compiled
+        self.options = options
+        self.log = log
+        self.t_first = show_start_s(tables)
+        self.duration = float(tables[0][-1, 0]) - self.t_first
+        self.t0: float | None = None  # monotonic time of show time t_first
+        self.ended: float | None = None  # monotonic end of the recorded span
+        self.ticks = 0
+        self.notes: list[str] = []
+        if self.t_first > float(tables[0][0, 0]):
+            self.notes.append(
+                f"the show starts on the ground: flown from t = {self.t_first:.1f} s, when "
+                f"every drone's plan is {MIN_TAKEOFF_M:.0f} m up (ArduCopter takes off first)"
+            )
+
+    def run(self) -> FlightResult:
+        vehicles, options = self.vehicles, self.options
+        set_mode_all(vehicles, "GUIDED", timeout_s=5.0)  # nothing armed yet: a plain LinkError
+        try:
+            arm_all(vehicles, options.arm_timeout_s)
+        except LinkError:
+            disarm_all(vehicles)
+            raise
+        try:
+            self._take_off_and_start()
+            self._stream()
+            landed = False
+            if options.land:
+                landed, note = self._land()
+                self.notes.append(note)
+            return self.result(landed)
+        except KeyboardInterrupt:
+            reason = "interrupted" + (
+                f" at t = {self._now_s():.1f} s" if self.t0 is not None else " before the show"
+            )
+            raise self._aborted(reason) from None
+        except _Abort as abort:
+            raise self._aborted(abort.reason) from None
+        except LinkError as exc:
+            raise self._aborted(exc.message) from None
+
+    def _now_s(self) -> float:
+        assert self.t0 is not None
+        return self.t_first + time.monotonic() - self.t0
+
+    def _aborted(self, reason: str) -> FlightAbortedError:
+        if self.t0 is not None and self.ended is None:
+            self.ended = time.monotonic()
+        holds = hold_all(self.vehicles, self.options.hold_timeout_s, self.options.link_timeout_s)
+        result = self.result(False)
+        result.holds = holds
+        result.aborted = reason
+        return FlightAbortedError(
+            f"{reason}; {describe_hold(holds)}",
+            result=result,
+            hint="each drone that confirmed holds where it was; land them (or take over)",
+        )
+
+    def _take_off_and_start(self) -> None:
+        starts = [state_at(table, self.t_first) for table in self.tables]
+        altitudes = [max(-float(start[0][2]), MIN_TAKEOFF_M) for start in starts]
+        results = parallel(
+            len(self.vehicles),
+            lambda i: self.vehicles[i].command(
+                mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, altitudes[i]
+            ),
+        )
+        bad = [
+            f"{v.name} ({'no answer' if r < 0 else f'result {r}'})"
+            for v, r in zip(self.vehicles, results, strict=True)
+            if r != mavlink.MAV_RESULT_ACCEPTED
+        ]
+        if bad:
+            raise _Abort(f"these drones refused to take off: {', '.join(bad)}")
+        self._wait(
+            lambda i, v: -v.ned_m[2] >= altitudes[i] - 0.3,
+            "reach takeoff altitude",
+            send=None,
+        )
+
+        def send_start() -> None:
+            for v, (position, _v, _a, yaw) in zip(self.vehicles, starts, strict=True):
+                v.setpoint(position, np.zeros(3), np.zeros(3), yaw, TYPE_MASK_PVA_YAW)
+
+        self._wait(
+            lambda i, v: (
+                float(np.linalg.norm(v.ned_m - starts[i][0])) <= self.options.ready_tolerance_m
+            ),
+            "reach their first setpoint",
+            send=send_start,
+        )
+        self.log(f"every drone on its setpoint for t = {self.t_first:.1f} s; the show starts")
+
+    def _lost(self) -> list[str]:
+        now = time.monotonic()
+        return [v.name for v in self.vehicles if now - v.last_heard > self.options.link_timeout_s]
+
+    def _wait(
+        self, done: Callable[[int, Vehicle], bool], what: str, send: Callable[[], None] | None
+    ) -> None:
+        deadline = time.monotonic() + self.options.approach_timeout_s
+        while time.monotonic() < deadline:
+            if all(done(i, v) for i, v in enumerate(self.vehicles)):
+                return
+            lost = self._lost()
+            if lost:
+                raise _Abort(f"lost link with {', '.join(lost)} before the show started")
+            if send is not None:
+                send()
+            time.sleep(0.05)
+        late = [v.name for i, v in enumerate(self.vehicles) if not done(i, v)]
+        raise _Abort(
+            f"these drones did not {what} within {self.options.approach_timeout_s:.0f} s: "
+            f"{', '.join(late)}"
+        )
+
+    def _stream(self) -> None:
+        """Stream setpoints on one clock until the end (+1 s of the last one)."""
+        options = self.options
+        period = 1.0 / options.rate_hz
+        self.t0 = time.monotonic() + options.lead_s
+        for v in self.vehicles:
+            v.recording = True
+        next_tick = time.monotonic()
+        while True:
+            now = time.monotonic()
+            t = now - self.t0
+            lost = self._lost()
+            if lost:
+                raise _Abort(f"lost link at t = {self.t_first + t:.1f} s with {', '.join(lost)}")
+            show_t = self.t_first + max(t, 0.0)
+            stamp = round((self.t_first + t + FLIGHT_CLOCK_OFFSET_S) * 1000)
+            for v, table in zip(self.vehicles, self.tables, strict=True):
+                v.setpoint(*state_at(table, show_t), TYPE_MASK_PVA_YAW, stamp_ms=stamp)
+            if 0.0 <= t <= self.duration:
+                self.ticks += 1
+            if t > self.duration + 1.0:
+                self.ended = self.t0 + self.duration
+                return
+            next_tick += period
+            time.sleep(max(0.0, next_tick - time.monotonic()))
+
+    def _land(self) -> tuple[bool, str]:
+        vehicles, compiled, options = self.vehicles, self.compiled, self.options
+        final = np.stack(
+            [
+                geo.home_ned_to_show(t[-1, 1:4], compiled.origin, compiled.heading_deg, home)
+                for home, t in zip(self.homes, self.tables, strict=True)
+            ]
+        )
+        xy = final[:, :2]
+        gaps = np.linalg.norm(xy[:, None] - xy[None], axis=2) + np.eye(len(xy)) * 1e9
+        safety = compiled.safety_distance_m
+        if len(xy) > 1 and float(gaps.min()) < safety:
+            holds = hold_all(vehicles, options.hold_timeout_s, options.link_timeout_s)
+            return False, (
+                f"not landed: in the final formation two drones are {gaps.min():.2f} m apart "
+                f"horizontally (< {safety} m), so a vertical descent is unsafe; "
+                f"{describe_hold(holds)}"
+            )
+        set_mode_all(vehicles, "LAND", timeout_s=5.0)
+        deadline = time.monotonic() + options.land_timeout_s
+        while time.monotonic() < deadline:
+            if all(not v.armed for v in vehicles):
+                return True, "landed vertically below the final formation"
+            time.sleep(0.1)
+        flying = [v.name for v in vehicles if v.armed]
+        return False, f"still armed after {options.land_timeout_s:.0f} s: {', '.join(flying)}"
+
+    def result(self, landed: bool) -> FlightResult:
+        from showc.flown import deviation_from_plan, min_flown_separation
+
+        telemetry = self.telemetry()
+        flown_s = (
+            max(0.0, min(self.ended, time.monotonic()) - self.t0)
+            if self.t0 is not None and self.ended is not None
+            else 0.0
+        )
+        return FlightResult(
+            telemetry,
+            deviation_from_plan(self.compiled.trajectory, telemetry),
+            min_flown_separation(telemetry),
+            self.ticks / flown_s if flown_s > 0 else 0.0,
+            landed,
+            list(self.notes),
+        )
+
+    def telemetry(self) -> FlownTelemetry:
+        """The show-span reports of every drone, each at its vehicle's own timestamp mapped to
+        the flight clock, converted to the show frame in one batch per drone."""
+        compiled = self.compiled
+        if self.t0 is None:
+            return FlownTelemetry(start_epoch_s=time.time(), drones=len(self.vehicles))
+        start_epoch = time.time() - (time.monotonic() - self.t0) - self.t_first
+        telemetry = FlownTelemetry(start_epoch_s=start_epoch, drones=len(self.vehicles))
+        end = self.ended if self.ended is not None else time.monotonic()
+        for index, (v, home) in enumerate(zip(self.vehicles, self.homes, strict=True)):
+            reports = {r.boot_ms: r for r in list(v.reports)}  # a duplicated datagram once
+            if not reports or v.clock.mapping() is None:
+                continue
+            rows = [reports[k] for k in sorted(reports)]
+            local = v.clock.to_local(np.array([r.boot_ms for r in rows]))
+            keep = (local >= self.t0) & (local <= end)
+            if not keep.any():
+                continue
+            rows = [r for r, k in zip(rows, keep, strict=True) if k]
+            local = local[keep]
+            positions = geo.home_ned_to_show(
+                np.stack([r.ned_m for r in rows]), compiled.origin, compiled.heading_deg, home
+            )
+            velocities = geo.home_ned_vectors_to_show(
+                np.stack([r.velocity_mps for r in rows]),
+                compiled.origin,
+                compiled.heading_deg,
+                home,
+            )
+            for r, t_local, p, vel in zip(rows, local, positions, velocities, strict=True):
+                telemetry.add(
+                    TelemetrySample(
+                        index,
+                        self.t_first + float(t_local) - self.t0,
+                        p,
+                        vel,
+                        r.attitude_rpy_rad,
+                        COPTER_MODE_NAMES.get(r.mode, str(r.mode)),
+                        r.armed,
+                        r.link_quality,
+                    )
+                )
+        return telemetry
 
 
-def _check_homes(drones: Sequence[_Drone], options: FlyOptions, timeout_s: float = 5.0) -> None:
+def _check_homes(
+    vehicles: Sequence[Vehicle], homes: Sequence[tuple[float, float, float]], options: FlyOptions
+) -> None:
     """Setpoints are in each drone's local frame, so a drone powered up away from its planned
     home would fly the whole show shifted by that much: refuse before arming anything."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline and any(d.reported_home is None for d in drones):
-        for d in drones:
-            if d.reported_home is None:
-                with d.send_lock:
-                    d.conn.mav.command_long_send(
-                        d.endpoint.system_id,
-                        d.endpoint.component_id,
-                        mavlink.MAV_CMD_REQUEST_MESSAGE,
-                        0,
-                        mavlink.MAVLINK_MSG_ID_HOME_POSITION,
-                        0,
-                        0,
-                        0,
-                        0,
-                        0,
-                        0,
-                    )
-        time.sleep(0.2)
-    unknown = [d.endpoint.name for d in drones if d.reported_home is None]
-    if unknown:
-        raise LinkError(
-            f"no HOME_POSITION within {timeout_s:.0f} s from: {', '.join(unknown)}",
-            hint="nothing was armed; wait for a GPS fix (home is set then)",
-        )
     away = []
-    for d in drones:
-        assert d.reported_home is not None
-        offset = geo.geodetic_to_ned(np.array(d.reported_home), d.home)
+    for v, home in zip(vehicles, homes, strict=True):
+        assert v.reported_home is not None  # wait_ready waited for it
+        offset = geo.geodetic_to_ned(np.array(v.reported_home), home)
         distance = float(np.hypot(offset[0], offset[1]))
         if distance > options.home_tolerance_m:
-            away.append(f"{d.endpoint.name} ({distance:.1f} m)")
+            away.append(f"{v.name} ({distance:.1f} m)")
     if away:
         raise LinkError(
             f"these drones are not on their planned homes: {', '.join(away)}; each would "
@@ -390,51 +427,6 @@ def _check_homes(drones: Sequence[_Drone], options: FlyOptions, timeout_s: float
             hint=f"nothing was armed; place each drone within {options.home_tolerance_m} m "
             "of its home and power it up there",
         )
-
-
-def _hold_all(drones: Sequence[_Drone]) -> None:
-    for d in drones:
-        d.hold()
-
-
-def _lost(drones: Sequence[_Drone], timeout_s: float) -> list[str]:
-    now = time.monotonic()
-    return [d.endpoint.name for d in drones if now - d.last_heard > timeout_s]
-
-
-def _wait(
-    drones: Sequence[_Drone],
-    done: Callable[[int, _Drone], bool],
-    timeout_s: float,
-    what: str,
-    hold: Callable[[], None] | None,
-    link_timeout_s: float = 3.0,
-) -> None:
-    deadline = time.monotonic() + timeout_s
-    beats = 0
-    while time.monotonic() < deadline:
-        if all(done(i, d) for i, d in enumerate(drones)):
-            return
-        lost = _lost(drones, link_timeout_s)
-        if lost:
-            _hold_all(drones)
-            raise LinkError(
-                f"lost link with {', '.join(lost)} before the show started; every drone "
-                "was told to hold its position"
-            )
-        if hold is not None:
-            hold()
-        beats += 1
-        if beats % 20 == 0:
-            for d in drones:
-                d.heartbeat()
-        time.sleep(0.05)
-    late = [d.endpoint.name for i, d in enumerate(drones) if not done(i, d)]
-    _hold_all(drones)
-    raise LinkError(
-        f"these drones did not {what} within {timeout_s:.0f} s: {', '.join(late)}; "
-        "every drone was told to hold"
-    )
 
 
 def show_start_s(tables: Sequence[np.ndarray]) -> float:
@@ -451,131 +443,3 @@ def show_start_s(tables: Sequence[np.ndarray]) -> float:
         return float(times[candidates[0]])
     up = np.all(altitude >= MIN_TAKEOFF_M, axis=0)
     return float(times[np.flatnonzero(up)[0]]) if up.any() else float(times[0])
-
-
-def _go_to_start(
-    drones: Sequence[_Drone],
-    starts: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray, float]],
-    options: FlyOptions,
-) -> None:
-    """Position targets to each drone's first setpoint (at rest) until the fleet is there."""
-    starts_ned_m = [start[0] for start in starts]
-
-    def send_start() -> None:
-        for d, (position, _v, _a, yaw) in zip(drones, starts, strict=True):
-            d.setpoint(position, np.zeros(3), np.zeros(3), yaw)
-
-    _wait(
-        drones,
-        lambda i, d: float(np.linalg.norm(d.ned_m - starts_ned_m[i])) <= options.ready_tolerance_m,
-        options.ready_timeout_s,
-        "reach their first setpoint",
-        hold=send_start,
-        link_timeout_s=options.link_timeout_s,
-    )
-
-
-def _stream(
-    drones: Sequence[_Drone],
-    tables: Sequence[np.ndarray],
-    t0: float,
-    t_first: float,
-    duration: float,
-    options: FlyOptions,
-) -> int:
-    """Stream setpoints on one clock until the end (+1 s of the last one); returns ticks sent."""
-    period = 1.0 / options.rate_hz
-    ticks = 0
-    next_tick = time.monotonic()
-    next_heartbeat = next_tick
-    while True:
-        now = time.monotonic()
-        t = now - t0
-        lost = _lost(drones, options.link_timeout_s)
-        if lost:
-            _hold_all(drones)
-            raise LinkError(
-                f"lost link at t = {t:.1f} s with {', '.join(lost)}; every drone was told "
-                "to hold its position"
-            )
-        if now >= next_heartbeat:  # ArduPilot's GCS failsafe wants our heartbeat
-            next_heartbeat = now + 1.0
-            for d in drones:
-                d.heartbeat()
-        for d, table in zip(drones, tables, strict=True):
-            d.setpoint(*state_at(table, t_first + max(t, 0.0)))
-        if 0.0 <= t <= duration:
-            ticks += 1
-        if t > duration + 1.0:
-            return ticks
-        next_tick += period
-        time.sleep(max(0.0, next_tick - time.monotonic()))
-
-
-def _land(
-    drones: Sequence[_Drone],
-    tables: Sequence[np.ndarray],
-    compiled: CompiledShow,
-    options: FlyOptions,
-) -> tuple[bool, str]:
-    final = np.stack(
-        [
-            geo.home_ned_to_show(t[-1, 1:4], compiled.origin, compiled.heading_deg, d.home)
-            for d, t in zip(drones, tables, strict=True)
-        ]
-    )
-    xy = final[:, :2]
-    gaps = np.linalg.norm(xy[:, None] - xy[None], axis=2) + np.eye(len(xy)) * 1e9
-    safety = compiled.safety_distance_m
-    if len(xy) > 1 and float(gaps.min()) < safety:
-        _hold_all(drones)
-        return False, (
-            f"not landed: in the final formation two drones are {gaps.min():.2f} m apart "
-            f"horizontally (< {safety} m), so a vertical descent is unsafe; they hold"
-        )
-    land = (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, COPTER_MODES["LAND"])
-    _command_all(drones, "refused LAND", mavlink.MAV_CMD_DO_SET_MODE, lambda _i: land)
-    deadline = time.monotonic() + options.land_timeout_s
-    while time.monotonic() < deadline:
-        if all(not d.armed for d in drones):
-            return True, "landed vertically below the final formation"
-        time.sleep(0.1)
-    flying = [d.endpoint.name for d in drones if d.armed]
-    return False, f"still armed after {options.land_timeout_s:.0f} s: {', '.join(flying)}"
-
-
-def _telemetry(
-    drones: Sequence[_Drone],
-    t0: float,
-    t_first: float,
-    duration: float,
-    start_epoch: float,
-    origin: tuple[float, float, float],
-    heading_deg: float,
-) -> FlownTelemetry:
-    """The show-span samples of every drone, converted to the show frame in one batch per drone."""
-    telemetry = FlownTelemetry(start_epoch_s=start_epoch, drones=len(drones))
-    for index, d in enumerate(drones):
-        rows = [r for r in d.raw if 0.0 <= r[0] - t0 <= duration]
-        if not rows:
-            continue
-        positions = geo.home_ned_to_show(
-            np.stack([r[1] for r in rows]), origin, heading_deg, d.home
-        )
-        velocities = geo.home_ned_vectors_to_show(
-            np.stack([r[2] for r in rows]), origin, heading_deg, d.home
-        )
-        for r, p, v in zip(rows, positions, velocities, strict=True):
-            telemetry.add(
-                TelemetrySample(
-                    index,
-                    t_first + r[0] - t0,
-                    p,
-                    v,
-                    r[3],
-                    COPTER_MODE_NAMES.get(r[4], str(r[4])),
-                    r[5],
-                    r[6],
-                )
-            )
-    return telemetry
