@@ -104,6 +104,33 @@ def test_flown_scene_puts_a_sphere_where_each_drone_was(flight):
         assert np.allclose((p.x, p.y, p.z), expected, atol=1e-12)
 
 
+def test_every_flown_scene_tick_names_every_drone(tmp_path):
+    """A drone not reporting at a tick is deleted there, not left frozen in a viewer: each tick
+    carries a sphere or a deletion for every drone that ever reported (lifetime 0 means
+    forever in Foxglove, so a sphere simply left out stays where it was)."""
+    compiled = make_compiled(tmp_path / "out")
+    full = fly(compiled, drones=4)
+    telemetry = FlownTelemetry(start_epoch_s=full.start_epoch_s, drones=16)
+    for s in full.samples:  # drone 2 reports only from 1 s to 3 s, drone 3 stops at 2 s
+        if (s.drone == 2 and not 1.0 <= s.t_s <= 3.0) or (s.drone == 3 and s.t_s > 2.0):
+            continue
+        telemetry.add(s)
+    path = tmp_path / "flight.mcap"
+    write_flight_log(path, compiled, telemetry)
+    back = read_back(path)
+    ticks = compiled.trajectory.times_s
+    scenes = back.messages["/flown/scene"]
+    assert len(scenes) == len(ticks)
+    spans = {d: (t[0], t[-1]) for d, (t, _) in telemetry.tracks().items()}
+    for t, (_log, _pub, scene) in zip(ticks, scenes, strict=True):
+        shown = {int(e.id.removeprefix("flown_")) - 1 for e in scene.entities}
+        deleted = {int(d.id.removeprefix("flown_")) - 1 for d in scene.deletions}
+        assert shown | deleted == set(spans) and not shown & deleted, t
+        for drone, (first, last) in spans.items():
+            assert (drone in shown) == (first <= t <= last), (drone, t)
+    assert all(d.type == 0 for _l, _p, scene in scenes for d in scene.deletions)  # MATCHING_ID
+
+
 def test_flown_deviation_per_tick_is_flown_minus_planned(flight):
     compiled, telemetry, path = flight
     back = read_back(path)

@@ -184,9 +184,9 @@ def fake_vehicles(
 ) -> None:
     """Run simulated vehicles on loopback UDP until Ctrl-C (or --duration).
 
-    With --record LOG.mcap the vehicles' simulated states are logged beside the plan (show
-    time 0 where the flight best matches the plan) and written when the fleet stops, Ctrl-C
-    included.
+    With --record LOG.mcap the vehicles' simulated states are logged beside the plan, on the
+    show clock that `showc fly` sends with its setpoints, and written when the fleet stops,
+    Ctrl-C included.
     """
     from showc.compiled.show import read_compiled
     from showc.mavlink.fake_vehicle import FakeFleet, Faults, Limits, homes_for_show
@@ -248,16 +248,28 @@ def fake_vehicles(
 
 
 def _write_recording(path: Path, compiled: Any, recorder: Any) -> None:
-    from showc.mavlink.recording import align_to_plan
+    from showc.compiled.mission import read_setpoints
+    from showc.mavlink.fly import show_start_s
     from showc.mcaplog.flight import write_flight_log
 
     if not recorder.telemetry.samples:
         stderr.print(f"no vehicle armed: nothing flown, {path} not written", highlight=False)
         return
-    write_flight_log(path, compiled, align_to_plan(recorder.telemetry, compiled.trajectory))
-    stdout.print(
-        f"wrote {path} ({len(recorder.telemetry.samples)} telemetry samples)", highlight=False
+    tables = [
+        read_setpoints(compiled.folder / "drones" / f"{drone_name(i)}.setpoints.csv")
+        for i in range(compiled.n_drones)
+    ]
+    telemetry, on_show_clock = recorder.on_flight_clock(
+        show_start_s(tables), compiled.trajectory.duration_s
     )
+    if not on_show_clock:
+        stderr.print(
+            "no setpoint from showc fly reached the fleet, so it has no show clock: the log "
+            "counts show time from the first arming",
+            highlight=False,
+        )
+    write_flight_log(path, compiled, telemetry)
+    stdout.print(f"wrote {path} ({len(telemetry.samples)} telemetry samples)", highlight=False)
 
 
 @app.command()

@@ -274,6 +274,9 @@ class FakeVehicle:
         self.hold_until: float | None = None
         self.hold_point_m = np.zeros(3)
         self.guided_target: tuple[np.ndarray, np.ndarray, np.ndarray, int, float] | None = None
+        self.setpoint_stamp: tuple[int, float] | None = (
+            None  # (time_boot_ms, received), fly's clock
+        )
         self.speeds = {
             "ground": self.params["WPNAV_SPEED"] / 100,
             "climb": self.params["WPNAV_SPEED_UP"] / 100,
@@ -478,6 +481,7 @@ class FakeVehicle:
             int(msg.type_mask),
             now,
         )
+        self.setpoint_stamp = (int(msg.time_boot_ms), now)
         if not msg.type_mask & 0x400:  # yaw given
             self.yaw_rad = float(msg.yaw)
 

@@ -199,6 +199,9 @@ class _Flight:
         except LinkError:
             disarm_all(vehicles)
             raise
+        except KeyboardInterrupt:
+            disarm_all(vehicles)
+            raise LinkError("interrupted while arming: every drone was disarmed") from None
         try:
             self._take_off_and_start()
             self._stream()
@@ -418,8 +421,11 @@ def _check_homes(
         assert v.reported_home is not None  # wait_ready waited for it
         offset = geo.geodetic_to_ned(np.array(v.reported_home), home)
         distance = float(np.hypot(offset[0], offset[1]))
+        standing = float(np.hypot(v.ned_m[0], v.ned_m[1]))  # from the local origin: the home
         if distance > options.home_tolerance_m:
             away.append(f"{v.name} ({distance:.1f} m)")
+        elif not standing <= options.home_tolerance_m:
+            away.append(f"{v.name} (home right, but standing {standing:.1f} m from it)")
     if away:
         raise LinkError(
             f"these drones are not on their planned homes: {', '.join(away)}; each would "

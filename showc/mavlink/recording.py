@@ -2,8 +2,15 @@
 
 The fleet's vehicles simulate positions in the NED frame of their homes; the recorder turns
 them into the show frame (through pymap3d, like everything geodetic here) so that a log of a
-rehearsal compares with the plan directly. The vehicles have no show clock: samples count
-from the first arming, and `align_to_plan` moves time 0 to where the flight matches the plan.
+rehearsal compares with the plan directly.
+
+Time: samples are taken on the fleet's monotonic clock from the first arming. The show clock
+comes from `showc fly` itself: every setpoint it streams carries the flight clock in its
+time_boot_ms field (show time + `FLIGHT_CLOCK_OFFSET_S`, in ms). The recorder keeps, over
+every setpoint any vehicle received, the smallest (arrival - stamped show time): the
+least-delayed datagram, so show time = fleet clock - that offset, with the link's smallest
+delay as the only error. A fleet that never received a stamped setpoint (flown in AUTO, say)
+has no show clock: its log counts from the first arming, and says so.
 """
 
 from __future__ import annotations
@@ -16,8 +23,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from showc import geo
+from showc.mavlink.fly import FLIGHT_CLOCK_OFFSET_S
 from showc.telemetry import FlownTelemetry, TelemetrySample
-from showc.trajectory import ShowTrajectory
 
 if TYPE_CHECKING:
     from showc.mavlink.fake_vehicle import FakeVehicle
@@ -35,11 +42,20 @@ class FleetRecorder:
         self.heading_deg = heading_deg
         self.period_s = 1.0 / rate_hz
         self.telemetry = FlownTelemetry(start_epoch_s=0.0, drones=drones)
-        self._t0: float | None = None  # monotonic time of show time 0
+        self._t0: float | None = None  # monotonic time of the first arming (t_s = 0 there)
         self._next = 0.0
+        # smallest (arrival - stamped show time) of fly's setpoints: show time 0 on the
+        # monotonic clock; None until a stamped setpoint arrived
+        self.show_zero_s: float | None = None
 
     def sample(self, vehicles: list[FakeVehicle], now: float) -> None:
         """Called from the fleet's thread every tick; records at most once per period."""
+        for v in vehicles:
+            stamp = v.setpoint_stamp
+            if stamp is not None and stamp[0] > 0:
+                zero = stamp[1] - (stamp[0] / 1000.0 - FLIGHT_CLOCK_OFFSET_S)
+                if self.show_zero_s is None or zero < self.show_zero_s:
+                    self.show_zero_s = zero
         if self._t0 is None:
             if not any(v.armed for v in vehicles):
                 return
@@ -68,54 +84,18 @@ class FleetRecorder:
                 )
             )
 
-
-def planned_positions(
-    trajectory: ShowTrajectory, drones: np.ndarray, t_s: np.ndarray
-) -> np.ndarray:
-    """Exact planned positions (m, 3) of drones[i] at t_s[i] (clamped to the show)."""
-    times = trajectory.times_s
-    t = np.clip(t_s, times[0], times[-1])
-    k = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2)
-    tau = (t - times[k])[:, None]
-    a = trajectory.accelerations_mps2[drones, k]
-    return (
-        trajectory.positions_m[drones, k]
-        + trajectory.velocities_mps[drones, k] * tau
-        + 0.5 * a * tau * tau
-    )
-
-
-def align_to_plan(
-    telemetry: FlownTelemetry, trajectory: ShowTrajectory, step_s: float = 0.05
-) -> FlownTelemetry:
-    """The samples of the planned span, show time 0 moved to where the flight best matches the plan.
-
-    A fake fleet has no show clock of its own (the first arming is only a guess: a show that
-    starts in the air is preceded by a climb), so a rehearsal log is aligned by the time shift
-    that minimizes the mean squared distance to the plan.
-    """
-    if not telemetry.samples:
-        return telemetry
-    drones = np.array([s.drone for s in telemetry.samples])
-    t = np.array([s.t_s for s in telemetry.samples])
-    p = np.stack([s.position_m for s in telemetry.samples])
-    duration = trajectory.duration_s
-
-    def misfit(shift: float) -> float:
-        inside = (t - shift >= 0.0) & (t - shift <= duration)
-        if inside.sum() < len(t) * 0.25 * min(1.0, duration / max(t.max(), 1e-9)):
-            return float("inf")
-        error = p[inside] - planned_positions(trajectory, drones[inside], t[inside] - shift)
-        return float((error**2).sum(axis=1).mean())
-
-    coarse = np.arange(0.0, max(t.max() - duration, 0.0) + step_s, step_s * 4)
-    best = min(coarse, key=misfit)
-    fine = np.arange(max(0.0, best - 4 * step_s), best + 4 * step_s, step_s / 5)
-    shift = float(min(fine, key=misfit))
-    out = FlownTelemetry(start_epoch_s=telemetry.start_epoch_s + shift, drones=telemetry.drones)
-    for s in telemetry.samples:
-        # Only the planned span: before a show that starts in the air there is a climb, after
-        # one that ends in the air a landing, neither of which the plan describes.
-        if -step_s <= s.t_s - shift <= duration + step_s:
-            out.add(replace(s, t_s=s.t_s - shift))
-    return out
+    def on_flight_clock(self, start_s: float, end_s: float) -> tuple[FlownTelemetry, bool]:
+        """The recorded samples on the show clock, those from show time start_s to end_s (the
+        span `showc fly` flies: before it, a takeoff the plan does not describe). Returns
+        (telemetry, True) when fly's clock was received; without it (the samples counted from
+        the first arming, unclipped, False)."""
+        recorded = self.telemetry
+        if self.show_zero_s is None or self._t0 is None:
+            return recorded, False
+        shift = self.show_zero_s - self._t0  # t_s of show time 0
+        out = FlownTelemetry(start_epoch_s=recorded.start_epoch_s + shift, drones=recorded.drones)
+        for s in recorded.samples:
+            t_show = s.t_s - shift
+            if start_s - 1e-9 <= t_show <= end_s + 1e-9:
+                out.add(replace(s, t_s=t_show))
+        return out, True

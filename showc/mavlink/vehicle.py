@@ -663,8 +663,10 @@ def wait_ready(
                     v.request_streams(streams)
         if now >= next_log:
             next_log = now + 10.0
+            v, problems = pending[0]
             log(
-                f"waiting for {len(pending)} of {len(vehicles)} drones to be ready ({waited:.0f} s)"
+                f"waiting for {len(pending)} of {len(vehicles)} drones to be ready "
+                f"({waited:.0f} s; {v.name}: {', '.join(problems)})"
             )
         time.sleep(0.1)
     streams_only = all(all(" Hz (asked " in p for p in problems) for _v, problems in pending)

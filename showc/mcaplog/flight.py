@@ -6,7 +6,9 @@ Show time 0 is the flight clock's `telemetry.start_epoch_s`.
 
 Topics besides the planned ones (see `showc.mcaplog`):
   /telemetry/drone_NNN  JSON  every report of one drone, show frame
-  /flown/scene          foxglove.SceneUpdate  where each drone was at each planned tick
+  /flown/scene          foxglove.SceneUpdate  where each drone was at each planned tick; a
+                        drone not reporting at a tick is deleted there (so every tick names
+                        every drone that ever reported)
   /flown/deviation      JSON  distance flown - planned per drone at each planned tick
 """
 
@@ -23,6 +25,8 @@ from foxglove.messages import (
     Pose,
     Quaternion,
     SceneEntity,
+    SceneEntityDeletion,
+    SceneEntityDeletionType,
     SceneUpdate,
     SpherePrimitive,
     Vector3,
@@ -195,25 +199,35 @@ def write_flight_log(path: Path, compiled: CompiledShow, telemetry: FlownTelemet
                 next_sample += 1
             scene.write_tick(j)
             stamp = foxglove_timestamp(tick_ns)
-            entities = [
-                SceneEntity(
-                    timestamp=stamp,
-                    frame_id=SHOW_FRAME,
-                    id=f"flown_{drone_name(d)[6:]}",
-                    spheres=[
-                        SpherePrimitive(
-                            pose=Pose(
-                                position=Vector3(x=p[0], y=p[1], z=p[2]), orientation=identity
-                            ),
-                            size=size,
-                            color=grey,
+            entities = []
+            deletions = []
+            for d, track in flown.items():
+                entity_id = f"flown_{drone_name(d)[6:]}"
+                p = track[j].tolist()
+                if np.isnan(p[0]):  # not reporting now: its sphere goes (a viewer keeps it else)
+                    deletions.append(
+                        SceneEntityDeletion(
+                            timestamp=stamp, type=SceneEntityDeletionType.MatchingId, id=entity_id
                         )
-                    ],
+                    )
+                    continue
+                entities.append(
+                    SceneEntity(
+                        timestamp=stamp,
+                        frame_id=SHOW_FRAME,
+                        id=entity_id,
+                        spheres=[
+                            SpherePrimitive(
+                                pose=Pose(
+                                    position=Vector3(x=p[0], y=p[1], z=p[2]), orientation=identity
+                                ),
+                                size=size,
+                                color=grey,
+                            )
+                        ],
+                    )
                 )
-                for d, track in flown.items()
-                if not np.isnan((p := track[j].tolist())[0])
-            ]
-            flown_scene.log(SceneUpdate(entities=entities), log_time=tick_ns)
+            flown_scene.log(SceneUpdate(deletions=deletions, entities=entities), log_time=tick_ns)
             log.messages += 1
             row = deviations[j]
             reporting = np.isfinite(row)
