@@ -146,3 +146,24 @@ def test_describe_hold_names_who_did_not_confirm():
         "these drones did not confirm a hold: drone_003 (no HEARTBEAT for 2.0 s); "
         "the others confirmed (BRAKE)"
     )
+
+
+def test_unanswered_message_intervals_fall_back_to_request_data_stream(vehicle, monkeypatch):
+    """Nothing answers SET_MESSAGE_INTERVAL: each stream's group is asked for with
+    REQUEST_DATA_STREAM instead, once per group, at the highest rate any of its messages needs."""
+    sent = []
+    monkeypatch.setattr(
+        vehicle.conn.mav, "request_data_stream_send", lambda *args: sent.append(args)
+    )
+    streams = [
+        s
+        for s in fly_streams(10.0)
+        if s.name in ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "HEARTBEAT")
+    ]
+    how = vehicle.request_streams(streams)
+    assert how == {
+        "LOCAL_POSITION_NED": "REQUEST_DATA_STREAM (SET_MESSAGE_INTERVAL unanswered)",
+        "HEARTBEAT": "not requestable",
+        "GLOBAL_POSITION_INT": "REQUEST_DATA_STREAM (SET_MESSAGE_INTERVAL unanswered)",
+    }
+    assert sent == [(1, 1, mavlink.MAV_DATA_STREAM_POSITION, 10, 1)]

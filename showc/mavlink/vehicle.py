@@ -49,6 +49,9 @@ RATE_WINDOW_S = 2.0  # window over which a stream's rate is measured
 RATE_FRACTION = 0.7  # a stream arrives "at the rate asked" at this share of it or more
 HOLD_MODES = ("BRAKE", "LOITER")  # ArduCopter modes that hold position, in order of preference
 HOLD_ECHO_M = 0.2  # generic hold: POSITION_TARGET_LOCAL_NED within this of the hold target
+HOLD_REST_MPS = 0.2  # generic hold: ... or the vehicle this slow,
+HOLD_SETTLED_M = 1.0  # this close to the target,
+HOLD_SETTLED_S = 1.0  # for this long
 
 # EKF_STATUS_REPORT flags a vehicle needs before it may arm and fly by GPS (ArduPilot
 # autotest's wait_ekf_happy with require_absolute), and the flags that must be clear.
@@ -540,8 +543,9 @@ class Vehicle:
             time.sleep(0.1)
 
     def _generic_hold(self, timeout_s: float) -> HoldResult:
-        """Position-hold setpoints at where the vehicle is, repeated until its
-        POSITION_TARGET_LOCAL_NED echoes them."""
+        """Position-hold setpoints at where the vehicle is, repeated until it acknowledges them:
+        its POSITION_TARGET_LOCAL_NED echoes the target, or it reports itself at rest within
+        HOLD_SETTLED_M of the target for HOLD_SETTLED_S."""
         target = self.ned_m.copy()
         if not np.all(np.isfinite(target)):
             return HoldResult(self.name, False, "no position reported to hold at")
@@ -552,15 +556,23 @@ class Vehicle:
         )
         deadline = time.monotonic() + timeout_s
         self.position_target = None
+        settled_since: float | None = None
         while time.monotonic() < deadline:
-            self.setpoint(
-                target, np.zeros(3), np.zeros(3), float(self.attitude[2]), TYPE_MASK_POSITION
-            )
+            yaw = float(self.attitude[2])
+            self.setpoint(target, np.zeros(3), np.zeros(3), yaw, TYPE_MASK_POSITION)
             echo = self.position_target
             if echo is not None and float(np.linalg.norm(echo - target)) <= HOLD_ECHO_M:
                 return HoldResult(self.name, True, "position hold (target echoed)")
+            now = time.monotonic()
+            at_rest = (
+                float(np.linalg.norm(self.velocity_mps)) <= HOLD_REST_MPS
+                and float(np.linalg.norm(self.ned_m - target)) <= HOLD_SETTLED_M
+            )
+            settled_since = (settled_since or now) if at_rest else None
+            if settled_since is not None and now - settled_since >= HOLD_SETTLED_S:
+                return HoldResult(self.name, True, "position hold (at rest on the target)")
             time.sleep(0.1)
-        return HoldResult(self.name, False, "the hold setpoint was never echoed")
+        return HoldResult(self.name, False, "did not settle on its hold setpoint")
 
     def close(self) -> None:
         self._stop.set()
