@@ -118,3 +118,49 @@ def test_inspect_names_what_is_wrong(show_log, tmp_path):
     assert missing.exit_code == 8 and "no such file" in missing.output
     folder = runner.invoke(app, ["inspect", str(tmp_path)])
     assert folder.exit_code == 8 and "folder" in folder.output
+
+
+def _flight_log(tmp_path, telemetry_filter=None):
+    compiled = make_compiled(tmp_path / "out")
+    telemetry = fly(compiled, seed=4)
+    if telemetry_filter is not None:
+        telemetry.samples[:] = [s for s in telemetry.samples if telemetry_filter(s)]
+    path = tmp_path / "flight.mcap"
+    write_flight_log(path, compiled, telemetry)
+    return compiled, telemetry, path
+
+
+def test_inspect_warns_when_the_flown_separation_is_below_the_safety_distance(tmp_path):
+    """The test trajectory's straight lines bring drones closer than the show's safety distance:
+    a warning names the pair and the time; the exit code stays 0."""
+    compiled, telemetry, path = _flight_log(tmp_path)
+    distance, a, b, t_sep = min_flown_separation(telemetry)
+    assert distance < compiled.safety_distance_m
+    result = runner.invoke(app, ["inspect", str(path)])
+    assert result.exit_code == 0, result.output
+    assert (
+        f"warning: flown separation {distance:.3f} m between drone_{a + 1:03d} and "
+        f"drone_{b + 1:03d} at t = {t_sep:.2f} s is below the show's safety distance "
+        f"{compiled.safety_distance_m:g} m"
+    ) in result.output.replace("\n", " ")
+
+
+def test_inspect_min_separation_makes_it_an_error(tmp_path):
+    _compiled, telemetry, path = _flight_log(tmp_path)
+    distance, a, b, t_sep = min_flown_separation(telemetry)
+    below = runner.invoke(app, ["inspect", str(path), "--min-separation", f"{distance + 0.01}"])
+    assert below.exit_code == 9, below.output
+    assert (
+        f"flown separation {distance:.3f} m between drone_{a + 1:03d} and drone_{b + 1:03d} "
+        f"at t = {t_sep:.2f} s is below --min-separation"
+    ) in below.output.replace("\n", " ")
+    above = runner.invoke(app, ["inspect", str(path), "--min-separation", f"{distance - 0.01}"])
+    assert above.exit_code == 0, above.output
+
+
+def test_inspect_says_nothing_when_the_drones_kept_their_distance(tmp_path):
+    # drone_001 and drone_004 only: never closer than 9.6 m in the plan
+    _compiled, _telemetry, path = _flight_log(tmp_path, lambda s: s.drone in (0, 3))
+    result = runner.invoke(app, ["inspect", str(path), "--min-separation", "3"])
+    assert result.exit_code == 0, result.output
+    assert "smallest separation" in result.output and "warning" not in result.output
