@@ -15,7 +15,7 @@ from typer.testing import CliRunner
 from showc.cli import app
 from showc.compiled.show import read_compiled
 from showc.errors import FlightAbortedError, LinkError
-from showc.mavlink.fake_vehicle import FakeFleet, Limits, homes_for_show
+from showc.mavlink.fake import FakeFleet, homes_for_show
 from showc.mavlink.fly import FlightResult, FlyOptions, fly_show
 
 pytestmark = pytest.mark.timeout(120)
@@ -28,14 +28,27 @@ def compiled(tmp_path_factory) -> Path:
     return compile_with_missions(PAPER, tmp_path_factory.mktemp("paper") / "out")
 
 
-def show_fleet(compiled: Path, base_port: int = 0) -> FakeFleet:
+# Both fake autopilots: ArduCopter as measured (nothing streamed until asked, home and arming
+# only after boot, BRAKE), on a 1/20 boot clock; and the generic (PX4-like) vehicle.
+PROFILES = ("ardupilot", "generic")
+BOOT_SCALE = 0.05  # ardupilot: home after 1 s, arming accepted after 2.25 s
+HOLD_TEXT = {"ardupilot": "BRAKE", "generic": "position hold (at rest on the target)"}
+
+
+@pytest.fixture(params=PROFILES)
+def autopilot(request) -> str:
+    return request.param
+
+
+def show_fleet(compiled: Path, base_port: int = 0, autopilot: str = "ardupilot") -> FakeFleet:
     show = read_compiled(compiled)
-    limits = Limits.of_show(show.limits)
     fleet = FakeFleet(
         show.n_drones,
         base_port,
         homes=homes_for_show(show.origin, show.heading_deg, show.homes_m),
-        limits=limits,
+        limits=show.limits,
+        autopilot=autopilot,
+        boot_scale=BOOT_SCALE,
     )
     for vehicle in fleet.vehicles:  # a brisk climb and landing keep the test short
         vehicle.params["WPNAV_SPEED_UP"] = 300.0
@@ -43,9 +56,9 @@ def show_fleet(compiled: Path, base_port: int = 0) -> FakeFleet:
     return fleet
 
 
-def test_lost_link_makes_every_drone_hold(compiled: Path) -> None:
+def test_lost_link_makes_every_drone_hold(compiled: Path, autopilot: str) -> None:
     show = read_compiled(compiled)
-    with show_fleet(compiled) as fleet:
+    with show_fleet(compiled, autopilot=autopilot) as fleet:
         silenced = fleet.vehicles[4]
 
         def cut_link() -> None:
@@ -68,8 +81,9 @@ def test_lost_link_makes_every_drone_hold(compiled: Path) -> None:
     message = str(raised.value)
     assert re.match(r"lost link at t = [\d.]+ s with drone_005; ", message), message
     assert "these drones did not confirm a hold: drone_005 (no HEARTBEAT for" in message
-    assert "the others confirmed (BRAKE)" in message
-    assert modes == ["BRAKE"] * 15  # as each vehicle's HEARTBEAT said when fly returned
+    assert f"the others confirmed ({HOLD_TEXT[autopilot]})" in message
+    if autopilot == "ardupilot":
+        assert modes == ["BRAKE"] * 15  # as each vehicle's HEARTBEAT said when fly returned
     assert max(speeds) < 0.5  # the others have braked to a hold, not flying on
     result = raised.value.result
     assert isinstance(result, FlightResult) and result.aborted
@@ -79,7 +93,7 @@ def test_lost_link_makes_every_drone_hold(compiled: Path) -> None:
     assert len(result.telemetry.samples) > 15 * 5
 
 
-def test_fly_paper_show_on_16_fake_vehicles(compiled: Path, tmp_path: Path) -> None:
+def test_fly_paper_show_on_16_fake_vehicles(compiled: Path, tmp_path: Path, autopilot: str) -> None:
     """`showc fly --record`: within 0.5 m of the plan, separation kept, 20 Hz, landed."""
     from showc.flown import deviation_from_plan, min_flown_separation
     from showc.mcaplog.reader import read_log  # the MCAP engineer's reader
@@ -87,7 +101,7 @@ def test_fly_paper_show_on_16_fake_vehicles(compiled: Path, tmp_path: Path) -> N
     show = read_compiled(compiled)
     base = 24200
     log = tmp_path / "flight.mcap"
-    with show_fleet(compiled, base) as fleet:
+    with show_fleet(compiled, base, autopilot) as fleet:
         result = CliRunner().invoke(
             app, ["fly", str(compiled), "--base-port", str(base), "--record", str(log)]
         )
@@ -124,7 +138,7 @@ def test_cli_fake_vehicles_runs_for_its_duration(compiled: Path) -> None:
     assert 0.5 <= time.monotonic() - started < 5
 
 
-def test_ctrl_c_makes_every_drone_hold(compiled: Path, tmp_path: Path) -> None:
+def test_ctrl_c_makes_every_drone_hold(compiled: Path, tmp_path: Path, autopilot: str) -> None:
     import signal
     import subprocess
     import sys
@@ -132,7 +146,7 @@ def test_ctrl_c_makes_every_drone_hold(compiled: Path, tmp_path: Path) -> None:
     base = 24400
     showc = Path(sys.executable).parent / "showc"
     log = tmp_path / "aborted.mcap"
-    with show_fleet(compiled, base) as fleet:
+    with show_fleet(compiled, base, autopilot) as fleet:
         proc = subprocess.Popen(
             [
                 str(showc),
@@ -167,12 +181,14 @@ def test_ctrl_c_makes_every_drone_hold(compiled: Path, tmp_path: Path) -> None:
         time.sleep(1.0)
         speeds = [float((v.velocity_ned_mps**2).sum() ** 0.5) for v in fleet.vehicles]
     assert proc.returncode == 7, output
-    assert "interrupted at t = " in output and "every drone confirmed a hold (BRAKE)" in output
-    assert modes == ["BRAKE"] * 16
+    assert "interrupted at t = " in output
+    assert f"every drone confirmed a hold ({HOLD_TEXT[autopilot]})" in output
+    if autopilot == "ardupilot":
+        assert modes == ["BRAKE"] * 16
     assert max(speeds) < 0.3
     # the summary of what was flown is printed, and the log written, aborted as it was
     assert "worst deviation from the plan" in output and "(aborted)" in output
-    assert f"wrote {log}" in output
+    assert f"wrote {log}" in output.replace("\n", "")
     from showc.mcaplog.reader import read_log
 
     flown = read_log(log).telemetry
@@ -202,14 +218,14 @@ timeline:
 """
 
 
-def test_fly_a_show_with_takeoff_and_landing(tmp_path: Path) -> None:
+def test_fly_a_show_with_takeoff_and_landing(tmp_path: Path, autopilot: str) -> None:
     from showc.mavlink.fly import show_start_s
 
     script = tmp_path / "short.yaml"
     script.write_text(SHORT_TAKEOFF_LANDING)
     out = compile_with_missions(script, tmp_path / "out")
     show = read_compiled(out)
-    with show_fleet(out) as fleet:
+    with show_fleet(out, autopilot=autopilot) as fleet:
         result = fly_show(show, endpoints_for(fleet), options=FlyOptions(rate_hz=20.0))
         landed = [v.position_ned_m.copy() for v in fleet.vehicles]
     from showc.compiled.mission import read_setpoints
@@ -226,37 +242,70 @@ def test_fly_a_show_with_takeoff_and_landing(tmp_path: Path) -> None:
     )
 
 
-def test_fly_refuses_a_drone_off_its_home(compiled: Path) -> None:
+def test_fly_refuses_a_drone_off_its_home(compiled: Path, autopilot: str) -> None:
     from showc import geo
 
     show = read_compiled(compiled)
     homes = homes_for_show(show.origin, show.heading_deg, show.homes_m)
     moved = geo.ned_to_geodetic(np.array([3.0, 0.0, 0.0]), homes[2])  # 3 m north of its home
     homes[2] = (float(moved[0]), float(moved[1]), float(moved[2]))
-    with FakeFleet(16, 0, homes=homes, limits=Limits.of_show(show.limits)) as fleet:
+    with FakeFleet(
+        16, 0, homes=homes, limits=show.limits, autopilot=autopilot, boot_scale=BOOT_SCALE
+    ) as fleet:
         with pytest.raises(LinkError, match=r"not on their planned homes: drone_003 \(3\.0 m\)"):
             fly_show(show, endpoints_for(fleet))
         assert not any(v.armed for v in fleet.vehicles)
 
 
-def test_telemetry_that_does_not_flow_is_named_before_arming(compiled: Path) -> None:
-    """Vehicles that send LOCAL_POSITION_NED at 2 Hz, whatever is asked: fly asks for 10 Hz,
-    measures, and refuses with a per-drone message; nothing is armed."""
+def test_telemetry_that_does_not_flow_is_named_before_arming(
+    compiled: Path, autopilot: str
+) -> None:
+    """Vehicles that take no stream request (the generic one keeps its 2 Hz default, the
+    ArduPilot one sends nothing): fly asks for 10 Hz, measures, and refuses with a per-drone
+    message; nothing is armed."""
     show = read_compiled(compiled)
     with FakeFleet(
         16,
         0,
         homes=homes_for_show(show.origin, show.heading_deg, show.homes_m),
-        limits=Limits.of_show(show.limits),
+        limits=show.limits,
         telemetry_hz=2.0,
+        autopilot=autopilot,
+        boot_scale=BOOT_SCALE,
     ) as fleet:
+        for vehicle in fleet.vehicles:
+            vehicle.streams.set_interval = lambda *_args: False  # type: ignore[method-assign]
+            vehicle.streams.request_data_stream = lambda *_args: None  # type: ignore[method-assign]
         with pytest.raises(LinkError) as raised:
             fly_show(show, endpoints_for(fleet), options=FlyOptions(ready_timeout_s=4.0))
         assert not any(v.armed for v in fleet.vehicles)
     message = str(raised.value)
     assert not isinstance(raised.value, FlightAbortedError)
-    assert message.startswith("telemetry does not flow within 4 s on 16 of 16 drones")
-    assert re.search(r"drone_016: LOCAL_POSITION_NED at [\d.]+ Hz \(asked 10 Hz\)", message)
+    assert message.startswith("telemetry does not flow within 4 s on 16 of 16 drones"), message
+    rate = "2.0" if autopilot == "generic" else "0.0"
+    assert f"drone_016: LOCAL_POSITION_NED at {rate} Hz (asked 10 Hz)" in message
+
+
+def test_streams_refused_by_interval_come_by_request_data_stream(compiled: Path) -> None:
+    """An ArduPilot that refuses SET_MESSAGE_INTERVAL still streams after REQUEST_DATA_STREAM,
+    and fly finds it ready."""
+    from showc.mavlink.vehicle import connect, fly_streams, open_fleet, wait_ready
+
+    show = read_compiled(compiled)
+    with show_fleet(compiled) as fleet:
+        for vehicle in fleet.vehicles:
+            vehicle.streams.set_interval = lambda *_args: False  # type: ignore[method-assign]
+        vehicles = open_fleet(endpoints_for(fleet))
+        try:
+            connect(vehicles, 5.0)
+            report = wait_ready(vehicles, fly_streams(10.0), 10.0)
+            assert all(t is not None for t in report.ready_s.values())
+            assert vehicles[0].requested["LOCAL_POSITION_NED"].startswith("REQUEST_DATA_STREAM")
+            assert vehicles[0].rate_hz("LOCAL_POSITION_NED") >= 7.0
+        finally:
+            for v in vehicles:
+                v.close()
+    assert show.n_drones == len(vehicles)
 
 
 def test_fly_stops_below_min_separation_with_its_own_exit_code(compiled: Path) -> None:

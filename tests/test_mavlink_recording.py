@@ -13,7 +13,7 @@ from showc.cli import app
 from showc.compiled.mission import read_setpoints
 from showc.compiled.show import read_compiled
 from showc.flown import deviation_from_plan
-from showc.mavlink.fake_vehicle import FakeFleet, Limits, homes_for_show
+from showc.mavlink.fake import FakeFleet, homes_for_show
 from showc.mavlink.fly import FlyOptions, fly_show, show_start_s
 from showc.mavlink.recording import FleetRecorder
 from showc.mcaplog.flight import write_flight_log
@@ -36,7 +36,7 @@ def test_fleet_recording_agrees_with_what_fly_received(compiled: Path, tmp_path:
         show.n_drones,
         base,
         homes=homes_for_show(show.origin, show.heading_deg, show.homes_m),
-        limits=Limits.of_show(show.limits),
+        limits=show.limits,
         recorder=recorder,
     )
     for vehicle in fleet.vehicles:  # a brisk climb and landing keep the test short
@@ -112,7 +112,7 @@ def test_a_show_that_starts_on_the_ground_is_logged_on_the_fly_clock(tmp_path: P
         show.n_drones,
         0,
         homes=homes_for_show(show.origin, show.heading_deg, show.homes_m),
-        limits=Limits.of_show(show.limits),
+        limits=show.limits,
         recorder=recorder,
     )
     for vehicle in fleet.vehicles:
@@ -145,7 +145,7 @@ def test_a_fleet_never_flown_by_fly_has_no_show_clock(compiled: Path) -> None:
         show.n_drones,
         0,
         homes=homes_for_show(show.origin, show.heading_deg, show.homes_m),
-        limits=Limits.of_show(show.limits),
+        limits=show.limits,
         recorder=recorder,
     ) as fleet:
         vehicle = fleet.vehicles[0]

@@ -27,7 +27,7 @@ from showc.mavlink.fly import FLIGHT_CLOCK_OFFSET_S
 from showc.telemetry import FlownTelemetry, TelemetrySample
 
 if TYPE_CHECKING:
-    from showc.mavlink.fake_vehicle import FakeVehicle
+    from showc.mavlink.fake.vehicle import FakeVehicle
 
 Origin = tuple[float, float, float]
 

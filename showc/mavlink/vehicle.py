@@ -649,11 +649,13 @@ def wait_ready(
         waited = now - started
         pending = []
         for v in vehicles:
-            problems = v.readiness_problems()
             if waited >= RATE_WINDOW_S:  # the window holds only what arrived since the request
-                problems += v.stream_problems(streams)
+                flowing = v.stream_problems(streams)
             else:
-                problems.append("measuring stream rates")
+                flowing = ["measuring stream rates"]
+            silent = {p.split(" at ")[0] for p in flowing}
+            # a stream that does not flow is named once, as such
+            problems = flowing + [p for p in v.readiness_problems() if p[3:] not in silent]
             if problems:
                 report.ready_s[v.name] = None
                 pending.append((v, problems))
@@ -681,7 +683,7 @@ def wait_ready(
                 f"({waited:.0f} s; {v.name}: {', '.join(problems)})"
             )
         time.sleep(0.1)
-    streams_only = all(all(" Hz (asked " in p for p in problems) for _v, problems in pending)
+    streams_only = all(any(" Hz (asked " in p for p in problems) for _v, problems in pending)
     detail = "; ".join(f"{v.name}: {', '.join(problems)}" for v, problems in pending)
     what = "telemetry does not flow" if streams_only else "not ready to arm"
     raise LinkError(
