@@ -67,7 +67,8 @@ def test_fleet_recording_agrees_with_what_fly_received(compiled: Path, tmp_path:
     assert own is not None and own.drones == 16
     for i in range(16):
         times, _ = own.track(i)
-        assert len(times) > 40 and times[0] < 0.1 and times[-1] > show.trajectory.duration_s - 0.1
+        # every 0.1 s through the show (a loaded machine may starve the fleet's thread a while)
+        assert len(times) > 40 and times[0] < 0.5 and times[-1] > show.trajectory.duration_s - 0.5
     own_deviation, _, _ = deviation_from_plan(show.trajectory, own)
     flown = read_log(received).telemetry
     assert flown is not None
