@@ -38,8 +38,9 @@ from typing import Any
 import numpy as np
 
 from showc.errors import LinkError
-from showc.mavlink import mavlink, mavutil
-from showc.mavlink.protocol import COPTER_MODE_NAMES, COPTER_MODES, GCS_COMPONENT_ID, GCS_SYSTEM_ID
+from showc.mavlink import mavlink
+from showc.mavlink.link import open_link
+from showc.mavlink.protocol import COPTER_MODE_NAMES, COPTER_MODES
 from showc.mavlink.upload import Endpoint
 
 COMMAND_TIMEOUT_S = 1.0
@@ -175,20 +176,17 @@ class Vehicle:
     def __init__(self, endpoint: Endpoint, signing_key: bytes | None = None) -> None:
         self.endpoint = endpoint
         self.name = endpoint.name
-        try:
-            self.conn = mavutil.mavlink_connection(
+        try:  # bound towards the peer, its datagrams only (showc.mavlink.link)
+            self.conn = open_link(
                 endpoint.connection,
+                system_id=endpoint.system_id,
                 baud=endpoint.baud,
-                source_system=GCS_SYSTEM_ID,
-                source_component=GCS_COMPONENT_ID,
+                signing_key=signing_key,
             )
         except Exception as exc:  # mavutil raises OSError, SerialException, ValueError...
             raise LinkError(f"{endpoint.name}: cannot open {endpoint.connection}: {exc}") from exc
-        if signing_key is not None:
-            self.conn.setup_signing(
-                signing_key, sign_outgoing=True, allow_unsigned_callback=lambda _mav, _msg_id: False
-            )
         self.send_lock = threading.Lock()
+        self.send_errors = 0  # sends that failed (a closed TCP link): the silence tells the rest
         self.acks: deque[tuple[float, Any]] = deque(maxlen=64)  # (monotonic, COMMAND_ACK)
         self.texts: deque[tuple[float, str]] = deque(maxlen=64)  # (monotonic, STATUSTEXT)
         self.last_heard = 0.0
@@ -220,10 +218,7 @@ class Vehicle:
             now = time.monotonic()
             if now >= next_heartbeat:
                 next_heartbeat = now + HEARTBEAT_PERIOD_S
-                try:
-                    self.heartbeat()
-                except OSError:
-                    pass
+                self.heartbeat()
             try:
                 msg = self.conn.recv_match(blocking=True, timeout=0.1)
             except (OSError, AttributeError):  # AttributeError: mavutil after a closed socket
@@ -287,18 +282,35 @@ class Vehicle:
                 )
 
     # --- sending ---------------------------------------------------------------------------
-    def heartbeat(self) -> None:
+    def _send(self, send: Callable[..., None], *args: Any) -> None:
+        """One message out; a link that fails (a closed TCP connection) is counted, not raised:
+        the vehicle's silence is what names it lost."""
         with self.send_lock:
-            self.conn.mav.heartbeat_send(
-                mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0
-            )
+            try:
+                send(*args)
+            except OSError:
+                self.send_errors += 1
+
+    def heartbeat(self) -> None:
+        self._send(
+            self.conn.mav.heartbeat_send,
+            mavlink.MAV_TYPE_GCS,
+            mavlink.MAV_AUTOPILOT_INVALID,
+            0,
+            0,
+            0,
+        )
 
     def send_command(self, command: int, *params: float, confirmation: int = 0) -> None:
         p = [*params, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0][:7]
-        with self.send_lock:
-            self.conn.mav.command_long_send(
-                self.endpoint.system_id, self.endpoint.component_id, command, confirmation, *p
-            )
+        self._send(
+            self.conn.mav.command_long_send,
+            self.endpoint.system_id,
+            self.endpoint.component_id,
+            command,
+            confirmation,
+            *p,
+        )
 
     def command(
         self,
@@ -336,19 +348,19 @@ class Vehicle:
         type_mask: int,
         stamp_ms: int = 0,
     ) -> None:
-        with self.send_lock:
-            self.conn.mav.set_position_target_local_ned_send(
-                stamp_ms & 0xFFFFFFFF,
-                self.endpoint.system_id,
-                self.endpoint.component_id,
-                mavlink.MAV_FRAME_LOCAL_NED,
-                type_mask,
-                *ned_m,
-                *vel_mps,
-                *acc_mps2,
-                yaw_rad,
-                0.0,
-            )
+        self._send(
+            self.conn.mav.set_position_target_local_ned_send,
+            stamp_ms & 0xFFFFFFFF,
+            self.endpoint.system_id,
+            self.endpoint.component_id,
+            mavlink.MAV_FRAME_LOCAL_NED,
+            type_mask,
+            *ned_m,
+            *vel_mps,
+            *acc_mps2,
+            yaw_rad,
+            0.0,
+        )
 
     # --- telemetry streams -----------------------------------------------------------------
     def request_streams(self, streams: Sequence[Stream]) -> dict[str, str]:
@@ -377,14 +389,14 @@ class Vehicle:
             else:
                 how[stream.name] = "not requestable"
         for group, rate in fallback.items():
-            with self.send_lock:
-                self.conn.mav.request_data_stream_send(
-                    self.endpoint.system_id,
-                    self.endpoint.component_id,
-                    group,
-                    max(1, round(rate)),
-                    1,
-                )
+            self._send(
+                self.conn.mav.request_data_stream_send,
+                self.endpoint.system_id,
+                self.endpoint.component_id,
+                group,
+                max(1, round(rate)),
+                1,
+            )
         self.requested = how
         return how
 
