@@ -322,3 +322,70 @@ def test_fly_stops_below_min_separation_with_its_own_exit_code(compiled: Path) -
         result.output.replace("\n", " "),
     )
     assert "smallest separation flown" in result.output  # the figures came first
+
+
+def test_a_closed_tcp_link_makes_every_drone_hold(compiled: Path) -> None:
+    """Over TCP: drone_005's vehicle closes the connection mid-show (and takes no new one).
+    fly names it, and every other drone confirms BRAKE."""
+    import socket
+
+    from showc.mavlink.upload import Endpoint
+    from showc.names import drone_name
+
+    show = read_compiled(compiled)
+    fleet = FakeFleet(
+        show.n_drones,
+        0,
+        homes=homes_for_show(show.origin, show.heading_deg, show.homes_m),
+        limits=show.limits,
+        tcp_base_port=0,
+        boot_scale=BOOT_SCALE,
+    )
+    with fleet:
+        endpoints = [
+            Endpoint(i, drone_name(i), f"tcp:127.0.0.1:{port}", i + 1)
+            for i, port in enumerate(fleet.tcp_ports)
+        ]
+        closed = fleet.vehicles[4]
+
+        def close_link() -> None:
+            while closed.flight.setpoint is None or closed.position_ned_m[2] > -9.0:
+                time.sleep(0.05)
+            time.sleep(1.0)
+            assert closed.tcp_listener is not None
+            closed.tcp_listener.close()  # no reconnection either
+            for client in list(closed.tcp_clients):
+                client.shutdown(socket.SHUT_RDWR)
+
+        threading.Thread(target=close_link, daemon=True).start()
+        with pytest.raises(FlightAbortedError) as raised:
+            fly_show(show, endpoints, options=FlyOptions(land=False))
+        modes = [v.mode_name for i, v in enumerate(fleet.vehicles) if i != 4]
+    message = str(raised.value)
+    assert re.match(r"lost link at t = [\d.]+ s with drone_005; ", message), message
+    assert "drone_005 (no HEARTBEAT for" in message and "the others confirmed (BRAKE)" in message
+    assert modes == ["BRAKE"] * 15
+
+
+def test_a_fleet_still_booting_is_named_with_what_it_lacks(compiled: Path) -> None:
+    """ArduPilot-like vehicles just powered up (home after 20 s, arming after 45 s): with
+    --ready-timeout 3 fly names every drone and what it still lacks, before arming any."""
+    show = read_compiled(compiled)
+    base = 24800
+    with FakeFleet(
+        show.n_drones,
+        base,
+        homes=homes_for_show(show.origin, show.heading_deg, show.homes_m),
+        limits=show.limits,
+        autopilot="ardupilot",
+        boot_scale=1.0,
+    ) as fleet:
+        result = CliRunner().invoke(
+            app, ["fly", str(compiled), "--base-port", str(base), "--ready-timeout", "3"]
+        )
+        assert not any(v.armed for v in fleet.vehicles)
+    output = result.output.replace("\n", " ")
+    assert result.exit_code == 7, output
+    assert "not ready to arm within 3 s on 16 of 16 drones" in output
+    assert "drone_016: no HOME_POSITION, EKF not ready (flags 0xa7)" in output
+    assert "pre-arm checks failing" in output
