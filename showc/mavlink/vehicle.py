@@ -647,7 +647,7 @@ def wait_ready(
     streams arrive at the rate asked; a LinkError names each drone that is not, and why."""
     parallel(len(vehicles), lambda i: vehicles[i].request_streams(streams))
     for v in vehicles:
-        fallback = {k: h for k, h in v.requested.items() if h != "SET_MESSAGE_INTERVAL"}
+        fallback = {k: h for k, h in v.requested.items() if h.startswith("REQUEST_DATA")}
         if fallback:
             log(f"{v.name}: " + ", ".join(f"{k} by {h}" for k, h in fallback.items()))
     started = time.monotonic()
