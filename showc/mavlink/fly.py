@@ -81,7 +81,7 @@ class FlyOptions:
     arm_timeout_s: float = 30.0
     ready_tolerance_m: float = 0.5  # how close to its first setpoint each drone must get
     approach_timeout_s: float = 60.0  # takeoff altitude, then the first setpoint
-    link_timeout_s: float = 1.5  # not heard for this long: lost
+    link_timeout_s: float = 3.0  # not heard for this long: lost (ArduPilot GCS failsafe: 5 s)
     hold_timeout_s: float = 5.0  # to confirm a hold
     lead_s: float = 0.5  # between "all ready" and t = 0
     land: bool = True

@@ -747,7 +747,7 @@ def disarm_all(vehicles: Sequence[Vehicle]) -> None:
 
 
 def hold_all(
-    vehicles: Sequence[Vehicle], timeout_s: float = 5.0, link_timeout_s: float = 1.5
+    vehicles: Sequence[Vehicle], timeout_s: float = 5.0, link_timeout_s: float = 3.0
 ) -> list[HoldResult]:
     """Every vehicle told to hold at once; each result says whether the vehicle confirmed.
     A second Ctrl-C during the hold does not cut it short."""
