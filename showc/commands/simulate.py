@@ -12,10 +12,12 @@ import typer
 from pydantic import BaseModel, ConfigDict, Field
 from rich.table import Table
 
-from showc.cli import app, stdout
+from showc.console import stdout
 from showc.errors import InputError, Problem
 from showc.names import drone_name
 from showc.wind import Gust, Turbulence, WindSpec
+
+commands = typer.Typer()  # registered on the showc app by `register`
 
 Finite = Annotated[float, Field(allow_inf_nan=False, strict=True)]
 Speed = Annotated[float, Field(ge=0, le=60, allow_inf_nan=False, strict=True)]
@@ -104,7 +106,7 @@ def _option_spec(
     return spec
 
 
-@app.command()
+@commands.command()
 def simulate(
     compiled: Annotated[Path, typer.Argument(metavar="OUT/", help="a folder from showc compile")],
     wind: Annotated[
@@ -254,3 +256,8 @@ def _telemetry(flight, heading_deg: float, rate_hz: float = 10.0):
                 )
             )
     return telemetry
+
+
+def register(app: typer.Typer) -> None:
+    """Add this module's commands to the showc app."""
+    app.add_typer(commands)
