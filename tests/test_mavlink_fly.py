@@ -163,16 +163,16 @@ def test_ctrl_c_makes_every_drone_hold(compiled: Path, tmp_path: Path, autopilot
             text=True,
         )
         try:
-            deadline = time.monotonic() + 30
-            # interrupt while the drones fly the show (1 s into it)
+            deadline = time.monotonic() + 60
+            # interrupt 1 s into the show: fly stamps its setpoints with the show clock from
+            # the show's start on (before it, during the approach, the stamp is 0)
             while time.monotonic() < deadline and not all(
-                v.guided_target is not None and float((v.velocity_ned_mps**2).sum()) > 1.0
-                for v in fleet.vehicles[:4]
+                v.setpoint_stamp is not None and v.setpoint_stamp[0] > 0 for v in fleet.vehicles
             ):
                 time.sleep(0.02)
             time.sleep(1.0)
             proc.send_signal(signal.SIGINT)
-            output, _ = proc.communicate(timeout=15)
+            output, _ = proc.communicate(timeout=30)
         finally:
             if proc.poll() is None:
                 proc.kill()
