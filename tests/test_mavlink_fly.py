@@ -161,6 +161,8 @@ def test_ctrl_c_makes_every_drone_hold(compiled: Path, tmp_path: Path, autopilot
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,
+            # a test run started in the background inherits SIGINT ignored: fly must hear it
+            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
         )
         try:
             deadline = time.monotonic() + 60
