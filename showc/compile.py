@@ -10,21 +10,29 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from showc import __version__
 from showc.compiled.show import SCHEMA_VERSION, compiled_from_documents
-from showc.emit.compiled import json_text, show_metadata, staged_output, write_json
-from showc.emit.drones import write_drone_files
-from showc.emit.pool import EmitPool
+from showc.emit.compiled import (
+    check_replaceable,
+    json_text,
+    show_metadata,
+    staged_output,
+    write_json,
+)
 from showc.errors import VerificationError
-from showc.mcaplog.writer import write_compiled_mcap
-from showc.parallel import cluster_runner
-from showc.plan.show_plan import MapFn, PlanResult, ProgressFn, plan_show, serial_map
+from showc.preflight import preflight
 from showc.script_file import load_show
 from showc.show.model import Show
 from showc.trajectory import ShowTrajectory
-from showc.verify import Verification, verify
+
+if TYPE_CHECKING:
+    from showc.plan.show_plan import MapFn, PlanResult, ProgressFn
+    from showc.verify import Verification
+
+# The planner, the verifier and the writers are imported when a show gets that far, so that
+# a script or an output folder that is refused is refused without loading them.
 
 # An emitter adds files to the staging folder and returns entries for report.json.
 Emitter = Callable[[Show, ShowTrajectory, dict[str, Any], Path], dict[str, Any] | None]
@@ -36,7 +44,10 @@ class CompileOptions:
     progress: ProgressFn | None = None
     workers: int | None = None  # None: all cores
     scheduler: str | None = None  # a Dask scheduler address, e.g. tcp://host:8786
+    time_limit_s: float | None = None  # planning the whole show; None: the planner's default
     extra_emitters: list[Emitter] = field(default_factory=list)
+    force: bool = False  # replace the output folder even when showc did not write it
+    data_dir: Path | None = None  # data files may also lie here (besides the script's folder)
 
 
 @dataclass(frozen=True)
@@ -77,11 +88,18 @@ def build_report(
 
 
 def plan_and_verify(
-    show: Show, progress: ProgressFn | None = None, map_fn: MapFn = serial_map
+    show: Show,
+    progress: ProgressFn | None = None,
+    map_fn: MapFn | None = None,
+    time_limit_s: float | None = None,
 ) -> tuple[PlanResult, Verification, dict[str, float]]:
-    """The in-process core: plan the show, verify it independently; raises on an unsafe plan."""
+    """The in-process core: plan the show, verify it independently; raises on an unsafe plan.
+    `map_fn` runs the cluster jobs (default: in this process)."""
+    from showc.plan.show_plan import plan_show, serial_map
+    from showc.verify import verify
+
     t0 = time.perf_counter()
-    plan = plan_show(show, progress, map_fn)
+    plan = plan_show(show, progress, map_fn or serial_map, time_limit_s)
     t1 = time.perf_counter()
     verification = verify(show, plan.trajectory)
     t2 = time.perf_counter()
@@ -105,10 +123,18 @@ def compile_show(
 ) -> CompileResult:
     options = options or CompileOptions()
     t0 = time.perf_counter()
-    show = load_show(script)
+    show = load_show(script, options.data_dir)
+    # Everything that needs no planner first: a show that cannot work is refused at once, and
+    # an output folder we may not replace before minutes of planning.
+    preflight(show)
+    check_replaceable(Path(output), options.force)
     load_s = time.perf_counter() - t0
+    from showc.parallel import cluster_runner
+
     with cluster_runner(options.workers, options.scheduler) as map_fn:
-        plan, verification, timing = plan_and_verify(show, options.progress, map_fn)
+        plan, verification, timing = plan_and_verify(
+            show, options.progress, map_fn, options.time_limit_s
+        )
     timing = {"load_s": load_s, **timing}
     report = build_report(show, plan, verification, timing)
     write_outputs(show, plan.trajectory, report, Path(output), options, t0)
@@ -127,9 +153,13 @@ def write_outputs(
     `output` and renamed into place whole; show.mcap last, with report.json attached as the
     folder holds it (timing.emit_s and timing.total_s, since `started_s`, a
     time.perf_counter(), measured when the log's ticks are written)."""
+    from showc.emit.drones import write_drone_files
+    from showc.emit.pool import EmitPool
+    from showc.mcaplog.writer import write_compiled_mcap
+
     t_emit = time.perf_counter()
     # The pool closes (its running jobs finish) before the staging folder is renamed or removed.
-    with staged_output(output) as stage, EmitPool(show, options.workers) as pool:
+    with staged_output(output, options.force) as stage, EmitPool(show, options.workers) as pool:
         (stage / "show.yaml").write_text(show.script_text, encoding="utf-8")
         meta = show_metadata(show, trajectory, __version__)
         write_json(stage / "show.json", meta)

@@ -7,7 +7,11 @@ so every runner gives identical trajectories; only the wall time differs.
 
 from __future__ import annotations
 
+import ctypes
+import multiprocessing
 import os
+import signal
+import sys
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import contextmanager
@@ -25,6 +29,43 @@ POOL_FROM_DRONE_STEPS = 2_000
 
 def _work(jobs: list[ClusterJob]) -> int:
     return sum(len(job.cluster.drones) * job.cluster.steps for job in jobs)
+
+
+def quiet_worker() -> None:
+    """Start of every worker process: the parent alone handles Ctrl-C (and stops the workers);
+    SIGTERM ends a worker at once; on Linux a worker also ends when its parent dies."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if sys.platform.startswith("linux"):
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):  # pragma: no cover
+            pass
+
+
+def stop_pool(pool: ProcessPoolExecutor, *, finish: bool) -> None:
+    """Shut a pool down. finish: let the running jobs end (they may be writing files); else
+    (an error, a signal) terminate the workers now, so that none outlives this process."""
+    if finish:
+        pool.shutdown(wait=True, cancel_futures=True)
+        return
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    call_queue = getattr(pool, "_call_queue", None)
+    if call_queue is not None:
+        # Its feeder thread may be stuck writing jobs to the dead workers; do not wait for
+        # it, here or at exit (CPython gh-107219, fixed on Windows only).
+        call_queue.cancel_join_thread()
+    for process in processes:
+        process.terminate()
+    for process in processes:
+        process.join(timeout=5.0)
+        if process.is_alive():  # pragma: no cover
+            process.kill()
+            process.join()
+    # The pool's manager thread sees its workers gone, fails the queued jobs and ends; joined
+    # here, not at exit. (Cancelling them too would race it: CPython 3.11 sets their
+    # exception without checking.)
+    pool.shutdown(wait=True)
 
 
 def default_workers() -> int:
@@ -59,16 +100,30 @@ def cluster_runner(
             yield from serial_map(fn, jobs)
             return
         if pool is None:
-            pool = ProcessPoolExecutor(max_workers=count)
+            # Workers are started fresh (forkserver), never forked from this process: its QP
+            # solver may have run multi-threaded (Clarabel's faer), and a fork inherits that
+            # thread pool's locks without its threads, so a forked worker's first large QP
+            # hung forever (measured: the test suite stalled in a pooled compile).
+            pool = ProcessPoolExecutor(
+                max_workers=count,
+                mp_context=multiprocessing.get_context("forkserver"),
+                initializer=quiet_worker,
+            )
         # Largest first, so that one big cluster does not start last and hold up the round.
         ordered = sorted(jobs, key=lambda job: -_work([job]))
-        yield from pool.map(fn, ordered, chunksize=1)
+        # Not pool.map: its generator cancels the queued jobs when it is closed (an error or a
+        # signal), which races the pool's own clean-up when `stop_pool` stops the workers.
+        futures = [pool.submit(fn, job) for job in ordered]
+        for future in futures:
+            yield future.result()
 
+    finished = False
     try:
         yield pooled
+        finished = True
     finally:
         if pool is not None:
-            pool.shutdown(cancel_futures=True)
+            stop_pool(pool, finish=finished)
 
 
 @contextmanager

@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
 import tempfile
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -47,6 +48,7 @@ def show_metadata(show: Show, trajectory: ShowTrajectory, showc_version: str) ->
         "drones": show.n_drones,
         "homes_m": show.homes_m.round(6).tolist(),
         "limits": show.limits.model_dump(),
+        "vehicle": show.script.fleet.vehicle.model_dump(),
         "safety_distance_m": show.safety_distance_m,
         "no_fly_zones": [
             {
@@ -146,10 +148,45 @@ def write_json(path: Path, data: Any) -> None:
 Emitter = Callable[[Show, ShowTrajectory, dict[str, Any], Path], dict[str, Any] | None]
 
 
-@contextmanager
-def staged_output(out_dir: Path) -> Iterator[Path]:
-    """Yield an empty staging folder beside out_dir; on success it replaces out_dir whole."""
+# Written into every compiled folder: a folder that holds it is ours to replace.
+OUTPUT_MARKER = ".showc-output"
+
+
+def check_replaceable(out_dir: Path, force: bool = False) -> None:
+    """OutputError unless out_dir is absent, an empty folder, or a folder a previous compile
+    wrote (it holds OUTPUT_MARKER); `force` allows replacing any folder."""
     out_dir = Path(out_dir)
+    if not out_dir.exists() and not out_dir.is_symlink():
+        return
+    if not out_dir.is_dir():
+        raise OutputError(f"{out_dir} exists and is not a folder; choose another -o")
+    if force or (out_dir / OUTPUT_MARKER).is_file():
+        return
+    try:
+        empty = next(out_dir.iterdir(), None) is None
+    except OSError as exc:
+        raise OutputError(f"cannot read the output folder {out_dir}: {exc.strerror}") from exc
+    if not empty:
+        raise OutputError(
+            f"{out_dir} is not empty and was not written by 'showc compile' (it has no "
+            f"{OUTPUT_MARKER}); it is left untouched",
+            hint="choose another -o, or give --force to replace that folder whole",
+        )
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+@contextmanager
+def staged_output(out_dir: Path, force: bool = False) -> Iterator[Path]:
+    """Yield an empty staging folder beside out_dir; on success it replaces out_dir whole
+    (only when `check_replaceable` allows it, checked again just before). The folder gets
+    the permissions of the umask (mkdtemp's are 0700) and holds OUTPUT_MARKER."""
+    out_dir = Path(out_dir)
+    check_replaceable(out_dir, force)
     parent = out_dir.resolve().parent
     try:
         parent.mkdir(parents=True, exist_ok=True)
@@ -159,14 +196,26 @@ def staged_output(out_dir: Path) -> Iterator[Path]:
             f"cannot create the output folder next to {out_dir}: {exc.strerror}"
         ) from exc
     try:
+        os.chmod(staging, 0o777 & ~_umask())
+        (staging / OUTPUT_MARKER).write_text(
+            "written by 'showc compile'; the next compile to this folder replaces it whole\n",
+            encoding="utf-8",
+        )
         yield staging
-        if out_dir.exists() and not out_dir.is_dir():
-            raise OutputError(f"{out_dir} exists and is not a folder; choose another -o")
-        backup = None
-        if out_dir.exists():
-            backup = parent / f".{out_dir.name}.old-{os.getpid()}"
-            os.replace(out_dir, backup)
-        os.replace(staging, out_dir)
+        check_replaceable(out_dir, force)
+        # The swap runs with SIGTERM and SIGINT held back, so that a signal cannot leave the
+        # previous output renamed away and the new one unplaced.
+        mask = getattr(signal, "pthread_sigmask", None)  # POSIX only
+        held = mask(signal.SIG_BLOCK, {signal.SIGTERM, signal.SIGINT}) if mask else None
+        try:
+            backup = None
+            if out_dir.exists():
+                backup = parent / f".{out_dir.name}.old-{os.getpid()}"
+                os.replace(out_dir, backup)
+            os.replace(staging, out_dir)
+        finally:
+            if mask is not None and held is not None:
+                mask(signal.SIG_SETMASK, held)
         if backup is not None:
             shutil.rmtree(backup, ignore_errors=True)
     except OSError as exc:
