@@ -276,8 +276,8 @@ def test_telemetry_that_does_not_flow_is_named_before_arming(
         boot_scale=BOOT_SCALE,
     ) as fleet:
         for vehicle in fleet.vehicles:
-            vehicle.streams.set_interval = lambda *_args: False  # type: ignore[method-assign]
-            vehicle.streams.request_data_stream = lambda *_args: None  # type: ignore[method-assign]
+            vehicle.telemetry.set_interval = lambda *_args: False  # type: ignore[method-assign]
+            vehicle.telemetry.request_data_stream = lambda *_args: None  # type: ignore[method-assign]
         with pytest.raises(LinkError) as raised:
             fly_show(show, endpoints_for(fleet), options=FlyOptions(ready_timeout_s=4.0))
         assert not any(v.armed for v in fleet.vehicles)
@@ -296,7 +296,7 @@ def test_streams_refused_by_interval_come_by_request_data_stream(compiled: Path)
     show = read_compiled(compiled)
     with show_fleet(compiled) as fleet:
         for vehicle in fleet.vehicles:
-            vehicle.streams.set_interval = lambda *_args: False  # type: ignore[method-assign]
+            vehicle.telemetry.set_interval = lambda *_args: False  # type: ignore[method-assign]
         vehicles = open_fleet(endpoints_for(fleet))
         try:
             connect(vehicles, 5.0)
