@@ -37,6 +37,15 @@ KeyOption = Annotated[
     ),
 ]
 
+MinSeparation = Annotated[
+    float | None,
+    typer.Option(
+        "--min-separation",
+        min=0.0,
+        help="metres: a smaller flown separation is an error (exit 9), not a warning",
+    ),
+]
+
 
 def _endpoints(count: int, base_port: int, fleet: Path | None) -> list:
     from showc.mavlink.fleet_file import load_fleet
@@ -227,9 +236,9 @@ def fake_vehicles(
 ) -> None:
     """Run simulated vehicles on loopback UDP until Ctrl-C (or --duration).
 
-    With --record LOG.mcap the vehicles' simulated states are logged beside the plan (show
-    time 0 where the flight best matches the plan) and written when the fleet stops, Ctrl-C
-    included.
+    With --record LOG.mcap the vehicles' simulated states are logged beside the plan, on the
+    show clock that `showc fly` sends with its setpoints, and written when the fleet stops,
+    Ctrl-C included.
     """
     from showc.compiled.show import read_compiled
     from showc.mavlink.fake import DEFAULT_LIMITS, FakeFleet, Faults, homes_for_show
@@ -301,16 +310,28 @@ def fake_vehicles(
 
 
 def _write_recording(path: Path, compiled: Any, recorder: Any) -> None:
-    from showc.mavlink.recording import align_to_plan
+    from showc.compiled.mission import read_setpoints
+    from showc.mavlink.fly import show_start_s
     from showc.mcaplog.flight import write_flight_log
 
     if not recorder.telemetry.samples:
         stderr.print(f"no vehicle armed: nothing flown, {path} not written", highlight=False)
         return
-    write_flight_log(path, compiled, align_to_plan(recorder.telemetry, compiled.trajectory))
-    stdout.print(
-        f"wrote {path} ({len(recorder.telemetry.samples)} telemetry samples)", highlight=False
+    tables = [
+        read_setpoints(compiled.folder / "drones" / f"{drone_name(i)}.setpoints.csv")
+        for i in range(compiled.n_drones)
+    ]
+    telemetry, on_show_clock = recorder.on_flight_clock(
+        show_start_s(tables), compiled.trajectory.duration_s
     )
+    if not on_show_clock:
+        stderr.print(
+            "no setpoint from showc fly reached the fleet, so it has no show clock: the log "
+            "counts show time from the first arming",
+            highlight=False,
+        )
+    write_flight_log(path, compiled, telemetry)
+    stdout.print(f"wrote {path} ({len(telemetry.samples)} telemetry samples)", highlight=False)
 
 
 @commands.command()
@@ -326,46 +347,78 @@ def fly(
         bool, typer.Option(help="land vertically after the show (when the final formation allows)")
     ] = True,
     record: Annotated[
-        Path | None, typer.Option("--record", help="write the flight log (MCAP) here")
+        Path | None,
+        typer.Option("--record", help="write the flight log (MCAP) here, an aborted flight too"),
     ] = None,
+    ready_timeout_s: Annotated[
+        float,
+        typer.Option(
+            "--ready-timeout",
+            min=1.0,
+            help="seconds to wait for every drone's home, EKF, GPS, pre-arm and telemetry",
+        ),
+    ] = 120.0,
+    min_separation_m: MinSeparation = None,
 ) -> None:
     """Fly the show by streaming position + velocity + acceleration setpoints in GUIDED.
 
-    Arms and takes off every drone. Ctrl-C or a lost link makes every drone hold position."""
+    Waits for every drone to be ready, arms and takes off every drone. Ctrl-C or a lost link
+    makes every drone hold position (confirmed by each drone)."""
     from showc.compiled.show import read_compiled
-    from showc.mavlink.fly import FlyOptions, fly_show
+    from showc.errors import FlightAbortedError
+    from showc.mavlink.fly import FlightResult, FlyOptions, fly_show
     from showc.mavlink.protocol import read_signing_key
 
     show = read_compiled(compiled)
     count = show.n_drones
     endpoints = _endpoints(count, base_port, fleet)
     key = read_signing_key(signing_key_file) if signing_key_file is not None else None
-    result = fly_show(
-        show,
-        endpoints,
-        signing_key=key,
-        options=FlyOptions(rate_hz=rate_hz, land=land),
-        log=lambda line: stdout.print(line, highlight=False),
-    )
-    if record is not None:
-        from showc.mcaplog.flight import write_flight_log
+    options = FlyOptions(rate_hz=rate_hz, land=land, ready_timeout_s=ready_timeout_s)
+    try:
+        result = fly_show(
+            show,
+            endpoints,
+            signing_key=key,
+            options=options,
+            log=lambda line: stdout.print(line, highlight=False),
+        )
+    except FlightAbortedError as aborted:
+        if isinstance(aborted.result, FlightResult):
+            _flight_summary(show, aborted.result, record, min_separation_m=None)
+        raise
+    _flight_summary(show, result, record, min_separation_m)
 
-        write_flight_log(record, show, result.telemetry)
+
+def _flight_summary(
+    show: Any, result: Any, record: Path | None, min_separation_m: float | None
+) -> None:
+    """Write the log (when asked and anything was flown), print the figures, judge separation."""
+    from showc.flown import judge_separation
+
+    if record is not None:
+        if result.telemetry.samples:
+            from showc.mcaplog.flight import write_flight_log
+
+            write_flight_log(record, show, result.telemetry)
+        else:
+            stderr.print(f"the show had not started: nothing flown, {record} not written")
+            record = None
     deviation, worst_drone, worst_t = result.deviation
     separation, a, b, sep_t = result.separation
     safety = show.safety_distance_m
-    table = Table(title=f"flight of {show.name}: {count} drones")
+    title = f"flight of {show.name}: {show.n_drones} drones"
+    table = Table(title=title + (" (aborted)" if result.aborted else ""))
     table.add_column("figure")
     table.add_column("value", justify="right")
     table.add_column("where")
     table.add_row(
         "worst deviation from the plan",
-        f"{deviation:.3f} m",
+        f"{deviation:.3f} m" if worst_drone >= 0 else "-",
         f"{drone_name(worst_drone)} at {worst_t:.2f} s" if worst_drone >= 0 else "no telemetry",
     )
     table.add_row(
         "smallest separation flown",
-        f"{separation:.3f} m",
+        f"{separation:.3f} m" if a >= 0 else "-",
         f"{drone_name(a)} & {drone_name(b)} at {sep_t:.2f} s (safety {safety} m)" if a >= 0 else "",
     )
     table.add_row("setpoint rate", f"{result.setpoint_rate_hz:.1f} Hz", "per drone")
@@ -373,8 +426,14 @@ def fly(
     stdout.print(table)
     for note in result.notes:
         stdout.print(note, highlight=False)
+    for hold in result.holds:
+        state = "holds" if hold.confirmed else "[red]did not confirm a hold[/red]"
+        stdout.print(f"{hold.name}: {state} ({hold.how})", highlight=False)
     if record is not None:
         stdout.print(f"wrote {record}", highlight=False)
+    warning = judge_separation(result.separation, safety, min_separation_m)
+    if warning:
+        stderr.print(f"[yellow]{warning}[/yellow]", highlight=False, soft_wrap=True)
 
 
 def register(app: typer.Typer) -> None:

@@ -94,6 +94,7 @@ class Commands:
             v.rejected += 1  # ignored: the vehicle keeps its last good setpoint
             return
         v.flight.setpoint = setpoint
+        v.setpoint_stamp = (int(msg.time_boot_ms), now)  # fly's show clock, for --record
         if use_yaw:
             v.flight.yaw_rad = float(msg.yaw)
 

@@ -110,6 +110,9 @@ class FakeVehicle:
         self.telemetry.reset()
         self.auto.reset()
         self.landing_phase: str | None = None  # "approach" (AUTO's NAV_LAND), "descent"
+        self.setpoint_stamp: tuple[int, float] | None = (
+            None  # (time_boot_ms, received): fly's clock
+        )
         self.next_heartbeat = now
 
     def position_ready(self, now: float) -> bool:
