@@ -33,6 +33,9 @@ class Script:
     cancel_after_items: int | None = None  # OPERATION_CANCELLED after K items ...
     cancels: int = 0  # ... this many times
     lose_accepted: int = 0  # this many final ACCEPTED acks are lost on the way
+    # the link duplicates the final item: ArduPilot stores the mission, then answers the copy
+    # with ERROR (measured through sitl_tests/link_proxy.py at 20 % duplication)
+    duplicate_last_item: bool = False
     recount_on_read_back: int = 0  # this many read-backs meet a late MISSION_COUNT of ours
 
 
@@ -215,8 +218,10 @@ class ScriptedVehicle:
                 self._upload = _State()
                 if s.lose_accepted:
                     s.lose_accepted -= 1
-                    return
-                self.mav.mission_ack_send(255, 190, mavlink.MAV_MISSION_ACCEPTED, 0)
+                else:
+                    self.mav.mission_ack_send(255, 190, mavlink.MAV_MISSION_ACCEPTED, 0)
+                if s.duplicate_last_item:
+                    self.mav.mission_ack_send(255, 190, mavlink.MAV_MISSION_ERROR, 0)
             else:
                 self._ask(up.expected)
         elif kind == "MISSION_REQUEST_LIST":

@@ -176,6 +176,17 @@ def test_a_lost_accepted_is_settled_by_the_read_back(compiled: Path) -> None:
     assert result.ok, result.message
 
 
+def test_an_error_for_a_final_item_the_link_duplicated_is_settled_by_the_read_back(
+    compiled: Path,
+) -> None:
+    """The link, not the uploader, repeated the last item: ACCEPTED lost, then ERROR."""
+    mission = missions_of(compiled, 1)[0]
+    with ScriptedVehicle(Script(lose_accepted=1, duplicate_last_item=True)) as vehicle:
+        result = upload_one(endpoint(vehicle), mission)
+        assert vehicle.mission == list(mission.items)
+    assert result.ok, result.message
+
+
 def test_a_late_mission_count_during_the_read_back_means_upload_again(compiled: Path) -> None:
     mission = missions_of(compiled, 1)[0]
     with ScriptedVehicle(Script(recount_on_read_back=1)) as vehicle:

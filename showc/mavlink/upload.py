@@ -354,7 +354,6 @@ class MissionLink:
         count = len(mission.items)
         sent_at: dict[int, float] = {}  # seq -> when we last sent it (this transaction)
         counts_sent = 0
-        last_item_sends = 0
         self.unconfirmed = False
 
         def send_count() -> None:
@@ -365,9 +364,6 @@ class MissionLink:
             self.conn.mav.mission_count_send(*target, count, mission_type)
 
         def send_item(seq: int) -> None:
-            nonlocal last_item_sends
-            if seq == count - 1:
-                last_item_sends += 1
             if seq in sent_at:
                 self.resent += 1
             sent_at[seq] = time.monotonic()
@@ -432,13 +428,10 @@ class MissionLink:
                     raise _NotReady(
                         f"the vehicle answered NO_SPACE to MISSION_COUNT ({count} items)"
                     )
-                if (
-                    result == mavlink.MAV_MISSION_ERROR
-                    and highest == count - 1
-                    and last_item_sends > 1
-                ):
+                if result == mavlink.MAV_MISSION_ERROR and highest == count - 1:
                     # ArduPilot answers a repeated last item with ERROR once it has stored the
-                    # mission (its ACCEPTED was lost): the read-back decides
+                    # mission, whether we resent it or the link duplicated it (its ACCEPTED
+                    # may be lost): the read-back, which compares every item, decides
                     self.unconfirmed = True
                     return
                 if result == mavlink.MAV_MISSION_OPERATION_CANCELLED:
