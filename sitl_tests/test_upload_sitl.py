@@ -208,6 +208,13 @@ def test_upload_verifies_and_parameters_are_confirmed(sitl: Endpoint) -> None:
     assert not unknown.ok and "parameter NOT_A_PARAM (line 9): no PARAM_VALUE" in unknown.message
 
 
+def _expect(
+    answers: list[tuple[str, int]], answer: tuple[str, int], repeats: set[tuple[str, int]]
+) -> None:
+    """`answer` came, and nothing else but the vehicle's periodic re-requests `repeats`."""
+    assert answer in answers and set(answers) <= {answer} | repeats, answers
+
+
 def _mission_answers(link: MissionLink, seconds: float) -> list[tuple[str, int]]:
     """(type, seq or MAV_MISSION_RESULT) of the mission messages heard for `seconds`."""
     out = []
@@ -240,11 +247,21 @@ def test_ardupilot_mission_transactions_as_measured(sitl: Endpoint) -> None:
             assert time.monotonic() < deadline, f"{answers} for 30 s"
         assert answers == [("MISSION_REQUEST", 0)]
         mav.send(item_message(items[0], 0, *target))
-        assert _mission_answers(link, 0.5) == [("MISSION_REQUEST", 1)]
+        # ArduCopter repeats its request for the item it waits for every second: such a
+        # repeat may fall into any of these windows and is not an answer to what we sent.
+        _expect(_mission_answers(link, 0.5), ("MISSION_REQUEST", 1), {("MISSION_REQUEST", 1)})
         mav.send(item_message(items[0], 0, *target))  # item 0 again
-        assert _mission_answers(link, 0.5) == [("MISSION_ACK", INVALID_SEQUENCE)]
+        _expect(
+            _mission_answers(link, 0.5),
+            ("MISSION_ACK", INVALID_SEQUENCE),
+            {("MISSION_REQUEST", 1)},
+        )
         mav.mission_count_send(*target, 3, 0)  # the COUNT again: back to item 0
-        assert _mission_answers(link, 0.5) == [("MISSION_REQUEST", 0)]
+        _expect(
+            _mission_answers(link, 0.5),
+            ("MISSION_REQUEST", 0),
+            {("MISSION_REQUEST", 0), ("MISSION_REQUEST", 1)},
+        )
         for seq, item in enumerate(items):
             mav.send(item_message(item, seq, *target))
             time.sleep(0.1)
