@@ -42,6 +42,7 @@ from showc.errors import LinkError
 from showc.mavlink import mavlink, mavutil
 from showc.mavlink.protocol import AUTOPILOT_COMPONENT_ID, GCS_COMPONENT_ID, GCS_SYSTEM_ID
 from showc.mavlink.upload import Endpoint
+from showc.mavlink.vehicle import EKF_ERRORS, EKF_REQUIRED, GPS_SENSOR, PREARM_BIT
 from showc.names import drone_name
 
 SERIAL0_BASE_PORT = 5760  # instance k: TCP 5760 + 10 k
@@ -50,21 +51,7 @@ SYSID_PARAM = "MAV_SYSID"  # ArduPilot 4.7; SYSID_THISMAV before (ignored by 4.7
 POLL_S = 0.5  # between MAV_CMD_REQUEST_MESSAGE polls while waiting for readiness
 PR_SET_PDEATHSIG = 1
 
-# EKF_STATUS_REPORT.flags a vehicle needs before it may arm and fly by GPS (autotest's
-# wait_ekf_happy with require_absolute), and the flags that must be clear.
-EKF_REQUIRED = (
-    mavlink.EKF_ATTITUDE
-    | mavlink.EKF_VELOCITY_HORIZ
-    | mavlink.EKF_VELOCITY_VERT
-    | mavlink.EKF_POS_HORIZ_REL
-    | mavlink.EKF_PRED_POS_HORIZ_REL
-    | mavlink.EKF_POS_HORIZ_ABS
-    | mavlink.EKF_POS_VERT_ABS
-    | mavlink.EKF_PRED_POS_HORIZ_ABS
-)
-EKF_ERRORS = mavlink.EKF_CONST_POS_MODE | mavlink.EKF_UNINITIALIZED | mavlink.ESTIMATOR_GPS_GLITCH
-GPS_SENSOR = mavlink.MAV_SYS_STATUS_SENSOR_GPS
-PREARM_BIT = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+# Readiness (EKF flags, GPS and pre-arm bits) is judged with the vehicle verbs' constants.
 
 
 def only_loopback() -> bool:
