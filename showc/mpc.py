@@ -7,8 +7,10 @@ from the previous solution shifted by one period):
 1. Prediction of every drone over the horizon: its previous MPC solution, or (a drone that
    tracks) its measured position carried along the plan's displacement.
 2. Selection: drones whose predicted paths come within `select_margin_m` of the safety
-   distance of another's, or whose tracking error exceeds `tracking_threshold_m`, are
-   re-planned; they are grouped into clusters (connected components of near pairs), largest
+   distance of another's (and closer than the plan has them: a pair that the compiled plan
+   holds at the safety distance and that follows it needs no re-plan, the plan is proven),
+   or likewise near a no-fly zone or the fence, or whose tracking error exceeds
+   `tracking_threshold_m`, are re-planned; they are grouped into clusters (connected components of near pairs), largest
    first. The rest keep the autopilot-like `track` controller.
 3. Per cluster, one convex subproblem: the multicopter model of `showc.vehicle` linearized
    about the warm start (successive linearization, x(k+1) = A_k x(k) + B_k u(k) + c_k) with
@@ -36,6 +38,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 import scipy.sparse as sp
@@ -45,7 +48,7 @@ from scipy.spatial import cKDTree
 from showc import vehicle as vm
 from showc.errors import SolverError
 from showc.plan.qp import ConicProblem, SolverSettings, solve
-from showc.show.model import CylinderZone, Fence
+from showc.show.model import CylinderZone, Fence, fence_clearance, zone_clearance
 from showc.simulate import TrackController, TrackGains
 from showc.trajectory import ShowTrajectory
 
@@ -65,7 +68,8 @@ class MPCOptions:
     single_steps: int = 2
     block_steps: int = 3
     block_growth_steps: int = 2  # each later block this many steps longer than the one before
-    select_margin_m: float = 0.5  # predicted distance below safety + this: re-plan both
+    select_margin_m: float = 0.5  # predicted distance below safety + this: re-plan both,
+    select_tolerance_m: float = 0.02  # if it is also this much below the planned distance
     tracking_threshold_m: float = 0.05  # tracking error above this: re-plan
     stay_s: float = 1.0  # a drone stays in MPC this long after it last needed it
     replan_all: bool = False  # every drone in MPC (one cluster per connected component)
@@ -125,6 +129,7 @@ class MPCStats:
     replanned: list[int] = field(default_factory=list)  # drones in MPC at each instant
     clusters: list[int] = field(default_factory=list)
     largest_cluster: list[int] = field(default_factory=list)  # drones, at each instant
+    qps: list[int] = field(default_factory=list)  # QPs solved at each instant
     qp_drones: list[int] = field(default_factory=list)  # drones of each QP solved
     qp_iterations: list[int] = field(default_factory=list)
     fallbacks: int = 0  # cluster QPs that failed and braked
@@ -289,6 +294,7 @@ class MPCController:
         self.stats.replanned.append(replanned)
         self.stats.clusters.append(len(clusters))
         self.stats.largest_cluster.append(max((len(c) for c in clusters), default=0))
+        self.stats.qps.append(len(batches))
         return commands
 
     def _batches(self, clusters: list[list[int]], states: np.ndarray) -> list[list[int]]:
@@ -358,11 +364,15 @@ class MPCController:
         n = len(states)
         reach = self._required_m + o.row_margin_m + o.trust_radius_m
         select = self.safety_m + o.select_margin_m
-        candidates, closest = self._close_pairs(predicted, max(reach, select))
+        candidates, distance = self._close_pairs(predicted, max(reach, select))
         self._candidates = candidates
-        near = candidates[closest < select]
+        planned = horizon[0][candidates[:, 0]] - horizon[0][candidates[:, 1]]
+        closer = distance < np.sqrt(np.einsum("pka,pka->pk", planned, planned)) - (
+            o.select_tolerance_m
+        )
+        near = candidates[((distance < select) & closer).any(axis=1)]
         error = np.linalg.norm(states[:, 0:3] - horizon[0][:, 0], axis=1)
-        needed = error > o.tracking_threshold_m
+        needed = (error > o.tracking_threshold_m) | self._near_obstacles(predicted, horizon[0])
         if len(near):
             needed[near.ravel()] = True
         self._needed_at[needed] = t_s
@@ -382,17 +392,37 @@ class MPCController:
             groups.setdefault(int(labels[index]), []).append(int(index))
         return sorted(groups.values(), key=len, reverse=True)
 
+    def _near_obstacles(self, predicted: np.ndarray, planned: np.ndarray) -> np.ndarray:
+        """(n,) drones predicted within `select_margin_m` of a no-fly zone or the fence at
+        some step, and nearer to it than the plan (the rule of the pairs)."""
+        o = self.options
+        n, steps = predicted.shape[0], predicted.shape[1]
+        measures = [partial(zone_clearance, zone) for zone in self.zones]
+        if self.fence is not None:
+            measures.append(partial(fence_clearance, self.fence))
+        near = np.zeros(n, dtype=bool)
+        for clearance in measures:
+            ahead = clearance(predicted.reshape(-1, 3)).reshape(n, steps)
+            plan = clearance(planned.reshape(-1, 3)).reshape(n, steps)
+            near |= ((ahead < o.select_margin_m) & (ahead < plan - o.select_tolerance_m)).any(1)
+        return near
+
     @staticmethod
     def _close_pairs(predicted: np.ndarray, radius_m: float) -> tuple[np.ndarray, np.ndarray]:
-        """Pairs (P, 2), i < j, closer than radius_m at some horizon step (one k-d tree a
-        step), and their smallest predicted distance (P,) over the steps."""
-        found = [
-            cKDTree(predicted[:, k]).query_pairs(radius_m, output_type="ndarray")
-            for k in range(predicted.shape[1])
-        ]
-        pairs = np.unique(np.concatenate(found).reshape(-1, 2), axis=0)
+        """Pairs (P, 2), i < j, closer than radius_m at some horizon step, and their predicted
+        distances (P, H+1). One k-d tree for all steps: the points (p, k s) with
+        s > 2 radius_m pair only within a step."""
+        n, steps = predicted.shape[0], predicted.shape[1]
+        spacing = 2.0 * radius_m + 1.0
+        points = np.concatenate(
+            [predicted, np.broadcast_to(spacing * np.arange(steps)[:, None], (n, steps, 1))],
+            axis=2,
+        ).reshape(-1, 4)
+        found = cKDTree(points).query_pairs(radius_m, output_type="ndarray") // steps
+        found = np.sort(found, axis=1)
+        pairs = np.unique(found[found[:, 0] != found[:, 1]], axis=0)
         gaps = predicted[pairs[:, 0]] - predicted[pairs[:, 1]]
-        return pairs, np.sqrt(np.einsum("pka,pka->pk", gaps, gaps).min(axis=1, initial=np.inf))
+        return pairs, np.sqrt(np.einsum("pka,pka->pk", gaps, gaps))
 
     def _brake(self, state: np.ndarray, point: np.ndarray) -> np.ndarray:
         """Brake and hold: to rest at `point` (position and velocity feedback only)."""
