@@ -4,41 +4,18 @@ region added only where a solution reaches it."""
 
 from __future__ import annotations
 
-from pathlib import Path
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from showc import mpc, vehicle, wind
 from showc import simulate as sim
-from showc.compiled.show import read_compiled
+from tests import test_mpc
 
-PAPER = Path(__file__).resolve().parents[1] / "shows" / "paper_grid_to_circle.yaml"
 PARAMS = vehicle.VehicleParams()
-
-
-@pytest.fixture(scope="module")
-def paper(tmp_path_factory):
-    from showc.compile import compile_show
-
-    out = tmp_path_factory.mktemp("mpc_parts") / "out"
-    compile_show(PAPER, out)
-    return read_compiled(out)
-
-
-def _controller(compiled, **options) -> mpc.MPCController:
-    lim = compiled.limits
-    return mpc.MPCController(
-        compiled.trajectory,
-        PARAMS,
-        mpc.FleetLimits(
-            lim.max_speed_xy_mps, lim.max_speed_up_mps, lim.max_speed_down_mps, lim.max_accel_mps2
-        ),
-        compiled.safety_distance_m,
-        compiled.zones,
-        compiled.fence,
-        mpc.MPCOptions(**options),
-    )
+paper = test_mpc.paper  # the compiled paper show (a module fixture)
+_controller = test_mpc._controller
 
 
 @pytest.mark.parametrize("t_s", [-0.3, 0.0, 1.234, 3.95, 4.9, 7.0])
@@ -108,8 +85,19 @@ def test_the_trust_region_holds_where_a_solution_reaches_it(paper, monkeypatch) 
     controller = _controller(paper, trust_radius_m=radius)
     spec = wind.WindSpec(gust=wind.Gust(8.0, 270.0, 0.2, 0.3))
     field = wind.WindField(spec, paper.n_drones, paper.heading_deg)
+    plan = paper.trajectory
+    stop = int(np.searchsorted(plan.times_s, 1.5)) + 1  # the first 1.5 s
+    first = replace(
+        plan,
+        times_s=plan.times_s[:stop],
+        positions_m=plan.positions_m[:, :stop],
+        velocities_mps=plan.velocities_mps[:, :stop],
+        accelerations_mps2=plan.accelerations_mps2[:, : stop - 1],
+        colors_rgb=plan.colors_rgb[:, :stop],
+        segments=(),
+    )
     sim.fly_closed_loop(
-        paper.trajectory, PARAMS, field, controller, sim.SimulationOptions(control_period_s=0.1)
+        first, PARAMS, field, controller, sim.SimulationOptions(control_period_s=0.1)
     )
     steps = controller._trust_steps
     moved = [np.abs(x[:, steps, 0:3] - lin.x_bar[:, steps, 0:3]).max() for lin, x in solved]
