@@ -132,6 +132,7 @@ class MPCStats:
     qps: list[int] = field(default_factory=list)  # QPs solved at each instant
     qp_drones: list[int] = field(default_factory=list)  # drones of each QP solved
     qp_iterations: list[int] = field(default_factory=list)
+    missed_rows: list[list[bool]] = field(default_factory=list)
     fallbacks: int = 0  # cluster QPs that failed and braked
     max_slack_m: float = 0.0  # largest separation/zone slack used
 
@@ -230,6 +231,9 @@ class MPCController:
         self._block_first = np.argmax(self._expand != 0, axis=0)[::3] // 3  # first step a block
         block_of_step = np.argmax(self._units[:, 0] != 0, axis=1) // 3
         self._block_of_step = block_of_step  # (H,)
+        gains = o.gains
+        self._track_kp = np.array([gains.position_xy_per_s] * 2 + [gains.position_z_per_s])
+        self._track_kv = np.array([gains.velocity_xy_per_s] * 2 + [gains.velocity_z_per_s])
         # the trust region is checked at the last step of every block: positions in between
         # move with the same decision variables
         self._trust_steps = 1 + np.flatnonzero(np.diff(np.append(block_of_step, -1)) != 0)
@@ -418,9 +422,9 @@ class MPCController:
             [predicted, np.broadcast_to(spacing * np.arange(steps)[:, None], (n, steps, 1))],
             axis=2,
         ).reshape(-1, 4)
-        found = cKDTree(points).query_pairs(radius_m, output_type="ndarray") // steps
-        found = np.sort(found, axis=1)
-        pairs = np.unique(found[found[:, 0] != found[:, 1]], axis=0)
+        found = np.sort(cKDTree(points).query_pairs(radius_m, output_type="ndarray") // steps, 1)
+        keys = np.unique(found[found[:, 0] != found[:, 1]] @ np.array([n, 1]))  # i n + j
+        pairs = np.column_stack([keys // n, keys % n])
         gaps = predicted[pairs[:, 0]] - predicted[pairs[:, 1]]
         return pairs, np.sqrt(np.einsum("pka,pka->pk", gaps, gaps))
 
@@ -462,10 +466,25 @@ class MPCController:
         d_hat = disturbance[drones]
         x_bar = np.empty((m, steps + 1, vm.STATE_SIZE))
         x_bar[:, 0] = states[drones]
+        # A drone new to MPC has no previous solution: its warm start is the tracking law
+        # flown over the horizon (each block holding the command of its first step, the
+        # disturbance estimate cancelled), which brings it back towards the plan as the QP's
+        # solution will, rather than the plan's accelerations from where the wind put it.
+        fresh = np.flatnonzero(~np.isfinite(self._warm.t_s[drones]))
+        p_ref, v_ref = horizon[0][drones[fresh]], horizon[1][drones[fresh]]
+        starts = set(self._block_first.tolist())
         for k in range(steps):
+            if len(fresh) and k in starts:
+                x = x_bar[fresh, k]
+                v_cmd = v_ref[:, k] + self._track_kp * (p_ref[:, k] - x[:, 0:3])
+                # u_bar holds the plan's acceleration less the disturbance estimate here
+                command = u_bar[fresh, k] + self._track_kv * (v_cmd - x[:, 3:6])
+                block = np.flatnonzero(self._block_of_step == self._block_of_step[k])
+                u_bar[fresh[:, None], block] = command[:, None]
             x_bar[:, k + 1] = vm.step(
                 self.params, x_bar[:, k], u_bar[:, k], h, None, d_hat, saturated=False
             )
+        w_bar = u_bar[:, self._block_first].reshape(m, width)
         # The Jacobians at the first step of every command block, held over the block: the
         # model's one nonlinearity is its drag (k_d |v| ~ 0.1/s), whose Jacobian changes little
         # within a block, and one linearization per block costs a fourth of one per step.
@@ -501,7 +520,7 @@ class MPCController:
         m, steps, width = len(cluster), o.steps, lin.width
         near = [self._near_limits(lin.x_bar, lin.u_bar, lin.x_bar)]
         hessian, gradient = self._cost(lin, horizon, cluster)
-        for _ in range(2):
+        for attempt in range(2):
             rows = _Rows(m, width)
             rows.cost(hessian, gradient)
             self._limit_rows(rows, lin, near)
@@ -525,7 +544,10 @@ class MPCController:
             x = lin.x_bar + np.einsum("mkij,mj->mki", lin.g, w - lin.w_bar)
             reached = self._near_limits(x, u, lin.x_bar)
             chosen = [np.logical_or.reduce([mask[i] for mask in near]) for i in range(8)]
-            if not any(np.any(reached[i] & ~chosen[i]) for i in range(8)):
+            missed = [bool(np.any(reached[i] & ~chosen[i])) for i in range(8)]
+            if attempt == 0:
+                self.stats.missed_rows.append(missed)
+            if not any(missed):
                 break
             near.append(reached)
         if rows.slacks:

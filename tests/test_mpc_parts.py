@@ -47,9 +47,11 @@ def test_sensitivities_match_the_model_flown(paper) -> None:
     controller = _controller(paper)
     rng = np.random.default_rng(3)
     n = paper.n_drones
-    states = PARAMS.hover_state(rng.normal(0, 5, (n, 3)), rng.normal(0, 4, (n, 3)))
-    disturbance = rng.normal(0, 0.5, (n, 3))
     horizon = controller._reference(1.0)
+    # drones pushed off the plan (its state at t = 1 s): half a metre, a metre per second
+    off_p = horizon[0][:, 0] + rng.normal(0, 0.5, (n, 3))
+    states = PARAMS.hover_state(off_p, horizon[1][:, 0] + rng.normal(0, 1.0, (n, 3)))
+    disturbance = rng.normal(0, 0.5, (n, 3))
     drones = np.arange(n)
     lin = controller._linearize(drones, 1.0, states, horizon, disturbance)
     o = controller.options
