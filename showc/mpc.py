@@ -10,15 +10,21 @@ from the previous solution shifted by one period):
    distance of another's (and closer than the plan has them: a pair that the compiled plan
    holds at the safety distance and that follows it needs no re-plan, the plan is proven),
    or likewise near a no-fly zone or the fence, or whose tracking error exceeds
-   `tracking_threshold_m`, are re-planned; they are grouped into clusters (connected components of near pairs), largest
-   first. The rest keep the autopilot-like `track` controller.
-3. Per cluster, one convex subproblem: the multicopter model of `showc.vehicle` linearized
-   about the warm start (successive linearization, x(k+1) = A_k x(k) + B_k u(k) + c_k) with
-   the disturbance estimate d̂ of each drone as its additive term; the command kept inside the
+   `tracking_threshold_m`, are re-planned; they are grouped into clusters (connected
+   components of near pairs), largest first, packed into QPs of at most `max_qp_drones`
+   (a larger cluster split, its parts solved in priority order). The rest keep the
+   autopilot-like `track` controller, with no QP.
+3. Per QP, one condensed convex subproblem over move-blocked commands: the multicopter model
+   of `showc.vehicle` flown from the measured states with the warm-start commands (a drone
+   new to MPC: the tracking law's) and linearized about that path (successive linearization,
+   x(k+1) = A_k x(k) + B_k u(k) + c_k; one Jacobian per command block, for every drone of the
+   instant at once) with the disturbance estimate d̂ of each drone as its additive term; the
+   command kept inside the
    thrust-magnitude, tilt and minimum-thrust limits (second-order cones); horizontal speed
    (cone) and climb/descent limits; separation from the other drones' predictions as the
    offline planner's inner half-spaces n·(p_i - p_j) >= d + margin with n from the warm start;
-   no-fly zones and the fence likewise; a position trust region around the warm start; L1
+   no-fly zones and the fence likewise; a position trust region around the warm start; limit
+   and trust-region rows only where the warm start or a first solution comes near them; L1
    slacks on separation and zone rows so an infeasible start still gives a solution (and the
    slack says by how much). Cost: position and velocity tracking of the compiled plan, command
    effort about the plan's acceleration.
