@@ -10,7 +10,9 @@ and replay:
   is on); datagrams from any other address are dropped from then on, and nothing is sent
   before a peer is known;
 - `tcp:HOST:PORT` connects once; a closed or reset connection raises `LinkLost` from the next
-  receive or send instead of reconnecting or printing;
+  receive or send instead of reconnecting or printing; what the kernel does not take at once
+  is kept and sent first next time (a message cut in half would garble the stream), up to
+  TCP_MAX_PENDING_BYTES, beyond which the peer is taken as lost;
 - with a signing key, outgoing messages are signed and unsigned or wrongly signed ones are
   rejected before any other use (pymavlink turns them into BAD_DATA).
 Serial devices and the other mavutil kinds are opened by mavutil as they are.
@@ -26,6 +28,7 @@ from showc.mavlink import mavutil
 from showc.mavlink.protocol import GCS_COMPONENT_ID, GCS_SYSTEM_ID
 
 UDP_MAX_PACKET = 65535
+TCP_MAX_PENDING_BYTES = 1 << 20  # ~4,000 setpoints unread by the peer: it is not listening
 
 
 class LinkLost(ConnectionError):
@@ -101,6 +104,7 @@ class _StrictTcp(mavutil.mavtcp):
     """mavutil's TCP client without reconnects or prints: a closed peer is LinkLost."""
 
     def __init__(self, address: str, **kwargs: Any) -> None:
+        self._pending = bytearray()  # bytes the kernel did not take yet, in order
         super().__init__(address, autoreconnect=False, retries=0, **kwargs)
 
     def do_connect(self) -> None:
@@ -115,10 +119,17 @@ class _StrictTcp(mavutil.mavtcp):
         raise LinkLost("the vehicle closed the TCP connection")
 
     def write(self, buf: bytes) -> None:
+        pending = self._pending
+        pending += buf
         try:
-            self.port.send(buf)
+            while pending:
+                sent = self.port.send(pending)
+                del pending[:sent]
         except BlockingIOError:
-            pass  # send buffer full: lost, as a datagram would be
+            if len(pending) > TCP_MAX_PENDING_BYTES:
+                raise LinkLost(
+                    f"the vehicle has not read {len(pending)} bytes sent to it over TCP"
+                ) from None
         except OSError as exc:
             raise LinkLost(f"TCP send failed: {exc}") from exc
 
