@@ -20,11 +20,26 @@ class ShowcError(Exception):
         self.message = message
         self.hint = hint
 
+    def __reduce__(self) -> tuple[object, ...]:
+        # Errors cross process boundaries (planner workers); the default pickling re-calls
+        # __init__ with the message alone, which drops the evidence or fails on keyword-only
+        # arguments, so the instance is rebuilt from its attributes instead.
+        return (_rebuild_error, (type(self), self.args, self.__dict__))
+
     def format_message(self) -> str:
         """The text shown to a person: the message, then the hint if any."""
         if self.hint:
             return f"{self.message}\n  hint: {self.hint}"
         return self.message
+
+
+def _rebuild_error(
+    cls: type[ShowcError], args: tuple[object, ...], state: dict[str, object]
+) -> ShowcError:
+    error = cls.__new__(cls)
+    Exception.__init__(error, *args)
+    error.__dict__.update(state)
+    return error
 
 
 @dataclass(frozen=True)
