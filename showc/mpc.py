@@ -529,7 +529,7 @@ class MPCController:
         for attempt in range(2):
             rows = _Rows(m, width)
             rows.cost(hessian, gradient)
-            self._limit_rows(rows, lin, near)
+            self._limit_rows(rows, lin, near, horizon[1][cluster, 1:])
             self._separation_rows(rows, cluster, lin, predicted)
             self._zone_and_fence_rows(rows, lin)
             problem = rows.problem(o.slack_weight)
@@ -610,13 +610,19 @@ class MPCController:
         )
         return hessian, gradient - (hessian @ lin.w_bar[..., None])[..., 0]
 
-    def _limit_rows(self, rows: _Rows, lin: _Linearization, near) -> None:
+    def _limit_rows(self, rows: _Rows, lin: _Linearization, near, v_ref: np.ndarray) -> None:
         """Trust region, climb/descent and horizontal speed (softened by one slack per drone:
         a drone measured above a limit cannot be back under it at once), and the thrust
         magnitude, tilt and minimum-thrust cones on the commands, each where one of the masks
-        `near` (of `_near_limits`) has it."""
+        `near` (of `_near_limits`) has it. The speed bounds are `limit_share` of the fleet's
+        limits, or the plan's own speed at the step (v_ref (m, H, 3)) where the plan, proven
+        within the limits, flies faster: a take-off at the climb limit is not braked."""
         o = self.options
         lim = self.limits
+
+        def bound(limit: float, plan_speed: np.ndarray) -> np.ndarray:
+            return np.clip(plan_speed, limit * o.limit_share, limit)
+
         x_bar, g, w_bar = lin.x_bar, lin.g, lin.w_bar
         width = lin.width
         units = self._units
@@ -638,21 +644,22 @@ class MPCController:
         rows.at_most(
             c,
             gz[c, k],
-            lim.max_speed_up_mps * o.limit_share - vz[c, k],
+            bound(lim.max_speed_up_mps, v_ref[c, k, 2]) - vz[c, k],
             rows.slacks_for("speed", c),
         )
         c, k = np.nonzero(down)
         rows.at_most(
             c,
             -gz[c, k],
-            lim.max_speed_down_mps * o.limit_share + vz[c, k],
+            bound(lim.max_speed_down_mps, -v_ref[c, k, 2]) + vz[c, k],
             rows.slacks_for("speed", c),
         )
         c, k = np.nonzero(fast)
         if len(c):
             gxy = g[c, 1 + k, 3:5]  # (P, 2, W)
             vxy = x_bar[c, 1 + k, 3:5] - np.einsum("paw,pw->pa", gxy, w_bar[c])
-            rhs = np.column_stack([np.full(len(c), lim.max_speed_xy_mps * o.limit_share), vxy])
+            plan_xy = np.hypot(v_ref[c, k, 0], v_ref[c, k, 1])
+            rhs = np.column_stack([bound(lim.max_speed_xy_mps, plan_xy), vxy])
             matrix = np.concatenate([np.zeros((len(c), 1, width)), -gxy], axis=1)
             rows.cones(c, matrix, rhs, rows.slacks_for("speed", c))
         c, k = np.nonzero(low)
