@@ -13,7 +13,7 @@ solved per instant; the load average before and after each run.
 
     .venv/bin/python bench/wind.py                      # paper, 64 and 1,000 drones, 3 seeds
     .venv/bin/python bench/wind.py --shows paper --seeds 2
-    .venv/bin/python bench/wind.py --shows scale_1000 --window 0,20   # 20 s of the 1,000
+    .venv/bin/python bench/wind.py --shows scale_1000 --window-1000 0,20 --keep /tmp/shows
 """
 
 from __future__ import annotations
