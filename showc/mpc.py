@@ -75,7 +75,7 @@ class MPCOptions:
     block_steps: int = 3
     block_growth_steps: int = 2  # each later block this many steps longer than the one before
     select_margin_m: float = 0.5  # predicted distance below safety + this: re-plan both,
-    select_tolerance_m: float = 0.02  # if it is also this much below the planned distance
+    select_tolerance_m: float = 0.005  # if it is also this much below the planned distance
     tracking_threshold_m: float = 0.05  # tracking error above this: re-plan
     stay_s: float = 1.0  # a drone stays in MPC this long after it last needed it
     replan_all: bool = False  # every drone in MPC (one cluster per connected component)
