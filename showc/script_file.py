@@ -6,7 +6,9 @@ naming the file, the line, the field and what was expected.
 
 from __future__ import annotations
 
+import io
 import os
+import re
 import stat
 from collections.abc import Callable
 from pathlib import Path
@@ -273,24 +275,40 @@ def _confined(name: str, script_file: Path, data_dir: Path | None) -> Path:
     return candidate
 
 
+def _data_file(
+    name: str, script_file: Path, loc: Loc, line: int | None, data_dir: Path | None
+) -> tuple[Path, bytes]:
+    """The path and bytes of a data file the script names at field `loc`: confined to the
+    script's folder (or `data_dir`), a regular file of at most MAX_CSV_BYTES; problems with
+    the path or the file itself are reported at the script's field."""
+    try:
+        path = _confined(name, script_file, data_dir)
+        return path, read_bounded(path, MAX_CSV_BYTES)
+    except (OSError, ValueError) as exc:
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise ShowScriptError(
+            script_file, [Problem(field_path(loc), f"cannot use '{name}': {reason}", line)]
+        ) from None
+
+
+def _data_text(
+    name: str, script_file: Path, loc: Loc, line: int | None, data_dir: Path | None
+) -> tuple[Path, str]:
+    """The path and UTF-8 text of a data file the script names at field `loc`."""
+    path, data = _data_file(name, script_file, loc, line, data_dir)
+    try:
+        return path, data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ShowScriptError(path, [Problem("", "the file is not UTF-8 text")]) from None
+
+
 def _read_csv_points(
     name: str, script_file: Path, loc: Loc, line: int | None, data_dir: Path | None
 ) -> np.ndarray:
     """Points (m, 3) of a formation's CSV file. Problems with the path or the file itself are
     reported at the script's field; problems with its rows at the row, by position only
     (never the row's text)."""
-    try:
-        path = _confined(name, script_file, data_dir)
-        data = read_bounded(path, MAX_CSV_BYTES)
-    except (OSError, ValueError) as exc:
-        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
-        raise ShowScriptError(
-            script_file, [Problem(field_path(loc), f"cannot use '{name}': {reason}", line)]
-        ) from None
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError:
-        raise ShowScriptError(path, [Problem("", "the file is not UTF-8 text")]) from None
+    path, text = _data_text(name, script_file, loc, line, data_dir)
     points: list[list[float]] = []
     header_seen = False
     for number, row in enumerate(text.splitlines(), start=1):
@@ -331,6 +349,100 @@ def _read_csv_points(
     return np.asarray(points, dtype=float)
 
 
+# --- Light programs' files: PNG images and per-slot colour CSVs ------------------------------
+MAX_IMAGE_PIXELS = 16_000_000  # a 4,000 x 4,000 picture; decoded as floats it is 256 MB
+
+
+def _read_light_png(
+    name: str, script_file: Path, loc: Loc, line: int | None, data_dir: Path | None
+) -> np.ndarray:
+    """An image (h, w, 3), floats 0-1, row 0 at the top, transparency as darkness (off)."""
+    from PIL import Image, UnidentifiedImageError
+
+    path, data = _data_file(name, script_file, loc, line, data_dir)
+
+    def refuse(reason: str) -> ShowScriptError:
+        return ShowScriptError(path, [Problem("", reason)])
+
+    try:
+        with Image.open(io.BytesIO(data), formats=["PNG"]) as image:
+            width, height = image.size
+            if width * height > MAX_IMAGE_PIXELS:
+                raise refuse(
+                    f"the image has {width} x {height} pixels, more than the "
+                    f"{MAX_IMAGE_PIXELS:,} allowed"
+                )
+            rgba = np.asarray(image.convert("RGBA"), dtype=float) / 255.0
+    except (UnidentifiedImageError, Image.DecompressionBombError):
+        raise refuse("not a PNG image") from None
+    except (OSError, ValueError, SyntaxError) as exc:
+        raise refuse(f"a broken PNG image ({type(exc).__name__})") from None
+    return rgba[..., :3] * rgba[..., 3:]
+
+
+def _colour_cell_row(cells: list[str]) -> list[float] | None:
+    """A row of "#rrggbb" or r,g,b (0-255 integers) as floats 0-1; None when it is not one."""
+    if len(cells) == 1 and re.fullmatch(r"#?[0-9a-fA-F]{6}", cells[0]):
+        text = cells[0].lstrip("#")
+        return [int(text[i : i + 2], 16) / 255.0 for i in (0, 2, 4)]
+    if len(cells) == 3 and all(re.fullmatch(r"\d{1,3}", c) for c in cells):
+        values = [int(c) for c in cells]
+        if all(v <= 255 for v in values):
+            return [v / 255.0 for v in values]
+    return None
+
+
+def _read_light_csv(
+    name: str, script_file: Path, loc: Loc, line: int | None, data_dir: Path | None
+) -> np.ndarray:
+    """One colour per slot (k, 3), floats 0-1, from rows of r,g,b (0-255) or #rrggbb; the
+    first row may name the columns; problems at the row, by position only."""
+    path, text = _data_text(name, script_file, loc, line, data_dir)
+    rows: list[list[float]] = []
+    header_seen = False
+    for number, row in enumerate(text.splitlines(), start=1):
+        stripped = row.strip()
+        comment = stripped.startswith("#") and not re.fullmatch(r"#[0-9a-fA-F]{6}", stripped)
+        if not stripped or comment:
+            continue  # blank, or a comment (a lone #rrggbb is a colour)
+        colour = _colour_cell_row([c.strip() for c in stripped.split(",")])
+        if colour is None:
+            if not rows and not header_seen:
+                header_seen = True  # the first row may name the columns
+                continue
+            raise ShowScriptError(
+                path,
+                [Problem("", "expected a colour per row: r,g,b integers 0-255 or #rrggbb", number)],
+            )
+        rows.append(colour)
+        if len(rows) > MAX_COUNT:
+            raise ShowScriptError(path, [Problem("", f"more than {MAX_COUNT:,} colours", number)])
+    if not rows:
+        raise ShowScriptError(path, [Problem("", "no colours in the file", None)])
+    return np.asarray(rows, dtype=float)
+
+
+def _light_files(
+    script: ShowScript, file: Path, locate: Callable[[Loc], int | None], data_dir: Path | None
+) -> dict[Loc, np.ndarray]:
+    """The images and colour CSVs of every formation's light program, by field path."""
+    out: dict[Loc, np.ndarray] = {}
+    for i, formation in enumerate(script.formations):
+        lights = formation.lights
+        if lights is None:
+            continue
+        base: Loc = ("formations", i, "lights")
+        named = [(lights, base)] + [(p, (*base, "parts", j)) for j, p in enumerate(lights.parts)]
+        for light, loc in named:
+            if light.image is not None:
+                key: Loc = (*loc, "image", "png")
+                out[key] = _read_light_png(light.image.png, file, key, locate(key), data_dir)
+            if light.csv is not None:
+                key = (*loc, "csv")
+                out[key] = _read_light_csv(light.csv, file, key, locate(key), data_dir)
+    return out
+
+
 def read_script_text(file: Path) -> str:
     """The text of a script file: a regular file of at most MAX_SCRIPT_BYTES, UTF-8."""
     try:
@@ -348,8 +460,9 @@ def read_script_text(file: Path) -> str:
 
 
 def load_show(path: Path | str, data_dir: Path | str | None = None) -> Show:
-    """Read, validate and resolve a show script. Data files it names (CSV formations) are
-    read relative to its folder and must lie inside it, or inside `data_dir`."""
+    """Read, validate and resolve a show script. Data files it names (CSV formations, light
+    programs' images and colour CSVs) are read relative to its folder and must lie inside it,
+    or inside `data_dir`."""
     file = Path(path)
     text = read_script_text(file)
     script, lines = parse_script(text, file)
@@ -361,5 +474,11 @@ def load_show(path: Path | str, data_dir: Path | str | None = None) -> Show:
             loc: Loc = ("formations", i, "shape", "csv")
             csv_points[i] = _read_csv_points(formation.shape.csv, file, loc, locate(loc), folder)
     return resolve(
-        script, file=file, locate=locate, csv_points=csv_points, script_text=text, lines=lines
+        script,
+        file=file,
+        locate=locate,
+        csv_points=csv_points,
+        script_text=text,
+        lines=lines,
+        light_files=_light_files(script, file, locate, folder),
     )

@@ -30,6 +30,7 @@ IO_LIBRARIES = {
     "mcap",
     "mcap_protobuf",
     "orjson",
+    "PIL",
     "pymavlink",
     "rich",
     "socket",

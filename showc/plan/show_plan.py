@@ -39,7 +39,8 @@ from showc.plan.scp import (
     SCPOptions,
     solve_cluster,
 )
-from showc.show.model import Loc, Show, fence_clearance, field_path
+from showc.show import lights
+from showc.show.model import FormationTarget, Loc, Show, fence_clearance, field_path
 from showc.trajectory import Segment, ShowTrajectory
 
 MAX_REPAIR_ROUNDS = 8
@@ -782,6 +783,22 @@ def _blend(start_rgb: np.ndarray, end_rgb: np.ndarray, steps: int) -> np.ndarray
     return (1.0 - w) * start_rgb[:, None, :] + w * end_rgb[:, None, :]
 
 
+def _looks(target: FormationTarget, goals_m: np.ndarray, in_slot: np.ndarray) -> lights.Look:
+    """Each drone's light settings (n,) in `target`, after the assignment to goals_m (n, 3)."""
+    m = len(target.slots_m)
+    program = target.lights or lights.solid(target.color_rgb, m)
+    return lights.drone_looks(program, lights.slot_indices(goals_m, in_slot, target.slots_m))
+
+
+def _lit(
+    looks: lights.Look, previous: np.ndarray, transition_s: float, t0_s: float, piece: _Piece
+) -> np.ndarray:
+    """The colours (n, M+1, 3) of a piece that starts t0_s after the transition into the
+    formation began, from the colours (n, 3) the drones showed before it."""
+    times = t0_s + piece.dt_s * np.arange(piece.positions_m.shape[1])
+    return lights.evaluate(looks, previous, transition_s, times)
+
+
 def _vertical(
     show: Show, start_m: np.ndarray, goal_m: np.ndarray, duration_s: float, dt_s: float, what: str
 ) -> Iterate:
@@ -845,10 +862,13 @@ def plan_show(
         t0 = time.perf_counter()
         current, in_slot = assign(show.homes_m, target.slots_m, target.parking_m)
         assign_s += time.perf_counter() - t0
-        colours = np.where(in_slot[:, None], target.color_rgb[None, :], 0.0)
+        looks = _looks(target, current, in_slot)
         current_name = first.formation
+        hold = _hold(current, off, first.hold_s, timeline.step_s, current_name)
+        hold.colors_rgb = _lit(looks, off, 0.0, 0.0, hold)
+        colours = hold.colors_rgb[:, -1]
         if first.hold_s > 0:
-            pieces.append(_hold(current, colours, first.hold_s, timeline.step_s, current_name))
+            pieces.append(hold)
         remaining = timeline.keyframes[1:]
 
     first_index = len(timeline.keyframes) - len(remaining)
@@ -866,22 +886,24 @@ def plan_show(
         with _located(show, ("timeline", "keyframes", index, "transition_s")):
             leg = plan_transition(show, current, goals, steps, dt, stats, progress, map_fn, limit)
         transitions.append(stats)
-        new_colours = np.where(in_slot[:, None], target.color_rgb[None, :], 0.0)
-        pieces.append(
-            _Piece(
-                leg.positions_m,
-                leg.velocities_mps,
-                leg.accelerations_mps2,
-                _blend(colours, new_colours, steps),
-                dt,
-                "transition",
-                current_name,
-                key.formation,
-            )
+        looks = _looks(target, goals, in_slot)
+        piece = _Piece(
+            leg.positions_m,
+            leg.velocities_mps,
+            leg.accelerations_mps2,
+            np.empty(0),
+            dt,
+            "transition",
+            current_name,
+            key.formation,
         )
-        current, current_name, colours = goals, key.formation, new_colours
+        piece.colors_rgb = _lit(looks, colours, key.transition_s, 0.0, piece)
+        pieces.append(piece)
+        hold = _hold(goals, colours, key.hold_s, timeline.step_s, key.formation)
+        hold.colors_rgb = _lit(looks, colours, key.transition_s, key.transition_s, hold)
+        current, current_name, colours = goals, key.formation, hold.colors_rgb[:, -1]
         if key.hold_s > 0:
-            pieces.append(_hold(current, colours, key.hold_s, timeline.step_s, current_name))
+            pieces.append(hold)
 
     if timeline.landing is not None:
         landing = timeline.landing

@@ -16,6 +16,8 @@ import numpy as np
 
 from showc.errors import Problem, ShowScriptError
 from showc.show.formations import colour_rgb, local_slots, min_spacing, place
+from showc.show.lights import LightProgram, timing_problems
+from showc.show.lights import program as light_program
 from showc.show.schema import Limits, Planner, ShowScript, Timeline
 
 Loc = tuple[str | int, ...]
@@ -37,6 +39,7 @@ class FormationTarget:
     color_rgb: np.ndarray  # (3,) floats 0-1
     parking_m: np.ndarray  # (p, 3) where drones without a slot wait, lights off
     min_spacing_m: float
+    lights: LightProgram | None = None  # None: color_rgb on every slot
 
 
 @dataclass(frozen=True)
@@ -410,6 +413,7 @@ def _formations(
     csv_points: dict[int, np.ndarray],
     space: _Space,
     problems: Problems,
+    light_files: dict[Loc, np.ndarray],
 ) -> dict[str, FormationTarget]:
     n = script.fleet.drones
     safety = script.fleet.safety_distance_m
@@ -463,8 +467,11 @@ def _formations(
                     "parking positions are closer than the safety distance "
                     "to slots or to each other",
                 )
+        program, found = light_program(spec, loc, slots, light_files, script.groups, n)
+        for where, message in found:
+            problems.add(where, message)
         formations[spec.name] = FormationTarget(
-            spec.name, slots, colour_rgb(spec.color), parking, spacing
+            spec.name, slots, colour_rgb(spec.color), parking, spacing, program
         )
     return formations
 
@@ -574,6 +581,7 @@ def resolve(
     csv_points: dict[int, np.ndarray] | None = None,
     script_text: str = "",
     lines: dict[Loc, int] | None = None,
+    light_files: dict[Loc, np.ndarray] | None = None,
 ) -> Show:
     """Check the script as a whole and build the `Show`; raises ShowScriptError listing every problem.
 
@@ -589,8 +597,10 @@ def resolve(
     space = _Space(script.fleet.limits, zones, fence)
     if homes is not None:
         _check_homes_and_columns(script, homes, space, problems)
-    formations = _formations(script, csv_points or {}, space, problems)
+    formations = _formations(script, csv_points or {}, space, problems, light_files or {})
     _check_timeline(script, problems)
+    for where, message in timing_problems(script):
+        problems.add(where, message)
     tracking, control, groups = _group_weights(script, problems)
     if problems.found or homes is None:
         raise ShowScriptError(file, problems.found)

@@ -11,7 +11,7 @@ import re
 from datetime import datetime
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validator, model_validator
 from pydantic import Strict as StrictType
 
 FORMAT_VERSION = 1
@@ -270,16 +270,12 @@ class Formation(Strict):
     scale: Annotated[float, StrictType(), Field(gt=0, le=1_000.0, allow_inf_nan=False)] = 1.0
     color: Colour = "#ffffff"
     parking_m: list[Point3] | None = None  # overrides the fleet's parking for this formation
+    lights: FormationLights | None = None  # a light program; None: `color` on every slot
 
     @field_validator("color")
     @classmethod
     def _colour(cls, value: Colour) -> Colour:
-        if isinstance(value, str):
-            if not _HEX_COLOUR.match(value):
-                raise ValueError("colour must be '#RRGGBB' hex or [r, g, b] with 0-255 integers")
-        elif not all(0 <= c <= 255 for c in value):
-            raise ValueError("RGB components must be integers from 0 to 255")
-        return value
+        return _checked_colour(value)
 
 
 class Group(Strict):
@@ -292,19 +288,7 @@ class Group(Strict):
     def ranges(self) -> list[tuple[int, int]]:
         """The drones this group names as inclusive (first, last) ranges, in the order given,
         without expanding them (a range may be far larger than the fleet)."""
-        out: list[tuple[int, int]] = []
-        for item in self.drones:
-            if isinstance(item, int):
-                out.append((item, item))
-                continue
-            match = re.fullmatch(r"\s*(\d{1,12})\s*-\s*(\d{1,12})\s*", item)
-            if not match:
-                raise ValueError(f"'{item}' is not a drone index or a range like '0-15'")
-            low, high = int(match.group(1)), int(match.group(2))
-            if high < low:
-                raise ValueError(f"range '{item}' runs backwards")
-            out.append((low, high))
-        return out
+        return index_ranges(self.drones)
 
     def indices(self) -> list[int]:
         """The drone indices this group names, in the order given (check `ranges` against
@@ -314,12 +298,157 @@ class Group(Strict):
     @field_validator("drones")
     @classmethod
     def _parsable(cls, value: list[int | str]) -> list[int | str]:
-        for item in value:
-            if isinstance(item, int) and item < 0:
-                raise ValueError("drone indices start at 0")
-            if isinstance(item, str) and not re.fullmatch(r"\s*\d{1,12}\s*-\s*\d{1,12}\s*", item):
-                raise ValueError(f"'{item}' is not a drone index or a range like '0-15'")
-        return value
+        return parsable_indices(value, "drone")
+
+
+# --- Light programs -------------------------------------------------------------------------
+# A formation's `lights`: what colour each slot shows (one colour, a gradient, radial, an image
+# or a CSV), how it fades in (during the transition into the formation or during its hold) and
+# whether it strobes; `parts` give some slots (or a group of drones) a program of their own.
+# Colours follow the slot a drone is assigned to; drones parked during a formation are off.
+
+MAX_PERIOD_S = 3_600.0
+
+
+def index_ranges(items: list[int | str]) -> list[tuple[int, int]]:
+    """Indices or "a-b" ranges as inclusive (first, last) ranges, in the order given."""
+    out: list[tuple[int, int]] = []
+    for item in items:
+        if isinstance(item, int):
+            out.append((item, item))
+            continue
+        match = re.fullmatch(r"\s*(\d{1,12})\s*-\s*(\d{1,12})\s*", item)
+        if not match:
+            raise ValueError(f"'{item}' is not an index or a range like '0-15'")
+        low, high = int(match.group(1)), int(match.group(2))
+        if high < low:
+            raise ValueError(f"range '{item}' runs backwards")
+        out.append((low, high))
+    return out
+
+
+def parsable_indices(value: list[int | str], what: str) -> list[int | str]:
+    for item in value:
+        if isinstance(item, int) and item < 0:
+            raise ValueError(f"{what} indices start at 0")
+        if isinstance(item, str) and not re.fullmatch(r"\s*\d{1,12}\s*-\s*\d{1,12}\s*", item):
+            raise ValueError(f"'{item}' is not a {what} index or a range like '0-15'")
+    return value
+
+
+def _checked_colour(value: Colour) -> Colour:
+    if isinstance(value, str):
+        if not _HEX_COLOUR.match(value):
+            raise ValueError("colour must be '#RRGGBB' hex or [r, g, b] with 0-255 integers")
+    elif not all(0 <= c <= 255 for c in value):
+        raise ValueError("RGB components must be integers from 0 to 255")
+    return value
+
+
+LightColour = Annotated[Colour, AfterValidator(_checked_colour)]
+Axis = Literal["x", "y", "z"] | Point3
+ProjectionPlane = Literal["xy", "xz", "yz"]
+Period = Annotated[float, StrictType(), Field(gt=0.0, le=MAX_PERIOD_S, allow_inf_nan=False)]
+Duty = Annotated[float, StrictType(), Field(gt=0.0, lt=1.0, allow_inf_nan=False)]
+
+
+class Gradient(Strict):
+    """From one colour to another along an axis of the formation's own frame (before its
+    rotation), spanning its slots from the lowest to the highest along that axis."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+    start: LightColour = Field(alias="from")
+    end: LightColour = Field(alias="to")
+    axis: Axis = "x"
+
+
+class Radial(Strict):
+    """From a colour at the centre to another at `radius_m` (and beyond)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+    start: LightColour = Field(alias="from")
+    end: LightColour = Field(alias="to")
+    center_m: Point3 | None = None  # formation frame; None: the centroid of the slots
+    radius_m: PositiveLength | None = None  # None: the farthest slot from the centre
+
+
+class ImageLights(Strict):
+    """Each slot takes the colour of the PNG pixel it falls on: the slots, projected on
+    `plane` of the formation's frame, span the whole image (first axis left to right, second
+    bottom to top); transparent pixels are off."""
+
+    png: Annotated[str, Field(min_length=1)]  # relative to the script
+    plane: ProjectionPlane = "xy"
+
+
+class Fade(Strict):
+    """How the colour changes from the one a drone had to this formation's: linearly over
+    `duration_s`, starting `start_s` into the transition or the hold."""
+
+    during: Literal["transition", "hold"] = "transition"
+    start_s: Duration = 0.0
+    duration_s: Duration
+
+
+class Strobe(Strict):
+    """On for `duty` of every `period_s`, off for the rest; the first period starts `phase_s`
+    after the formation is reached (the start of its hold)."""
+
+    period_s: Period
+    duty: Duty = 0.5
+    phase_s: Duration = 0.0
+
+
+class Light(Strict):
+    color: LightColour | None = None
+    gradient: Gradient | None = None
+    radial: Radial | None = None
+    image: ImageLights | None = None
+    csv: Annotated[str, Field(min_length=1)] | None = Field(
+        None, description="one colour per slot: r,g,b (0-255) or #rrggbb rows, slot order"
+    )
+    fade: Fade | None = None
+    strobe: Strobe | None = None
+
+    def source(self) -> str | None:
+        """The one colour source given, or None."""
+        given = [k for k in LIGHT_SOURCES if getattr(self, k) is not None]
+        return given[0] if given else None
+
+    @model_validator(mode="after")
+    def _one_source(self) -> Light:
+        given = [k for k in LIGHT_SOURCES if getattr(self, k) is not None]
+        if len(given) > 1:
+            raise ValueError(
+                f"give at most one of {', '.join(LIGHT_SOURCES)} (got {', '.join(given)})"
+            )
+        return self
+
+
+LIGHT_SOURCES = ("color", "gradient", "radial", "image", "csv")
+
+
+class LightPart(Light):
+    """A program for some of the formation's slots, or for a group of drones (`groups`)
+    wherever they fly in it; what it does not give it takes from the formation's lights."""
+
+    slots: Annotated[list[Index | str], Field(min_length=1)] | None = None
+    group: Annotated[str, Field(min_length=1)] | None = None
+
+    @field_validator("slots")
+    @classmethod
+    def _slots_parsable(cls, value: list[int | str] | None) -> list[int | str] | None:
+        return None if value is None else parsable_indices(value, "slot")
+
+    @model_validator(mode="after")
+    def _one_selection(self) -> LightPart:
+        if (self.slots is None) == (self.group is None):
+            raise ValueError("give exactly one of 'slots' or 'group'")
+        return self
+
+
+class FormationLights(Light):
+    parts: list[LightPart] = []  # later parts override earlier ones where they overlap
 
 
 class Takeoff(Strict):
