@@ -1,6 +1,8 @@
 # A complete show for 64 drones: takeoff from an 8 x 8 ground grid, five formations
 # (a grid, a sphere, a ring with four drones parked, a spiral read from CSV, a vertical
-# wall), and landing with every drone back on its own home.
+# wall), and landing with every drone back on its own home. Light programs: the carpet
+# fades in, cyan at its centre to blue at its edge; the globe runs from green at the bottom to
+# white at the top, where its cap strobes; the ring strobes; the wall fades in during its hold.
 showc: 1
 show:
   name: "Full show: 64 drones"
@@ -35,17 +37,26 @@ formations:
     shape:
       grid: {rows: 8, columns: 8, spacing_m: 4.0}
     offset_m: [0.0, 0.0, 15.0]
-    color: "#2040ff"
+    lights:
+      radial: {from: "#00e0ff", to: "#2040ff"}
+      fade: {during: transition, start_s: 2.0, duration_s: 4.0}
   - name: globe
     shape:
       sphere: {count: 64, radius_m: 12.0}
     offset_m: [0.0, 0.0, 30.0]
-    color: [0, 200, 120]
+    lights:
+      gradient: {from: [0, 200, 120], to: "#ffffff", axis: z}
+      parts:
+        - slots: ["0-7"]  # the sphere's top cap (its slots run from the top down)
+          color: "#ffffff"
+          strobe: {period_s: 0.4, duty: 0.5}
   - name: ring
     shape:
       circle: {count: 60, radius_m: 40.0}
     offset_m: [0.0, 0.0, 30.0]
-    color: "#ffd000"
+    lights:
+      color: "#ffd000"
+      strobe: {period_s: 1.0, duty: 0.6}
   - name: spiral
     shape:
       csv: data/spiral.csv
@@ -56,7 +67,9 @@ formations:
       grid: {rows: 8, columns: 8, spacing_m: 4.0, plane: vertical}
     rotation_deg: 45.0
     offset_m: [0.0, 0.0, 25.0]
-    color: "#ffffff"
+    lights:
+      gradient: {from: "#ff1040", to: "#ffffff", axis: z}
+      fade: {during: hold, duration_s: 2.0}
 timeline:
   step_s: 0.1
   takeoff: {altitude_m: 5.0, duration_s: 6.0}
