@@ -373,7 +373,9 @@ def _read_light_png(
                     f"{MAX_IMAGE_PIXELS:,} allowed"
                 )
             rgba = np.asarray(image.convert("RGBA"), dtype=float) / 255.0
-    except (UnidentifiedImageError, Image.DecompressionBombError):
+    except Image.DecompressionBombError:
+        raise refuse(f"the image has more than the {MAX_IMAGE_PIXELS:,} pixels allowed") from None
+    except UnidentifiedImageError:
         raise refuse("not a PNG image") from None
     except (OSError, ValueError, SyntaxError) as exc:
         raise refuse(f"a broken PNG image ({type(exc).__name__})") from None

@@ -349,3 +349,24 @@ def test_a_compiled_shows_csv_and_scene_carry_the_programs_colours(write_script,
                 assert np.allclose((c.r, c.g, c.b), trajectory.colors_rgb[drone, k], atol=1e-9)
                 seen += 1
     assert seen > 4 * 100
+
+
+def test_the_readmes_lights_example_is_a_valid_program():
+    import yaml
+
+    from showc.show.schema import FormationLights
+
+    text = (Path(__file__).resolve().parent.parent / "README.md").read_text(encoding="utf-8")
+    section = text[text.index("## Lights") :]
+    block = section[section.index("```yaml") + len("```yaml") : section.index("```\n|")]
+    formations = yaml.safe_load(block)["formations"]
+    programs = [FormationLights.model_validate(f["lights"]) for f in formations]
+    assert [p.source() for p in programs] == ["radial", "gradient", "image"]
+    assert programs[1].parts[0].strobe is not None and programs[2].fade is not None
+
+
+def test_an_image_with_too_many_pixels_is_refused_before_it_is_decoded(write_script, tmp_path):
+    Image.new("L", (5_000, 4_000)).save(tmp_path / "huge.png")  # 20 million pixels, a few kB
+    assert (tmp_path / "huge.png").stat().st_size < 100_000
+    with pytest.raises(ShowScriptError, match=r"huge\.png: the image has 5000 x 4000 pixels"):
+        load_show(write_script(_script({"image": {"png": "huge.png"}})))
