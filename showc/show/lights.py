@@ -141,15 +141,19 @@ def evaluate(
     duration = np.where(np.isnan(drones.fade_duration_s), transition_s, drones.fade_duration_s)
     duration = duration[:, None]
     ramp = np.clip((t - start) / np.where(duration > 0, duration, 1.0), 0.0, 1.0)
-    weight = np.where(duration > 0, ramp, (t >= start - _EPS_S).astype(float))
-    period = drones.strobe_period_s[:, None]
-    strobing = period > 0
-    phase = np.mod(
-        t - transition_s - drones.strobe_phase_s[:, None] + _EPS_S, np.where(strobing, period, 1.0)
-    )
-    lit = ~strobing | (phase < drones.strobe_on_s[:, None] - _EPS_S)
-    own = drones.rgb[:, None, :] * lit[..., None]
-    return (1.0 - weight[..., None]) * previous_rgb[:, None, :] + weight[..., None] * own
+    weight = np.where(duration > 0, ramp, (t >= start - _EPS_S).astype(float))[..., None]
+    own = np.broadcast_to(drones.rgb[:, None, :], (len(drones.rgb), t.shape[1], 3))
+    strobing = drones.strobe_period_s > 0
+    if strobing.any():
+        period = np.where(strobing, drones.strobe_period_s, 1.0)[:, None]
+        phase = np.mod(t - transition_s - drones.strobe_phase_s[:, None] + _EPS_S, period)
+        lit = ~strobing[:, None] | (phase < drones.strobe_on_s[:, None] - _EPS_S)
+        own = own * lit[..., None]
+    previous = previous_rgb[:, None, :]
+    colours = own - previous  # one (n, K, 3) array, updated in place
+    colours *= weight
+    colours += previous
+    return colours
 
 
 # --- Resolution: the script's `lights` -> a LightProgram ----------------------------------------
