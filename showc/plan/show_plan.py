@@ -897,10 +897,11 @@ def plan_show(
             current_name,
             key.formation,
         )
-        piece.colors_rgb = _lit(looks, colours, key.transition_s, 0.0, piece)
+        flown_s = steps * dt  # the transition's duration, as planned
+        piece.colors_rgb = _lit(looks, colours, flown_s, 0.0, piece)
         pieces.append(piece)
         hold = _hold(goals, colours, key.hold_s, timeline.step_s, key.formation)
-        hold.colors_rgb = _lit(looks, colours, key.transition_s, key.transition_s, hold)
+        hold.colors_rgb = _lit(looks, colours, flown_s, flown_s, hold)
         current, current_name, colours = goals, key.formation, hold.colors_rgb[:, -1]
         if key.hold_s > 0:
             pieces.append(hold)

@@ -357,6 +357,9 @@ def timing_problems(script: ShowScript) -> LightProblems:
             continue
         first_without_takeoff = k == 0 and timeline.takeoff is None
         transition_s = 0.0 if first_without_takeoff else key.transition_s
+        if not isinstance(transition_s, int | float):
+            # A duration the planner chooses: a fade longer than it goes on into the hold.
+            transition_s = float("inf")
         steps = [timeline.step_s] if key.hold_s > 0 else []
         if transition_s > 0:
             steps.append(key.step_s or timeline.step_s)
