@@ -376,7 +376,7 @@ def timing_problems(script: ShowScript) -> LightProblems:
                         (
                             (*loc, "fade"),
                             f"the fade ends {end:g} s into the {fade.during} but "
-                            f"'{spec.name}' has a {room:g} s {fade.during} at keyframe {k}",
+                            f"'{spec.name}' has a {room:g} s {fade.during} at timeline.keyframes[{k}]",
                         )
                     )
             if light.strobe is not None and steps:
