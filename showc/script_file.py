@@ -16,7 +16,9 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ValidationError
 
+from showc.artwork_file import read_artwork
 from showc.errors import InputError, Problem, ShowScriptError
+from showc.show.artwork import Artwork
 from showc.show.model import Loc, Show, field_path, resolve
 from showc.show.schema import MAX_COUNT, MAX_EXTENT_M, ShowScript
 
@@ -273,20 +275,29 @@ def _confined(name: str, script_file: Path, data_dir: Path | None) -> Path:
     return candidate
 
 
+def read_data_file(
+    name: str, script_file: Path, loc: Loc, line: int | None, data_dir: Path | None, limit: int
+) -> tuple[Path, bytes]:
+    """The path and bytes of a data file the script names at `loc` (confined to the script's
+    folder or `data_dir`, a regular file of at most `limit` bytes); problems with the path or
+    the file are reported at the script's field."""
+    try:
+        path = _confined(name, script_file, data_dir)
+        return path, read_bounded(path, limit)
+    except (OSError, ValueError) as exc:
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise ShowScriptError(
+            script_file, [Problem(field_path(loc), f"cannot use '{name}': {reason}", line)]
+        ) from None
+
+
 def _read_csv_points(
     name: str, script_file: Path, loc: Loc, line: int | None, data_dir: Path | None
 ) -> np.ndarray:
     """Points (m, 3) of a formation's CSV file. Problems with the path or the file itself are
     reported at the script's field; problems with its rows at the row, by position only
     (never the row's text)."""
-    try:
-        path = _confined(name, script_file, data_dir)
-        data = read_bounded(path, MAX_CSV_BYTES)
-    except (OSError, ValueError) as exc:
-        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
-        raise ShowScriptError(
-            script_file, [Problem(field_path(loc), f"cannot use '{name}': {reason}", line)]
-        ) from None
+    path, data = read_data_file(name, script_file, loc, line, data_dir, MAX_CSV_BYTES)
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError:
@@ -347,19 +358,42 @@ def read_script_text(file: Path) -> str:
         raise ShowScriptError(file, [Problem("", "the file is not UTF-8 text")]) from None
 
 
+def _reader(
+    file: Path, locate: Callable[[Loc], int | None], folder: Path | None
+) -> Callable[[str, Loc, int], tuple[Path, bytes]]:
+    """read(name, loc, limit): a data file the script names at `loc`, as `read_data_file`."""
+
+    def read(name: str, loc: Loc, limit: int) -> tuple[Path, bytes]:
+        return read_data_file(name, file, loc, locate(loc), folder, limit)
+
+    return read
+
+
 def load_show(path: Path | str, data_dir: Path | str | None = None) -> Show:
-    """Read, validate and resolve a show script. Data files it names (CSV formations) are
-    read relative to its folder and must lie inside it, or inside `data_dir`."""
+    """Read, validate and resolve a show script. Data files it names (CSV formations,
+    artwork: fonts, PNG, SVG, meshes) are read relative to its folder and must lie inside it, or inside `data_dir`."""
     file = Path(path)
     text = read_script_text(file)
     script, lines = parse_script(text, file)
     locate = _locator(lines)
     csv_points: dict[int, np.ndarray] = {}
     folder = Path(data_dir) if data_dir is not None else None
+    artwork: dict[int, Artwork] = {}
     for i, formation in enumerate(script.formations):
         if formation.shape.csv is not None:
             loc: Loc = ("formations", i, "shape", "csv")
             csv_points[i] = _read_csv_points(formation.shape.csv, file, loc, locate(loc), folder)
+        art = read_artwork(
+            formation.shape, ("formations", i, "shape"), _reader(file, locate, folder)
+        )
+        if art is not None:
+            artwork[i] = art
     return resolve(
-        script, file=file, locate=locate, csv_points=csv_points, script_text=text, lines=lines
+        script,
+        file=file,
+        locate=locate,
+        csv_points=csv_points,
+        artwork=artwork,
+        script_text=text,
+        lines=lines,
     )

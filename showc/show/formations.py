@@ -8,7 +8,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from showc.show.schema import CircleShape, Formation, GridShape, LineShape, SphereShape
+from showc.show.artwork import Artwork, Curves, Raster, Region, lift, sample
+from showc.show.schema import (
+    CircleShape,
+    Formation,
+    GridShape,
+    LineShape,
+    MeshShape,
+    SphereShape,
+)
 
 GOLDEN_ANGLE_RAD = np.pi * (3.0 - np.sqrt(5.0))
 
@@ -69,9 +77,30 @@ def rotation_matrix(rotation_deg: float | tuple[float, float, float]) -> np.ndar
     return rz @ ry @ rx
 
 
-def local_slots(formation: Formation, csv_points_m: np.ndarray | None = None) -> np.ndarray:
-    """Slots of a formation's shape in its own frame; `csv_points_m` is the loaded CSV, if any."""
+def artwork_slots(formation: Formation, art: Artwork, min_distance_m: float) -> np.ndarray:
+    """`count` slots (m, 3) sampled on a formation's artwork, at least `min_distance_m` apart
+    in the formation's own frame (before its scale); InfeasibleCount when they do not fit."""
     shape = formation.shape
+    spec = shape.text or shape.image or shape.svg or shape.mesh
+    if spec is None:
+        raise ValueError(f"formation '{formation.name}' is not drawn from artwork")
+    points = sample(art, spec.count, min_distance_m)
+    if isinstance(art, Curves | Region | Raster) and not isinstance(spec, MeshShape):
+        return lift(points, spec.plane)
+    return points
+
+
+def local_slots(
+    formation: Formation,
+    csv_points_m: np.ndarray | None = None,
+    artwork: Artwork | None = None,
+    artwork_spacing_m: float = 0.0,
+) -> np.ndarray:
+    """Slots of a formation's shape in its own frame; `csv_points_m` is the loaded CSV, if
+    any; `artwork` the read artwork, sampled `artwork_spacing_m` apart (own frame)."""
+    shape = formation.shape
+    if artwork is not None:
+        return artwork_slots(formation, artwork, artwork_spacing_m)
     if shape.grid is not None:
         return grid_slots(shape.grid)
     if shape.circle is not None:
@@ -83,7 +112,8 @@ def local_slots(formation: Formation, csv_points_m: np.ndarray | None = None) ->
     if shape.points_m is not None:
         return np.asarray(shape.points_m, dtype=float).reshape(-1, 3)
     if csv_points_m is None:
-        raise ValueError(f"formation '{formation.name}' needs its CSV points")
+        needs = "CSV points" if shape.csv is not None else "artwork read from its files"
+        raise ValueError(f"formation '{formation.name}' needs its {needs}")
     return np.asarray(csv_points_m, dtype=float).reshape(-1, 3)
 
 

@@ -15,8 +15,9 @@ from pathlib import Path
 import numpy as np
 
 from showc.errors import Problem, ShowScriptError
+from showc.show.artwork import SPACING_MARGIN, Artwork, InfeasibleCount
 from showc.show.formations import colour_rgb, local_slots, min_spacing, place
-from showc.show.schema import Limits, Planner, ShowScript, Timeline
+from showc.show.schema import ARTWORK_KINDS, Limits, Planner, ShowScript, Timeline
 
 Loc = tuple[str | int, ...]
 Locate = Callable[[Loc], int | None]
@@ -402,7 +403,26 @@ def _slot_count(script: ShowScript, i: int, csv_points: dict[int, np.ndarray]) -
             return counted.count
     if shape.points_m is not None:
         return len(shape.points_m)
+    for kind in ARTWORK_KINDS:
+        drawn = getattr(shape, kind)
+        if drawn is not None:
+            return int(drawn.count)
     return len(csv_points.get(i, ()))
+
+
+def artwork_spacing(script: ShowScript) -> float:
+    """How far apart slots drawn from artwork are placed (m, show frame): the safety distance
+    plus SPACING_MARGIN of it, plus what the planner adds at its samples (a_max dt^2 / 4 at
+    the largest step, and its solver buffer), so drones resting in them are never on the
+    limit."""
+    timeline = script.timeline
+    steps = [timeline.step_s, *(k.step_s for k in timeline.keyframes if k.step_s is not None)]
+    a_max = script.fleet.limits.max_accel_mps2
+    return (
+        script.fleet.safety_distance_m * (1.0 + SPACING_MARGIN)
+        + a_max * max(steps) ** 2 / 4.0
+        + script.planner.solver_buffer_m
+    )
 
 
 def _formations(
@@ -410,9 +430,12 @@ def _formations(
     csv_points: dict[int, np.ndarray],
     space: _Space,
     problems: Problems,
+    artwork: dict[int, Artwork] | None = None,
 ) -> dict[str, FormationTarget]:
     n = script.fleet.drones
     safety = script.fleet.safety_distance_m
+    drawn = artwork or {}
+    drawn_spacing = artwork_spacing(script)
     formations: dict[str, FormationTarget] = {}
     fleet_parking = np.asarray(script.fleet.parking_m or [], dtype=float).reshape(-1, 3)
     for i, spec in enumerate(script.formations):
@@ -429,7 +452,19 @@ def _formations(
             )
             continue
         try:
-            slots = place(spec, local_slots(spec, csv_points.get(i)))
+            own = local_slots(spec, csv_points.get(i), drawn.get(i), drawn_spacing / spec.scale)
+            slots = place(spec, own)
+        except InfeasibleCount as exc:
+            kind = next(k for k in ARTWORK_KINDS if getattr(spec.shape, k) is not None)
+            problems.add(
+                (*loc, "shape", kind, "count"),
+                f"formation '{spec.name}': {exc.count} slots do not fit at least "
+                f"{drawn_spacing:.3g} m apart (the safety distance plus "
+                f"{SPACING_MARGIN:.0%} and the planner's margin); the most the sampler "
+                f"placed is {exc.found}: lower the count or enlarge the artwork (its size "
+                "or the formation's scale)",
+            )
+            continue
         except ValueError as exc:
             problems.add((*loc, "shape"), str(exc))
             continue
@@ -572,6 +607,7 @@ def resolve(
     file: Path | str,
     locate: Locate = lambda loc: None,
     csv_points: dict[int, np.ndarray] | None = None,
+    artwork: dict[int, Artwork] | None = None,
     script_text: str = "",
     lines: dict[Loc, int] | None = None,
 ) -> Show:
@@ -589,7 +625,7 @@ def resolve(
     space = _Space(script.fleet.limits, zones, fence)
     if homes is not None:
         _check_homes_and_columns(script, homes, space, problems)
-    formations = _formations(script, csv_points or {}, space, problems)
+    formations = _formations(script, csv_points or {}, space, problems, artwork)
     _check_timeline(script, problems)
     tracking, control, groups = _group_weights(script, problems)
     if problems.found or homes is None:

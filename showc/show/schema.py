@@ -233,6 +233,94 @@ class SphereShape(Strict):
     radius_m: PositiveLength
 
 
+# Formations from artwork: a drawing (text, PNG image, SVG) or a mesh sampled to exactly
+# `count` slots, every pair at least the fleet's safety distance (plus a margin) apart. The
+# files are read at the edge (showc/artwork_file.py) relative to the script, like CSVs; the
+# sampler is in showc/show/artwork.py. 2-D artwork is drawn in `plane`: vertical (x right,
+# z up, facing an audience on -y) or horizontal (x right, y up). Every artwork is centred
+# on the formation's origin (an image on its canvas, the others on their bounding box).
+BUNDLED_FONTS = {
+    "DejaVu Sans": "DejaVuSans.ttf",
+    "DejaVu Sans Bold": "DejaVuSans-Bold.ttf",
+    "DejaVu Sans Mono": "DejaVuSansMono.ttf",
+    "DejaVu Sans Mono Bold": "DejaVuSansMono-Bold.ttf",
+    "DejaVu Serif": "DejaVuSerif.ttf",
+    "DejaVu Serif Bold": "DejaVuSerif-Bold.ttf",
+}  # shipped with matplotlib, so present wherever showc is installed
+FontName = Literal[
+    "DejaVu Sans",
+    "DejaVu Sans Bold",
+    "DejaVu Sans Mono",
+    "DejaVu Sans Mono Bold",
+    "DejaVu Serif",
+    "DejaVu Serif Bold",
+]
+Threshold = Annotated[float, StrictType(), Field(ge=0.0, lt=1.0, allow_inf_nan=False)]
+
+
+class TextShape(Strict):
+    count: Count
+    string: Annotated[str, Field(min_length=1, max_length=200)]
+    height_m: PositiveLength = Field(description="height of the drawn text's bounding box")
+    font: FontName = "DejaVu Sans Bold"
+    font_file: str | None = Field(
+        None, description="a TrueType/OpenType file relative to the script, instead of `font`"
+    )
+    mode: Literal["fill", "stroke"] = "fill"  # inside the glyphs, or along their outlines
+    plane: Plane = "vertical"
+
+    @field_validator("string")
+    @classmethod
+    def _one_line(cls, value: str) -> str:
+        if any(not c.isprintable() for c in value):
+            raise ValueError("the text is one line of printable characters")
+        return value
+
+
+class _SizedDrawing(Strict):
+    """A drawing file sized by its width or its height (the other follows its aspect)."""
+
+    file: Annotated[str, Field(min_length=1)]
+    count: Count
+    width_m: PositiveLength | None = None
+    height_m: PositiveLength | None = None
+    plane: Plane = "vertical"
+
+    @model_validator(mode="after")
+    def _one_size(self) -> _SizedDrawing:
+        if (self.width_m is None) == (self.height_m is None):
+            raise ValueError("give exactly one of 'width_m' or 'height_m'")
+        return self
+
+
+class ImageShape(_SizedDrawing):
+    """A PNG: slots on the pixels brighter than `threshold` (luminance 0-1, transparent
+    pixels count as black), or with alpha above it. width_m/height_m: the whole image's."""
+
+    use: Literal["brightness", "alpha"] = "brightness"
+    threshold: Threshold = 0.5
+
+
+class SvgShape(_SizedDrawing):
+    """An SVG's shapes and paths (transforms applied): along them (stroke) or inside the
+    closed ones by their fill-rule (fill). width_m/height_m: the drawing's bounding box."""
+
+    mode: Literal["fill", "stroke"] = "stroke"
+
+
+class MeshShape(Strict):
+    """An OBJ, STL or PLY mesh: on its surface, or inside it (volume: a closed mesh). Model
+    units are metres unless `size_m` gives the largest side of its bounding box."""
+
+    file: Annotated[str, Field(min_length=1)]
+    count: Count
+    size_m: PositiveLength | None = None
+    mode: Literal["surface", "volume"] = "surface"
+
+
+ARTWORK_KINDS = ("text", "image", "svg", "mesh")
+
+
 class Shape(Strict):
     grid: GridShape | None = None
     circle: CircleShape | None = None
@@ -240,17 +328,22 @@ class Shape(Strict):
     sphere: SphereShape | None = None
     points_m: Annotated[list[Point3], Field(min_length=1)] | None = None
     csv: str | None = Field(None, description="file of x,y,z rows (metres), relative to the script")
+    text: TextShape | None = None
+    image: ImageShape | None = None
+    svg: SvgShape | None = None
+    mesh: MeshShape | None = None
 
     @model_validator(mode="after")
     def _exactly_one(self) -> Shape:
         given = [
             name
-            for name in ("grid", "circle", "line", "sphere", "points_m", "csv")
+            for name in ("grid", "circle", "line", "sphere", "points_m", "csv", *ARTWORK_KINDS)
             if getattr(self, name) is not None
         ]
         if len(given) != 1:
             raise ValueError(
-                "give exactly one shape of grid, circle, line, sphere, points_m, csv"
+                "give exactly one shape of grid, circle, line, sphere, points_m, csv, "
+                + ", ".join(ARTWORK_KINDS)
                 + (f" (got {', '.join(given)})" if given else "")
             )
         return self
