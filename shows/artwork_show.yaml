@@ -49,7 +49,7 @@ timeline:
   step_s: 0.1
   takeoff: {altitude_m: 5.0, duration_s: 6.0}
   keyframes:
-    - {formation: title, transition_s: 10.0, hold_s: 4.0}
+    - {formation: title, transition_s: 14.0, hold_s: 4.0}
     - {formation: star, transition_s: 12.0, hold_s: 4.0}
     - {formation: heart, transition_s: 15.0, hold_s: 4.0}
     - {formation: torus, transition_s: 12.0, hold_s: 4.0}
