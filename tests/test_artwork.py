@@ -486,3 +486,22 @@ def test_the_bundled_artwork_show_loads_with_64_slots_per_formation() -> None:
     for target in show.formations.values():
         assert target.slots_m.shape == (64, 3)
         assert art.smallest_distance(target.slots_m) >= spacing
+
+
+def test_hostile_svg_and_png_are_refused_with_the_file_named(tmp_path: Path) -> None:
+    levels = "".join(
+        f'<!ENTITY {b} "{("&" + a + ";") * 10}">' for a, b in zip("abcdefg", "bcdefgh", strict=True)
+    )
+    (tmp_path / "laughs.svg").write_text(
+        f'<?xml version="1.0"?><!DOCTYPE svg [<!ENTITY a "aaaaaaaaaa">{levels}]>'
+        '<svg xmlns="http://www.w3.org/2000/svg"><title>&h;</title><path d="M0 0 L9 9"/></svg>'
+    )
+    data = _script({"shape": {"svg": {"file": "laughs.svg", "width_m": 10.0, "count": 2}}}, 4)
+    with pytest.raises(ShowScriptError, match=r"laughs\.svg: not a readable SVG.*amplification"):
+        load_show(_write(tmp_path, data))
+    Image.new("1", (5_000, 4_000), 0).save(
+        tmp_path / "wide.png", format="PNG"
+    )  # 20 Mpixel, tiny file
+    data = _script({"shape": {"image": {"file": "wide.png", "width_m": 10.0, "count": 2}}}, 4)
+    with pytest.raises(ShowScriptError, match=r"wide\.png: the image has 5000 x 4000 pixels, more"):
+        load_show(_write(tmp_path, data))

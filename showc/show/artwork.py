@@ -31,8 +31,8 @@ from scipy.spatial import cKDTree
 # inflation, see `showc.show.model`), so that drones resting in them are never on the limit.
 SPACING_MARGIN = 0.05
 
-_MIN_CANDIDATES = 4_000
-_CANDIDATES_PER_SLOT = 40
+_MIN_CANDIDATES = 6_000
+_CANDIDATES_PER_SLOT = 100
 _MAX_CANDIDATES = 120_000
 _MAX_TABLE = 16_000_000  # candidate-by-slot distances the optimization keeps (float32)
 _SWEEP_WORK = 400_000_000  # candidate-slot visits the optimization may spend in all
@@ -129,7 +129,7 @@ def sample(art: Artwork, count: int, min_distance_m: float, seed: int = 0) -> np
 
 
 def candidate_count(count: int) -> int:
-    """Candidates for `count` slots: 40 per slot within [4,000, 120,000], fewer when the
+    """Candidates for `count` slots: 100 per slot within [6,000, 120,000], fewer when the
     optimization's candidate-by-slot table would pass _MAX_TABLE entries (at least 8 per slot)."""
     wanted = int(np.clip(_CANDIDATES_PER_SLOT * count, _MIN_CANDIDATES, _MAX_CANDIDATES))
     if wanted * count > _MAX_TABLE:
