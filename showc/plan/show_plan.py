@@ -39,12 +39,19 @@ from showc.plan.scp import (
     SCPOptions,
     solve_cluster,
 )
+from showc.plan.turn import fit_turn, turn_profiles, turned_lines
 from showc.show.model import Loc, Show, fence_clearance, field_path
 from showc.trajectory import Segment, ShowTrajectory
 
 MAX_REPAIR_ROUNDS = 8
 DEFAULT_TIME_LIMIT_S = 3600.0  # for a whole show, unless --time-limit says otherwise
-JOINT_DRONE_STEPS = 4000  # clusters above this many drone-steps are planned by priority in batches
+# Clusters above JOINT_MAX_DRONES drones (or JOINT_DRONE_STEPS drone-steps) are planned by
+# priority in batches of that size. A joint QP's factorization grows with the cube of the
+# drones it couples at each step; measured on bench/hard.py's dense exchange (60 steps): a
+# 22-drone QP took 3.5 s and its cluster 7 s, its 64 drones in batches of 4 took 7.5 s in all
+# (both transitions, verify included) against 22 s jointly (clusters of up to 22).
+JOINT_MAX_DRONES = 4
+JOINT_DRONE_STEPS = 4000
 ProgressFn = Callable[[str, int, int], None]  # (transition label, clusters done, clusters total)
 
 
@@ -358,6 +365,59 @@ def _split_guess(
     return None
 
 
+# A turn of the whole formation is tried once this many drones conflict: for a few, split
+# symmetric pairs and SCP repair cost little and fly shorter paths than the turn's arcs.
+TURN_FROM_DRONES = 8
+
+
+def _turn_guess(
+    show: Show,
+    start_m: np.ndarray,
+    goal_m: np.ndarray,
+    steps: int,
+    dt_s: float,
+    margins: Margins,
+) -> tuple[Iterate, float] | None:
+    """The formation turned rigidly about a vertical axis onto the goal (`showc.plan.turn`),
+    under the gentlest profile within the limits, or None when the goal is no turn of the
+    start (a residual of a separation or more) or no profile fits. Returns (guess, angle_rad)."""
+    turn = fit_turn(start_m, goal_m)
+    if turn is None or turn.worst_residual_m >= margins.separation_m:
+        return None
+    for profile in turn_profiles(steps, dt_s):
+        p, v, a = turned_lines(start_m, goal_m, turn, profile)
+        if _fits(show, margins, p, v, a):
+            return Iterate(p, v, a), turn.angle_rad
+    return None
+
+
+def _crowded_guesses(
+    show: Show,
+    start_m: np.ndarray,
+    goal_m: np.ndarray,
+    steps: int,
+    dt_s: float,
+    profile: Profile,
+    straight: Conflicts,
+    margins: Margins,
+) -> Iterator[tuple[Iterate, str]]:
+    """Initial guesses to compare with straight lines that crowd: the formation's turn, then
+    the lines on layers. Each (guess, its name for the report), computed only when asked."""
+    conflicted = len(np.unique(np.concatenate([straight.pair_i, straight.pair_j])))
+    turned = (
+        _turn_guess(show, start_m, goal_m, steps, dt_s, margins)
+        if conflicted >= TURN_FROM_DRONES
+        else None
+    )
+    if turned is not None:
+        guess, angle = turned
+        yield guess, f"turn of the formation ({np.rad2deg(angle):.0f} deg about a vertical axis)"
+    layered = _layered_guess(show, start_m, goal_m, profile, straight, margins)
+    if layered is not None:
+        guess, layers, gap = layered
+        yield guess, f"layered lines ({layers} layers {gap:.2f} m apart)"
+
+
 def _lift_ramp(steps: int, conflict_k: np.ndarray) -> int:
     """Ramp steps of a lift: fully lifted over the conflicts' window, ramps outside it;
     never ramps shorter than 1/8 of the way."""
@@ -541,8 +601,9 @@ def serial_map(
 
 
 def joint_limit(steps: int) -> int:
-    """Largest cluster solved as one QP: about JOINT_DRONE_STEPS drone-steps."""
-    return max(1, JOINT_DRONE_STEPS // max(steps, 1))
+    """Largest cluster solved as one QP: JOINT_MAX_DRONES, fewer over long windows (about
+    JOINT_DRONE_STEPS drone-steps)."""
+    return max(1, min(JOINT_MAX_DRONES, JOINT_DRONE_STEPS // max(steps, 1)))
 
 
 def plan_transition(
@@ -589,20 +650,26 @@ def plan_transition(
     stats.conflicting_pairs, stats.zone_conflicts = found.pair_count, found.zone_count
     conflicted = len(np.unique(np.concatenate([found.pair_i, found.pair_j])))
     if conflicted > LAYERED_FROM_SHARE * n:
-        layered = _layered_guess(show, start_m, goal_m, profile, found, margins)
-        if layered is not None:
-            guess, layers, gap = layered
+        straight = found
+        for made in _crowded_guesses(show, start_m, goal_m, steps, dt_s, profile, found, margins):
+            guess, name = made
             checked = _conflicts(show, guess.positions_m, margins)
-            if checked.pair_count < found.pair_count / 2:
+            # Kept with less than half the straight lines' conflicts, and fewer than a
+            # guess kept before it.
+            if checked.pair_count < straight.pair_count / 2 and (
+                stats.straight_line_pairs is None or checked.pair_count < found.pair_count
+            ):
                 positions, velocities, accel = (
                     guess.positions_m,
                     guess.velocities_mps,
                     guess.accelerations_mps2,
                 )
-                stats.initial_guess = f"layered lines ({layers} layers {gap:.2f} m apart)"
-                stats.straight_line_pairs = found.pair_count
+                stats.initial_guess = name
+                stats.straight_line_pairs = straight.pair_count
                 found = checked
                 stats.conflicting_pairs = found.pair_count
+            if found.clean:
+                break
     if stats.straight_line_pairs is None:  # straight lines kept: split their symmetric pairs
         split = _split_guess(show, start_m, goal_m, profile, found, margins)
         if split is not None:
