@@ -3,14 +3,17 @@
     .venv/bin/python bench/hostile.py                 # every case, validate and compile
     .venv/bin/python bench/hostile.py --only bomb     # cases whose name contains "bomb"
 
-Prints, per case and command, the exit code, the wall and CPU time and the peak resident
-memory of the process (from wait4), and the first line of its error; the first row is a valid
-script (compiled in full), for the start-up cost every row includes. Target (issue 13):
-every hostile input refused in at most 2 s and 200 MB (judged here on the process's CPU
-time, since on a shared machine the wall time also counts the waits for a core), with exit
-code 2 (or 3 for a show
-the fleet's limits cannot fly), never a traceback. The script files are generated in a
-temporary folder; the 40 MB CSV and the 12.5 MB script are written there too.
+Each case runs in a fresh process of the installed `showc` command, as a user would run it
+(the console script beside this Python; `python -c "from showc.cli import app; app()"` when
+it is not installed). Prints, per case and command, the exit code, the wall and CPU time and
+the peak resident memory of the process (from wait4), and the first line of its error; the
+first row is a valid script (compiled in full), for the start-up cost every row includes.
+Target (issue 13): every hostile input refused in at most 2 s of wall time and 200 MB, with
+exit code 2 (or 3 for a show the fleet's limits cannot fly), never a traceback. On a shared
+machine the wall time also counts the waits for a core: the load average is printed before
+and after, and the CPU time beside the wall time (what the process itself spent). The script
+files are generated in a temporary folder; the 40 MB CSV and the 12.5 MB script are written
+there too.
 """
 
 from __future__ import annotations
@@ -243,7 +246,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--only", default="", help="run the cases whose name contains this")
     args = parser.parse_args()
-    showc = [sys.executable, "-c", "from showc.cli import app; app()"]
+    installed = Path(sys.executable).parent / "showc"
+    showc = (
+        [str(installed)]
+        if installed.exists()
+        else [sys.executable, "-c", "from showc.cli import app; app()"]
+    )
+    print(f"load average before (1, 5, 15 min): {_load()}")
     worst_s, worst_cpu, worst_mb, failures = 0.0, 0.0, 0.0, 0
     print(f"{'case':30} {'command':9} {'exit':>4} {'wall s':>7} {'cpu s':>6} {'peak MB':>8}  error")
     with tempfile.TemporaryDirectory() as tmp:
@@ -263,7 +272,7 @@ def main() -> None:
                 extra = ["-o", str(folder / "out"), "--workers", "1"] if verb == "compile" else []
                 code, seconds, cpu, peak_mb, first = run([*showc, verb, str(script), *extra])
                 expected = (0,) if name == "baseline: a valid script" else (2, 3)
-                ok = code in expected and cpu <= 2.0 and peak_mb <= 200.0
+                ok = code in expected and seconds <= 2.0 and peak_mb <= 200.0
                 failures += not ok
                 worst_s, worst_mb = max(worst_s, seconds), max(worst_mb, peak_mb)
                 worst_cpu = max(worst_cpu, cpu)
@@ -273,8 +282,13 @@ def main() -> None:
                 )
     print(
         f"worst: {worst_s:.2f} s wall, {worst_cpu:.2f} s CPU, {worst_mb:.0f} MB; {failures} over "
-        "target (exit 2/3, 2 s of CPU, 200 MB; wall time also counts waits for a core)"
+        "target (exit 2/3, 2 s wall, 200 MB; wall time also counts waits for a core)"
     )
+    print(f"load average after (1, 5, 15 min): {_load()}")
+
+
+def _load() -> str:
+    return ", ".join(f"{x:.1f}" for x in os.getloadavg())
 
 
 if __name__ == "__main__":

@@ -19,7 +19,6 @@ fence) are part of `showc.show.model.resolve`.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from showc.errors import InfeasibleError, Problem
 from showc.plan.profile import choose_profile, min_duration_s
@@ -56,6 +55,10 @@ def reach_bound_s(
     `candidates_m` (c, 3) (towards=False: from the nearest candidate to each point), at rest at
     both ends. The largest of three bounds, each minimized over the candidates on its own: 3-D
     distance with the acceleration limit, horizontal and vertical distance with their speeds."""
+    # Imported here, not with the module: a script refused while it is read (most hostile
+    # input) is refused without scipy's import, a third of `showc validate`'s start-up CPU.
+    from scipy.spatial import cKDTree
+
     a = limits.max_accel_mps2
     fast = {"balanced_tree": False, "compact_nodes": False}  # built once, queried once
     d3, _ = cKDTree(candidates_m, **fast).query(from_m, k=1)
