@@ -368,6 +368,7 @@ def _split_guess(
 # A turn of the whole formation is tried once this many drones conflict: for a few, split
 # symmetric pairs and SCP repair cost little and fly shorter paths than the turn's arcs.
 TURN_FROM_DRONES = 8
+TURN_PROBE_DRONES = 16
 
 
 def _turn_guess(
@@ -384,7 +385,14 @@ def _turn_guess(
     turn = fit_turn(start_m, goal_m)
     if turn is None or turn.worst_residual_m >= margins.separation_m:
         return None
+    # Profiles are tried on the drones that work hardest first (cheap for a large fleet),
+    # and one that fits them on the whole fleet.
+    probe = turn.hardest(start_m, goal_m, TURN_PROBE_DRONES)
+    probe_turn = replace(turn, residual_m=turn.residual_m[probe])
     for profile in turn_profiles(steps, dt_s):
+        p, v, a = turned_lines(start_m[probe], goal_m[probe], probe_turn, profile)
+        if not _fits(show, margins, p, v, a):
+            continue
         p, v, a = turned_lines(start_m, goal_m, turn, profile)
         if _fits(show, margins, p, v, a):
             return Iterate(p, v, a), turn.angle_rad

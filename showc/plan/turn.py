@@ -43,6 +43,19 @@ class Turn:
     def worst_residual_m(self) -> float:
         return float(np.linalg.norm(self.residual_m, axis=1).max(initial=0.0))
 
+    def hardest(self, start_m: np.ndarray, goal_m: np.ndarray, count: int) -> np.ndarray:
+        """Indices of the drones that work hardest in the turn: the `count` longest horizontal
+        paths (turn radius x angle + the centres' shift + residual), the `count` longest
+        climbs or descents, and the highest and lowest ends."""
+        radius = np.linalg.norm(start_m[:, :2] - self.start_centre_m, axis=1)
+        shift = float(np.linalg.norm(self.goal_centre_m - self.start_centre_m))
+        path = abs(self.angle_rad) * radius + shift + np.linalg.norm(self.residual_m, axis=1)
+        climb = np.abs(goal_m[:, 2] - start_m[:, 2])
+        ends = [np.argmax(start_m[:, 2]), np.argmin(start_m[:, 2])]
+        ends += [np.argmax(goal_m[:, 2]), np.argmin(goal_m[:, 2])]
+        picked = np.concatenate([np.argsort(-path)[:count], np.argsort(-climb)[:count], ends])
+        return np.unique(picked)
+
 
 def _rotation(angle_rad: np.ndarray) -> np.ndarray:
     """(..., 2, 2) rotation matrices for angles (...)."""
