@@ -18,7 +18,9 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ValidationError
 
+from showc.artwork_file import read_artwork
 from showc.errors import InputError, Problem, ShowScriptError
+from showc.show.artwork import Artwork
 from showc.show.model import Loc, Show, field_path, resolve
 from showc.show.schema import MAX_COUNT, MAX_EXTENT_M, ShowScript
 
@@ -275,15 +277,15 @@ def _confined(name: str, script_file: Path, data_dir: Path | None) -> Path:
     return candidate
 
 
-def _data_file(
-    name: str, script_file: Path, loc: Loc, line: int | None, data_dir: Path | None
+def read_data_file(
+    name: str, script_file: Path, loc: Loc, line: int | None, data_dir: Path | None, limit: int
 ) -> tuple[Path, bytes]:
-    """The path and bytes of a data file the script names at field `loc`: confined to the
-    script's folder (or `data_dir`), a regular file of at most MAX_CSV_BYTES; problems with
-    the path or the file itself are reported at the script's field."""
+    """The path and bytes of a data file the script names at `loc` (confined to the script's
+    folder or `data_dir`, a regular file of at most `limit` bytes); problems with the path or
+    the file are reported at the script's field."""
     try:
         path = _confined(name, script_file, data_dir)
-        return path, read_bounded(path, MAX_CSV_BYTES)
+        return path, read_bounded(path, limit)
     except (OSError, ValueError) as exc:
         reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
         raise ShowScriptError(
@@ -295,7 +297,7 @@ def _data_text(
     name: str, script_file: Path, loc: Loc, line: int | None, data_dir: Path | None
 ) -> tuple[Path, str]:
     """The path and UTF-8 text of a data file the script names at field `loc`."""
-    path, data = _data_file(name, script_file, loc, line, data_dir)
+    path, data = read_data_file(name, script_file, loc, line, data_dir, MAX_CSV_BYTES)
     try:
         return path, data.decode("utf-8")
     except UnicodeDecodeError:
@@ -359,7 +361,7 @@ def _read_light_png(
     """An image (h, w, 3), floats 0-1, row 0 at the top, transparency as darkness (off)."""
     from PIL import Image, UnidentifiedImageError
 
-    path, data = _data_file(name, script_file, loc, line, data_dir)
+    path, data = read_data_file(name, script_file, loc, line, data_dir, MAX_CSV_BYTES)
 
     def refuse(reason: str) -> ShowScriptError:
         return ShowScriptError(path, [Problem("", reason)])
@@ -461,25 +463,43 @@ def read_script_text(file: Path) -> str:
         raise ShowScriptError(file, [Problem("", "the file is not UTF-8 text")]) from None
 
 
+def _reader(
+    file: Path, locate: Callable[[Loc], int | None], folder: Path | None
+) -> Callable[[str, Loc, int], tuple[Path, bytes]]:
+    """read(name, loc, limit): a data file the script names at `loc`, as `read_data_file`."""
+
+    def read(name: str, loc: Loc, limit: int) -> tuple[Path, bytes]:
+        return read_data_file(name, file, loc, locate(loc), folder, limit)
+
+    return read
+
+
 def load_show(path: Path | str, data_dir: Path | str | None = None) -> Show:
-    """Read, validate and resolve a show script. Data files it names (CSV formations, light
-    programs' images and colour CSVs) are read relative to its folder and must lie inside it,
-    or inside `data_dir`."""
+    """Read, validate and resolve a show script. Data files it names (CSV formations, artwork:
+    fonts, PNG, SVG, meshes; light programs' images and colour CSVs) are read relative to its
+    folder and must lie inside it, or inside `data_dir`."""
     file = Path(path)
     text = read_script_text(file)
     script, lines = parse_script(text, file)
     locate = _locator(lines)
     csv_points: dict[int, np.ndarray] = {}
     folder = Path(data_dir) if data_dir is not None else None
+    artwork: dict[int, Artwork] = {}
     for i, formation in enumerate(script.formations):
         if formation.shape.csv is not None:
             loc: Loc = ("formations", i, "shape", "csv")
             csv_points[i] = _read_csv_points(formation.shape.csv, file, loc, locate(loc), folder)
+        art = read_artwork(
+            formation.shape, ("formations", i, "shape"), _reader(file, locate, folder)
+        )
+        if art is not None:
+            artwork[i] = art
     return resolve(
         script,
         file=file,
         locate=locate,
         csv_points=csv_points,
+        artwork=artwork,
         script_text=text,
         lines=lines,
         light_files=_light_files(script, file, locate, folder),

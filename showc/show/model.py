@@ -15,10 +15,11 @@ from pathlib import Path
 import numpy as np
 
 from showc.errors import Problem, ShowScriptError
+from showc.show.artwork import SPACING_MARGIN, Artwork, InfeasibleCount
 from showc.show.formations import colour_rgb, local_slots, min_spacing, place
 from showc.show.lights import LightProgram, timing_problems
 from showc.show.lights import program as light_program
-from showc.show.schema import Limits, Planner, ShowScript, Timeline
+from showc.show.schema import ARTWORK_KINDS, Limits, Planner, ShowScript, Timeline
 
 Loc = tuple[str | int, ...]
 Locate = Callable[[Loc], int | None]
@@ -405,7 +406,26 @@ def _slot_count(script: ShowScript, i: int, csv_points: dict[int, np.ndarray]) -
             return counted.count
     if shape.points_m is not None:
         return len(shape.points_m)
+    for kind in ARTWORK_KINDS:
+        drawn = getattr(shape, kind)
+        if drawn is not None:
+            return int(drawn.count)
     return len(csv_points.get(i, ()))
+
+
+def artwork_spacing(script: ShowScript) -> float:
+    """How far apart slots drawn from artwork are placed (m, show frame): the safety distance
+    plus SPACING_MARGIN of it, plus what the planner adds at its samples (a_max dt^2 / 4 at
+    the largest step, and its solver buffer), so drones resting in them are never on the
+    limit."""
+    timeline = script.timeline
+    steps = [timeline.step_s, *(k.step_s for k in timeline.keyframes if k.step_s is not None)]
+    a_max = script.fleet.limits.max_accel_mps2
+    return (
+        script.fleet.safety_distance_m * (1.0 + SPACING_MARGIN)
+        + a_max * max(steps) ** 2 / 4.0
+        + script.planner.solver_buffer_m
+    )
 
 
 def _formations(
@@ -413,10 +433,13 @@ def _formations(
     csv_points: dict[int, np.ndarray],
     space: _Space,
     problems: Problems,
-    light_files: dict[Loc, np.ndarray],
+    artwork: dict[int, Artwork] | None = None,
+    light_files: dict[Loc, np.ndarray] | None = None,
 ) -> dict[str, FormationTarget]:
     n = script.fleet.drones
     safety = script.fleet.safety_distance_m
+    drawn = artwork or {}
+    drawn_spacing = artwork_spacing(script)
     formations: dict[str, FormationTarget] = {}
     fleet_parking = np.asarray(script.fleet.parking_m or [], dtype=float).reshape(-1, 3)
     for i, spec in enumerate(script.formations):
@@ -433,7 +456,19 @@ def _formations(
             )
             continue
         try:
-            slots = place(spec, local_slots(spec, csv_points.get(i)))
+            own = local_slots(spec, csv_points.get(i), drawn.get(i), drawn_spacing / spec.scale)
+            slots = place(spec, own)
+        except InfeasibleCount as exc:
+            kind = next(k for k in ARTWORK_KINDS if getattr(spec.shape, k) is not None)
+            problems.add(
+                (*loc, "shape", kind, "count"),
+                f"formation '{spec.name}': {exc.count} slots do not fit at least "
+                f"{drawn_spacing:.3g} m apart (the safety distance plus "
+                f"{SPACING_MARGIN:.0%} and the planner's margin); the most the sampler "
+                f"placed is {exc.found}: lower the count or enlarge the artwork (its size "
+                "or the formation's scale)",
+            )
+            continue
         except ValueError as exc:
             problems.add((*loc, "shape"), str(exc))
             continue
@@ -467,7 +502,7 @@ def _formations(
                     "parking positions are closer than the safety distance "
                     "to slots or to each other",
                 )
-        program, found = light_program(spec, loc, slots, light_files, script.groups, n)
+        program, found = light_program(spec, loc, slots, light_files or {}, script.groups, n)
         for where, message in found:
             problems.add(where, message)
         formations[spec.name] = FormationTarget(
@@ -579,6 +614,7 @@ def resolve(
     file: Path | str,
     locate: Locate = lambda loc: None,
     csv_points: dict[int, np.ndarray] | None = None,
+    artwork: dict[int, Artwork] | None = None,
     script_text: str = "",
     lines: dict[Loc, int] | None = None,
     light_files: dict[Loc, np.ndarray] | None = None,
@@ -597,7 +633,7 @@ def resolve(
     space = _Space(script.fleet.limits, zones, fence)
     if homes is not None:
         _check_homes_and_columns(script, homes, space, problems)
-    formations = _formations(script, csv_points or {}, space, problems, light_files or {})
+    formations = _formations(script, csv_points or {}, space, problems, artwork, light_files)
     _check_timeline(script, problems)
     for where, message in timing_problems(script):
         problems.add(where, message)
