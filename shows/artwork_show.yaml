@@ -1,6 +1,8 @@
 # Formations from artwork for 64 drones: text in a bundled font, a PNG image, an SVG
 # drawing and a mesh, each sampled to exactly 64 slots at least the safety distance (plus
 # a margin) apart. The artwork is in shows/data/ (shows/data/make_artwork.py regenerates it).
+# Light fades: the title lights up once formed, the star fades in from its centre outwards
+# in colour, the torus fades into a gradient.
 showc: 1
 show:
   name: "Artwork: 64 drones"
@@ -28,12 +30,14 @@ formations:
     shape:
       text: {string: "HI", height_m: 28.0, count: 64}   # filled, in DejaVu Sans Bold
     offset_m: [0.0, 0.0, 22.0]
-    color: "#ffffff"
+    lights: {color: "#ffffff", fade: {during: hold, duration_s: 2.0}}   # lights up once formed
   - name: star
     shape:
       image: {file: data/star.png, width_m: 50.0, count: 64}   # pixels brighter than 0.5
     offset_m: [0.0, 0.0, 34.0]
-    color: "#ffd000"
+    lights:   # white at the centre to gold at the tips, faded in over the second half
+      radial: {from: "#ffffff", to: "#ffd000"}
+      fade: {during: transition, start_s: 6.0, duration_s: 6.0}
   - name: heart
     shape:
       svg: {file: data/heart.svg, width_m: 60.0, count: 64, mode: stroke, plane: horizontal}
@@ -44,7 +48,9 @@ formations:
       mesh: {file: data/torus.obj, size_m: 30.0, count: 64, mode: surface}
     rotation_deg: [90.0, 0.0, 0.0]   # stand the ring up, facing the audience on -y
     offset_m: [0.0, 0.0, 30.0]
-    color: "#2040ff"
+    lights:
+      gradient: {from: "#2040ff", to: "#00e0ff", axis: y}   # the ring's own y: up once stood
+      fade: {during: hold, start_s: 0.0, duration_s: 1.0}
 timeline:
   step_s: 0.1
   takeoff: {altitude_m: 5.0, duration_s: 6.0}
