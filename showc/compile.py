@@ -29,6 +29,7 @@ from showc.trajectory import ShowTrajectory
 
 if TYPE_CHECKING:
     from showc.plan.show_plan import MapFn, PlanResult, ProgressFn
+    from showc.skyc.file import SkycShow
     from showc.verify import Verification
 
 # The planner, the verifier and the writers are imported when a show gets that far, so that
@@ -148,14 +149,18 @@ def write_outputs(
     output: Path,
     options: CompileOptions,
     started_s: float,
+    skyc: SkycShow | None = None,
 ) -> None:
     """Write the compiled folder of a verified plan: built in a staging folder beside
     `output` and renamed into place whole; show.mcap last, with report.json attached as the
     folder holds it (timing.emit_s and timing.total_s, since `started_s`, a
-    time.perf_counter(), measured when the log's ticks are written)."""
+    time.perf_counter(), measured when the log's ticks are written). show.skyc is `skyc`
+    when given (an imported show's own curves), else the plan's exact export."""
     from showc.emit.drones import write_drone_files
     from showc.emit.pool import EmitPool
     from showc.mcaplog.writer import write_compiled_mcap
+    from showc.skyc.convert import skyc_from_plan
+    from showc.skyc.file import write_skyc
 
     t_emit = time.perf_counter()
     # The pool closes (its running jobs finish) before the staging folder is renamed or removed.
@@ -169,7 +174,9 @@ def write_outputs(
             "script": "show.yaml",
             "missions": "drones/drone_NNN.waypoints, drones/drone_NNN.plan",
             "setpoints": "drones/drone_NNN.setpoints.csv",
+            "skyc": "show.skyc",
         }
+        write_skyc(stage / "show.skyc", skyc or skyc_from_plan(show, trajectory))
         report.update(write_drone_files(show, trajectory, stage / "drones", pool))
         for emitter in options.extra_emitters:
             extra = emitter(show, trajectory, report, stage)

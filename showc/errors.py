@@ -140,3 +140,8 @@ class LogError(ShowcError):
     """A flight log (MCAP) is corrupt, truncated or not one of ours."""
 
     exit_code = 8
+
+
+class SkycError(InputError):
+    """A Skybrush `.skyc` show file is not one showc can read: names the file, the drone, the
+    field and, in a light program, the byte offset."""

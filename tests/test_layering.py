@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 PACKAGE = Path(__file__).resolve().parent.parent / "showc"
-EDGES = ("emit", "mavlink", "mcaplog")
+EDGES = ("emit", "mavlink", "mcaplog", "skyc")
 CORE = ("show", "plan", "verify", "vehicle", "wind", "simulate", "mpc")
 ABOVE_CONTRACT = ("cli", "commands", "compile", "console", *EDGES)
 BOTTOM = ("geo", "errors", "trajectory", "names", "legs")
