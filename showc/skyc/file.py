@@ -299,17 +299,14 @@ def _round(values: np.ndarray) -> list[float]:
 def _points(trajectory: BezierTrajectory, takeoff_s: float) -> list[list[Any]]:
     """`points` of a trajectory: linear segments without control points, others cubic."""
     c = trajectory.controls_m
-    out: list[list[Any]] = [
-        [round(trajectory.start_s - takeoff_s, TIME_DECIMALS) + 0.0, _round(c[0, 0]), []]
-    ]
-    for k in range(len(c)):
-        t = round(float(trajectory.times_s[k + 1]) - takeoff_s, TIME_DECIMALS) + 0.0
-        linear = elevate([c[k, 0], c[k, 3]])
-        if np.abs(c[k] - linear).max() <= 1e-9:
-            via: list[list[float]] = []
-        else:
-            via = [_round(c[k, 1]), _round(c[k, 2])]
-        out.append([t, _round(c[k, 3]), via])
+    ends = c[:, 3] - c[:, 0]
+    linear = np.stack([c[:, 0], c[:, 0] + ends / 3.0, c[:, 0] + 2.0 * ends / 3.0, c[:, 3]], axis=1)
+    is_linear = np.abs(c - linear).max(axis=(1, 2)) <= 1e-9
+    rounded = (np.round(c, POSITION_DECIMALS) + 0.0).tolist()
+    times = (np.round(trajectory.times_s - takeoff_s, TIME_DECIMALS) + 0.0).tolist()
+    out: list[list[Any]] = [[times[0], rounded[0][0] if rounded else [], []]]
+    for k, (points, straight) in enumerate(zip(rounded, is_linear.tolist(), strict=True)):
+        out.append([times[k + 1], points[3], [] if straight else [points[1], points[2]]])
     return out
 
 

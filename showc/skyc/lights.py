@@ -38,6 +38,7 @@ import numpy as np
 TICK_MS = 20  # one duration unit of the bytecode
 MAX_STEPS = 5_000_000  # instructions executed before a program is refused as runaway
 DEFAULT_HORIZON_MS = 24 * 3600 * 1000  # where a program that loops forever is cut
+LINE_TOLERANCE = 0.25  # of 255: how far samples may lie off the straight fade that replaces them
 
 END, NOP, SLEEP, WAIT_UNTIL = 0x00, 0x01, 0x02, 0x03
 SET_COLOR, SET_GRAY, SET_BLACK, SET_WHITE = 0x04, 0x05, 0x06, 0x07
@@ -304,12 +305,24 @@ def _merge_sleeps(code: bytes) -> bytes:
     return bytes(out)
 
 
+def _on_line(times_ms: np.ndarray, colours: np.ndarray, i: int, j: int) -> bool:
+    """Do samples i..j lie within LINE_TOLERANCE of the straight fade from sample i to j?"""
+    span = times_ms[j] - times_ms[i]
+    if span <= 0:
+        return False
+    w = (times_ms[i : j + 1] - times_ms[i]) / span
+    line = colours[i] + (colours[j] - colours[i]) * w[:, None]
+    return bool(np.abs(line - colours[i : j + 1]).max() <= LINE_TOLERANCE)
+
+
 def track_from_samples(times_s: np.ndarray, colours_01: np.ndarray) -> ColourTrack:
     """The track of per-sample colours (K+1, 3) 0-1 at times_s (K+1,): linear between samples,
-    each maximal run of samples on one straight line in colour (to within the 8-bit
-    rounding) as one piece. Black before the first sample, the last colour after."""
+    each maximal run of samples within LINE_TOLERANCE (of 255) of one straight line in colour
+    as one piece, so that with its ends rounded to whole values the bytecode is within
+    0.75 / 255 of the samples' linear interpolation at every instant. Black before the
+    first sample, the last colour after."""
     times_ms = np.rint(np.asarray(times_s, dtype=float) * 1000.0).astype(np.int64)
-    colours = np.clip(np.rint(np.asarray(colours_01, dtype=float) * 255.0), 0, 255)
+    colours = np.clip(np.asarray(colours_01, dtype=float) * 255.0, 0, 255)
     starts: list[int] = []
     ends: list[int] = []
     c_from: list[np.ndarray] = []
@@ -319,19 +332,33 @@ def track_from_samples(times_s: np.ndarray, colours_01: np.ndarray) -> ColourTra
         ends.append(int(times_ms[0]))
         c_from.append(colours[0])
         c_to.append(colours[0])
-    i, last = 0, len(times_ms) - 1
+    last = len(times_ms) - 1
+    # next_change[k]: the first sample after k whose colour differs from sample k's
+    changes = np.flatnonzero(np.any(colours[1:] != colours[:-1], axis=1)) + 1
+    next_change = np.full(last + 1, last + 1, dtype=np.int64)  # last + 1: no change after k
+    if len(changes):
+        position = np.searchsorted(changes, np.arange(last + 1), side="right")
+        found = position < len(changes)
+        next_change[found] = changes[position[found]]
+    i = 0
     while i < last:
         j = i + 1
-        while j < last:
-            span = times_ms[j + 1] - times_ms[i]
-            if span <= 0:
-                break
-            # would sample i..j+1 all lie on the line from i to j+1?
-            w = (times_ms[i + 1 : j + 1] - times_ms[i]) / span
-            line = colours[i] + (colours[j + 1] - colours[i]) * w[:, None]
-            if np.abs(line - colours[i + 1 : j + 1]).max() > 0.5:
-                break
-            j += 1
+        if next_change[i] > i + 1:  # a hold: one piece to the last sample of this colour
+            j = int(next_change[i]) - 1
+        elif j < last:
+            # the longest run from i on one line: gallop, then bisect (fades are long)
+            good, step = j, 1
+            while good + step <= last and _on_line(times_ms, colours, i, good + step):
+                good += step
+                step *= 2
+            bad = min(good + step, last + 1)
+            while bad - good > 1:
+                middle = (good + bad) // 2
+                if _on_line(times_ms, colours, i, middle):
+                    good = middle
+                else:
+                    bad = middle
+            j = good
         starts.append(int(times_ms[i]))
         ends.append(int(times_ms[j]))
         c_from.append(colours[i])
