@@ -298,8 +298,11 @@ def test_a_conflict_fails_with_the_pair_and_time_and_replan_repairs_it(tmp_path:
             np.abs(
                 again.drones[i].trajectory.position(t) - compiled.trajectory.positions_m[i]
             ).max()
-            < 1e-5
+            < 1e-8
         )
+    # and the written show verifies on its own, imported as a file like any other
+    second = runner.invoke(app, ["import", str(out / "show.skyc"), "-o", str(tmp_path / "second")])
+    assert second.exit_code == 0, second.output
 
 
 # ---------------------------------------------------------------------------------------------
