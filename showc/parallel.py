@@ -50,6 +50,11 @@ def stop_pool(pool: ProcessPoolExecutor, *, finish: bool) -> None:
         pool.shutdown(wait=True, cancel_futures=True)
         return
     processes = list((getattr(pool, "_processes", None) or {}).values())
+    # A signal can land while the pool is spawning a worker: started, not yet in the pool's
+    # table, so the pool would never stop it, and it dies on a traceback when this process's
+    # semaphores are gone (seen: SemLock._rebuild, FileNotFoundError). Our other children
+    # are workers too (compile starts no other multiprocessing process).
+    processes += [p for p in multiprocessing.active_children() if p not in processes]
     call_queue = getattr(pool, "_call_queue", None)
     if call_queue is not None:
         # Its feeder thread may be stuck writing jobs to the dead workers; do not wait for
