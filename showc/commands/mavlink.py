@@ -15,6 +15,7 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
+from showc.commands.simulate import TurbulenceOption, WindFromOption, WindSpeedOption
 from showc.console import stderr, stdout
 from showc.errors import LinkError
 from showc.names import drone_name
@@ -233,6 +234,22 @@ def fake_vehicles(
             "--record", help="write what the vehicles flew as a flight log (needs --show)"
         ),
     ] = None,
+    wind: Annotated[
+        Path | None,
+        typer.Option(
+            "--wind",
+            help="fly GUIDED as the multicopter model in this wind (YAML: steady, gust, "
+            "turbulence, as for simulate); overrides the options below",
+        ),
+    ] = None,
+    wind_speed: WindSpeedOption = 0.0,
+    wind_from: WindFromOption = 0.0,
+    gust: Annotated[
+        str | None,
+        typer.Option(help="a gust SPEED:FROM_DEG:ONSET_S:RISE_S, onset in show time (fly's clock)"),
+    ] = None,
+    turbulence: TurbulenceOption = 0.0,
+    wind_seed: Annotated[int, typer.Option(help="turbulence seed")] = 0,
 ) -> None:
     """Run simulated vehicles on loopback UDP until Ctrl-C (or --duration).
 
@@ -240,6 +257,7 @@ def fake_vehicles(
     show clock that `showc fly` sends with its setpoints, and written when the fleet stops,
     Ctrl-C included.
     """
+    from showc.commands.simulate import wind_spec
     from showc.compiled.show import read_compiled
     from showc.mavlink.fake import DEFAULT_LIMITS, FakeFleet, Faults, homes_for_show
     from showc.mavlink.protocol import read_signing_key
@@ -271,6 +289,9 @@ def fake_vehicles(
         signing_key=read_signing_key(signing_key_file) if signing_key_file else None,
         seed=seed,
     )
+    windy = wind is not None or wind_speed > 0 or gust is not None or turbulence > 0
+    spec = wind_spec(wind, wind_speed, wind_from, gust, turbulence, wind_seed) if windy else None
+    vehicle_params = read_compiled(show).vehicle if show is not None else None
     with FakeFleet(
         count,
         base_port,
@@ -282,6 +303,8 @@ def fake_vehicles(
         recorder=recorder,
         autopilot=autopilot.value,
         boot_scale=boot_scale,
+        wind=spec,
+        vehicle_params=vehicle_params,
     ) as fleet:
         tcp = f", tcp {tcp_base_port}-{tcp_base_port + count - 1}" if tcp_base_port else ""
         stdout.print(
@@ -289,6 +312,8 @@ def fake_vehicles(
             f"(system ids 1-{count}, {fleet.profile.name}); Ctrl-C stops",
             highlight=False,
         )
+        if spec is not None:
+            stdout.print(f"in wind: {_describe_wind(spec)}", highlight=False)
         boot = fleet.profile.boot.scaled(boot_scale)
         if boot.position_s > 0:
             stdout.print(
@@ -307,6 +332,19 @@ def fake_vehicles(
             if recorder is not None and record is not None and show is not None:
                 fleet.close()  # stop the simulation before reading what it recorded
                 _write_recording(record, read_compiled(show), recorder)
+
+
+def _describe_wind(spec: Any) -> str:
+    parts = [f"{spec.speed_mps:g} m/s from {spec.from_deg:g}°"]
+    if spec.gust is not None:
+        g = spec.gust
+        parts.append(
+            f"gust {g.speed_mps:g} m/s from {g.from_deg:g}° at t = {g.onset_s:g} s "
+            f"(rise {g.rise_s:g} s)"
+        )
+    if spec.turbulence is not None:
+        parts.append(f"turbulence σ {spec.turbulence.intensity_mps:g} m/s")
+    return ", ".join(parts) + " (GUIDED flies the multicopter model)"
 
 
 def _write_recording(path: Path, compiled: Any, recorder: Any) -> None:
@@ -359,11 +397,24 @@ def fly(
         ),
     ] = 120.0,
     min_separation_m: MinSeparation = None,
+    replan: Annotated[
+        bool,
+        typer.Option(
+            "--replan",
+            help="re-plan the next seconds every control period with the MPC from telemetry "
+            "(as simulate --controller mpc) and stream its setpoints",
+        ),
+    ] = False,
+    control_period: Annotated[
+        float, typer.Option(min=0.02, max=1.0, help="--replan: control period, s")
+    ] = 0.1,
+    horizon: Annotated[float, typer.Option(min=0.2, max=10.0, help="--replan: horizon, s")] = 2.0,
 ) -> None:
     """Fly the show by streaming position + velocity + acceleration setpoints in GUIDED.
 
     Waits for every drone to be ready, arms and takes off every drone. Ctrl-C or a lost link
-    makes every drone hold position (confirmed by each drone)."""
+    makes every drone hold position (confirmed by each drone). With --replan the setpoints are
+    the MPC's, re-planned every control period from the drones' telemetry."""
     from showc.compiled.show import read_compiled
     from showc.errors import FlightAbortedError
     from showc.mavlink.fly import FlightResult, FlyOptions, fly_show
@@ -373,7 +424,14 @@ def fly(
     count = show.n_drones
     endpoints = _endpoints(count, base_port, fleet)
     key = read_signing_key(signing_key_file) if signing_key_file is not None else None
-    options = FlyOptions(rate_hz=rate_hz, land=land, ready_timeout_s=ready_timeout_s)
+    options = FlyOptions(
+        rate_hz=rate_hz,
+        land=land,
+        ready_timeout_s=ready_timeout_s,
+        replan=replan,
+        control_period_s=control_period,
+        horizon_s=horizon,
+    )
     try:
         result = fly_show(
             show,
@@ -422,6 +480,27 @@ def _flight_summary(
         f"{drone_name(a)} & {drone_name(b)} at {sep_t:.2f} s (safety {safety} m)" if a >= 0 else "",
     )
     table.add_row("setpoint rate", f"{result.setpoint_rate_hz:.1f} Hz", "per drone")
+    if result.replan is not None:
+        import numpy as np
+
+        figures = result.replan
+        median, p99, worst = figures.summary_ms()
+        table.add_row(
+            "re-plan time median / p99 / max",
+            f"{median:.1f} / {p99:.1f} / {worst:.1f} ms",
+            f"{len(figures.replan_s)} re-plans every {figures.period_s * 1000:.0f} ms",
+        )
+        table.add_row(
+            "deadline misses",
+            str(figures.misses),
+            f"re-plans past the {figures.period_s * 1000:.0f} ms period; "
+            f"{figures.skipped} instants skipped",
+        )
+        table.add_row(
+            "drones re-planned",
+            f"{np.mean(figures.replanned):.1f} on average" if figures.replanned else "-",
+            f"{figures.fallbacks} fallbacks to brake and hold",
+        )
     table.add_row("telemetry samples", str(len(result.telemetry.samples)), "")
     stdout.print(table)
     for note in result.notes:

@@ -19,6 +19,11 @@ from showc.wind import Gust, Turbulence, WindSpec
 
 commands = typer.Typer()  # registered on the showc app by `register`
 
+# the inline wind options (simulate, fake-vehicles)
+WindSpeedOption = Annotated[float, typer.Option(help="steady wind speed, m/s")]
+WindFromOption = Annotated[float, typer.Option(help="compass bearing the wind blows from")]
+TurbulenceOption = Annotated[float, typer.Option(help="turbulence intensity, m/s (σ)")]
+
 Finite = Annotated[float, Field(allow_inf_nan=False, strict=True)]
 Speed = Annotated[float, Field(ge=0, le=60, allow_inf_nan=False, strict=True)]
 Bearing = Annotated[float, Field(ge=0, lt=360, allow_inf_nan=False, strict=True)]
@@ -76,14 +81,17 @@ def read_wind_file(path: Path) -> WindSpec:
     return validate_model(WindFile, data, path, lines).spec()
 
 
-def _option_spec(
+def wind_spec(
+    wind_file: Path | None,
     wind_speed: float,
     wind_from: float,
     gust: str | None,
     turbulence: float,
     seed: int,
 ) -> WindSpec:
-    """The wind given by command-line options (see `simulate`'s help)."""
+    """The wind of `--wind FILE`, else of the inline options (simulate, fake-vehicles)."""
+    if wind_file is not None:
+        return read_wind_file(wind_file)
     gust_spec = None
     if gust is not None:
         try:
@@ -113,13 +121,13 @@ def simulate(
         Path | None,
         typer.Option("--wind", help="wind file (YAML: steady, gust, turbulence); overrides below"),
     ] = None,
-    wind_speed: Annotated[float, typer.Option(help="steady wind speed, m/s")] = 0.0,
-    wind_from: Annotated[float, typer.Option(help="compass bearing the wind blows from")] = 0.0,
+    wind_speed: WindSpeedOption = 0.0,
+    wind_from: WindFromOption = 0.0,
     gust: Annotated[
         str | None,
         typer.Option(help="a gust SPEED:FROM_DEG:ONSET_S:RISE_S, e.g. 6:270:1.5:0.5"),
     ] = None,
-    turbulence: Annotated[float, typer.Option(help="turbulence intensity, m/s (σ)")] = 0.0,
+    turbulence: TurbulenceOption = 0.0,
     seed: Annotated[int, typer.Option(help="turbulence seed")] = 0,
     controller: Annotated[
         Literal["track", "mpc"],
@@ -142,11 +150,7 @@ def simulate(
     from showc.wind import WindField
 
     show = read_compiled(compiled)
-    spec = (
-        read_wind_file(wind)
-        if wind is not None
-        else _option_spec(wind_speed, wind_from, gust, turbulence, seed)
-    )
+    spec = wind_spec(wind, wind_speed, wind_from, gust, turbulence, seed)
     if not (0.01 <= control_period <= 1.0):
         raise InputError("--control-period", [Problem("", "must lie in [0.01, 1] s")])
     if not (0.2 <= horizon <= 10.0):

@@ -25,6 +25,11 @@ not confirm and carries what was flown until then. At the end the drones land ve
 they are when the final formation leaves them the safety distance apart horizontally;
 otherwise they hold and the operator decides.
 
+With `replan` (`showc fly --replan`) the setpoints come from the MPC instead, re-planned every
+control period from the fleet's telemetry (`showc.mavlink.replan`, which says how the MPC's
+commands become setpoints); LOCAL_POSITION_NED is then asked at twice the control rate at
+least. Before t = 0 and after the end the plan's own setpoints are streamed, as without it.
+
 Telemetry (LOCAL_POSITION_NED, ATTITUDE, HEARTBEAT) is collected for the show's span into a
 `FlownTelemetry` in the show frame, each report at the time the vehicle stamped it
 (time_boot_ms mapped onto the flight clock, `vehicle.BootClock`), not when it arrived. LOCAL_NED
@@ -47,6 +52,7 @@ from showc.compiled.show import CompiledShow
 from showc.errors import FlightAbortedError, LinkError
 from showc.mavlink import mavlink
 from showc.mavlink.protocol import COPTER_MODE_NAMES
+from showc.mavlink.replan import LiveReplanner, ReplanFigures
 from showc.mavlink.upload import Endpoint
 from showc.mavlink.vehicle import (
     HoldResult,
@@ -87,6 +93,18 @@ class FlyOptions:
     land: bool = True
     land_timeout_s: float = 120.0
     home_tolerance_m: float = 1.0  # a drone's reported home this far from its planned home: refuse
+    replan: bool = False  # MPC re-planning from telemetry (showc.mavlink.replan)
+    control_period_s: float = 0.1  # re-plan period
+    horizon_s: float = 2.0  # re-plan horizon
+
+    @property
+    def position_hz(self) -> float:
+        """LOCAL_POSITION_NED rate asked: telemetry_hz, at least twice the re-plan rate."""
+        return (
+            max(self.telemetry_hz, 2.0 / self.control_period_s)
+            if self.replan
+            else (self.telemetry_hz)
+        )
 
 
 @dataclass
@@ -99,6 +117,7 @@ class FlightResult:
     notes: list[str] = field(default_factory=list)
     holds: list[HoldResult] = field(default_factory=list)  # after an abort
     aborted: str | None = None  # why the flight was cut short
+    replan: ReplanFigures | None = None  # with --replan: what the MPC did
 
 
 class _Abort(Exception):
@@ -146,11 +165,9 @@ def fly_show(
         connect(vehicles, options.connect_timeout_s)
         log(
             f"{n} drones answering; waiting for each to be ready (home, EKF, GPS, pre-arm, "
-            f"telemetry at {options.telemetry_hz:g} Hz), at most {options.ready_timeout_s:.0f} s"
+            f"telemetry at {options.position_hz:g} Hz), at most {options.ready_timeout_s:.0f} s"
         )
-        ready = wait_ready(
-            vehicles, fly_streams(options.telemetry_hz), options.ready_timeout_s, log
-        )
+        ready = wait_ready(vehicles, fly_streams(options.position_hz), options.ready_timeout_s, log)
         slowest = max((t for t in ready.ready_s.values() if t is not None), default=0.0)
         _check_homes(vehicles, homes, options)
         log(f"every drone ready after {slowest:.1f} s, each on its home; GUIDED, arm, take off")
@@ -185,6 +202,11 @@ class _Flight:
         self.ended: float | None = None  # monotonic end of the recorded span
         self.ticks = 0
         self.notes: list[str] = []
+        self.replanner = (
+            LiveReplanner(compiled, vehicles, homes, options.control_period_s, options.horizon_s)
+            if options.replan
+            else None
+        )
         if self.t_first > float(tables[0][0, 0]):
             self.notes.append(
                 f"the show starts on the ground: flown from t = {self.t_first:.1f} s, when "
@@ -302,6 +324,16 @@ class _Flight:
         self.t0 = time.monotonic() + options.lead_s
         for v in self.vehicles:
             v.recording = True
+        if self.replanner is not None:
+            self.replanner.start(self.t0, self.t_first, self.duration)
+        try:
+            self._stream_loop(period)
+        finally:
+            if self.replanner is not None:
+                self.replanner.stop()
+
+    def _stream_loop(self, period: float) -> None:
+        assert self.t0 is not None
         next_tick = time.monotonic()
         while True:
             now = time.monotonic()
@@ -311,8 +343,13 @@ class _Flight:
                 raise _Abort(f"lost link at t = {self.t_first + t:.1f} s with {', '.join(lost)}")
             show_t = self.t_first + max(t, 0.0)
             stamp = round((self.t_first + t + FLIGHT_CLOCK_OFFSET_S) * 1000)
-            for v, table in zip(self.vehicles, self.tables, strict=True):
-                v.setpoint(*state_at(table, show_t), TYPE_MASK_PVA_YAW, stamp_ms=stamp)
+            if not (
+                self.replanner is not None
+                and 0.0 <= t <= self.duration
+                and self._replanned_setpoints(show_t, stamp)
+            ):
+                for v, table in zip(self.vehicles, self.tables, strict=True):
+                    v.setpoint(*state_at(table, show_t), TYPE_MASK_PVA_YAW, stamp_ms=stamp)
             if 0.0 <= t <= self.duration:
                 self.ticks += 1
             if t > self.duration + 1.0:
@@ -320,6 +357,28 @@ class _Flight:
                 return
             next_tick += period
             time.sleep(max(0.0, next_tick - time.monotonic()))
+
+    def _replanned_setpoints(self, show_t: float, stamp: int) -> bool:
+        """Stream the MPC's prediction; False before its first re-plan."""
+        replanner = self.replanner
+        assert replanner is not None
+        if replanner.error is not None:
+            raise _Abort(f"at t = {show_t:.1f} s {replanner.error}")
+        predicted = replanner.setpoints(time.monotonic())
+        if predicted is None:
+            return False
+        positions, velocities, accelerations = predicted
+        for i, (v, table) in enumerate(zip(self.vehicles, self.tables, strict=True)):
+            yaw = state_at(table, show_t)[3]
+            v.setpoint(
+                positions[i],
+                velocities[i],
+                accelerations[i],
+                yaw,
+                TYPE_MASK_PVA_YAW,
+                stamp_ms=stamp,
+            )
+        return True
 
     def _land(self) -> tuple[bool, str]:
         vehicles, compiled, options = self.vehicles, self.compiled, self.options
@@ -364,6 +423,7 @@ class _Flight:
             self.ticks / flown_s if flown_s > 0 else 0.0,
             landed,
             list(self.notes),
+            replan=self.replanner.figures if self.replanner is not None else None,
         )
 
     def telemetry(self) -> FlownTelemetry:

@@ -32,6 +32,18 @@ if TYPE_CHECKING:
 Origin = tuple[float, float, float]
 
 
+def show_zero(vehicles: list[FakeVehicle], known: float | None) -> float | None:
+    """Show time 0 on the monotonic clock from the setpoints fly stamped (the least-delayed
+    one so far, `known` included); None while no stamped setpoint has arrived."""
+    for v in vehicles:
+        stamp = v.setpoint_stamp
+        if stamp is not None and stamp[0] > 0:
+            zero = stamp[1] - (stamp[0] / 1000.0 - FLIGHT_CLOCK_OFFSET_S)
+            if known is None or zero < known:
+                known = zero
+    return known
+
+
 class FleetRecorder:
     """Samples every vehicle at `rate_hz` once any vehicle has armed."""
 
@@ -50,12 +62,7 @@ class FleetRecorder:
 
     def sample(self, vehicles: list[FakeVehicle], now: float) -> None:
         """Called from the fleet's thread every tick; records at most once per period."""
-        for v in vehicles:
-            stamp = v.setpoint_stamp
-            if stamp is not None and stamp[0] > 0:
-                zero = stamp[1] - (stamp[0] / 1000.0 - FLIGHT_CLOCK_OFFSET_S)
-                if self.show_zero_s is None or zero < self.show_zero_s:
-                    self.show_zero_s = zero
+        self.show_zero_s = show_zero(vehicles, self.show_zero_s)
         if self._t0 is None:
             if not any(v.armed for v in vehicles):
                 return

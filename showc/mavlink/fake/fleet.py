@@ -6,6 +6,14 @@ tcp_base_port, on TCP HOST:(tcp_base_port + i)). Base port 0 binds free ports (s
 delayed datagrams (latency, reordering) and a 50 Hz tick for the physics, timeouts and
 telemetry. An exception in one vehicle's handling is logged and counted (`errors`, and the
 vehicle's own `errors`); the thread and every other vehicle go on.
+
+Wind (`wind=WindSpec(...)`): one `showc.wind.WindField` for the fleet (vehicle i is its drone
+i), advanced every tick; GUIDED and the holds then fly `physics.Airframe` (the multicopter of
+`showc.vehicle` with `vehicle_params`) in it. Directions are compass bearings the wind
+blows from. The wind's clock is the show clock `showc fly` stamps on its setpoints (as the
+recorder reads it), so a gust's `onset_s` is show time; before a stamped setpoint arrived the
+gust has not begun (steady wind and turbulence blow from the start). Without `wind` the
+vehicles fly the point mass, exactly as before.
 """
 
 from __future__ import annotations
@@ -25,11 +33,14 @@ import numpy as np
 from showc import geo
 from showc.errors import LinkError
 from showc.mavlink.fake.faults import Faults
-from showc.mavlink.fake.physics import DEFAULT_LIMITS
+from showc.mavlink.fake.physics import DEFAULT_LIMITS, Airframe
 from showc.mavlink.fake.profiles import Profile, profile_named
 from showc.mavlink.fake.vehicle import FakeVehicle
-from showc.mavlink.recording import FleetRecorder
+from showc.mavlink.recording import FleetRecorder, show_zero
 from showc.show.schema import Limits
+from showc.simulate import TrackGains
+from showc.vehicle import VehicleParams
+from showc.wind import WindField, WindSpec
 
 log = logging.getLogger(__name__)
 
@@ -59,9 +70,14 @@ class FakeFleet:
         recorder: FleetRecorder | None = None,
         autopilot: str | Profile = "ardupilot",
         boot_scale: float = 1.0,
+        wind: WindSpec | None = None,
+        vehicle_params: VehicleParams | None = None,
+        gains: TrackGains | None = None,
     ) -> None:
         """autopilot: the profile ('ardupilot': ArduCopter 4.7 as measured, or 'generic');
-        boot_scale multiplies the profile's boot timings (0 makes every vehicle ready at once).
+        boot_scale multiplies the profile's boot timings (0 makes every vehicle ready at once);
+        wind: fly GUIDED and holds as the multicopter `vehicle_params` (default `VehicleParams()`)
+        under the autopilot loops `gains` (default ArduCopter's) in this wind (module docstring).
         """
         if count < 1:
             raise LinkError("a fake fleet needs at least one vehicle")
@@ -77,6 +93,14 @@ class FakeFleet:
         if len(per_vehicle) != count:
             raise LinkError(f"{len(per_vehicle)} fault settings given for {count} fake vehicles")
         self.profile = profile_named(autopilot)
+        if wind is not None:
+            try:
+                self.wind: WindField | None = WindField(wind, count, heading_deg=90.0)  # ENU
+            except ValueError as exc:
+                raise LinkError(f"fake fleet wind: {exc}") from exc
+        else:
+            self.wind = None
+        self._show_zero_s: float | None = None  # show time 0 on the monotonic clock
         boot = self.profile.boot.scaled(boot_scale)
         self.errors = 0  # exceptions caught in vehicle handling (each logged)
         self.telemetry_hz = telemetry_hz
@@ -112,6 +136,9 @@ class FakeFleet:
                     per_vehicle[i],
                     self.profile,
                     boot,
+                    None
+                    if wind is None
+                    else Airframe(vehicle_params or VehicleParams(), gains or TrackGains()),
                 )
                 self.vehicles.append(vehicle)
                 self._selector.register(sock, selectors.EVENT_READ, ("udp", vehicle))
@@ -259,6 +286,7 @@ class FakeFleet:
                 dt = min(now - last, 0.1) * self.speedup
                 last = now
                 sim_now += dt
+                self._blow(now, dt)
                 for vehicle in self.vehicles:
                     self._guarded(vehicle, partial(vehicle.tick, now, dt, sim_now))
                 if self.recorder is not None:
@@ -268,6 +296,18 @@ class FakeFleet:
                         self.errors += 1
                         log.exception("the fleet recorder failed; the fleet goes on")
                 next_tick = max(next_tick + TICK_S, now)
+
+    def _blow(self, now: float, dt: float) -> None:
+        """Give every vehicle this tick's wind, then move the turbulence on by dt."""
+        if self.wind is None:
+            return
+        self._show_zero_s = show_zero(self.vehicles, self._show_zero_s)
+        # no show clock yet: long before any gust
+        show_t = -1e9 if self._show_zero_s is None else now - self._show_zero_s
+        for vehicle, wind_enu in zip(self.vehicles, self.wind.at(show_t), strict=True):
+            if vehicle.flight.airframe is not None:
+                vehicle.flight.airframe.wind_enu_mps = wind_enu
+        self.wind.advance(dt)
 
     def start(self) -> FakeFleet:
         if self._thread is None:

@@ -6,6 +6,13 @@ stops); GUIDED
 tracks position + velocity + acceleration setpoints with a PD law on top of the acceleration
 feed-forward; holding modes brake to a point and stay there. No MAVLink here: the vehicle
 turns messages into calls of `PointMass`.
+
+In wind (a fleet given a `WindSpec`), GUIDED and the holds fly `Airframe`: the multicopter of
+`showc.vehicle` (thrust and tilt limits, drag against the air, thrust lag) in the fleet's wind,
+commanded by the autopilot's cascaded position P / velocity PI loops with feed-forward
+(`showc.simulate.TrackController`, ArduCopter's default gains: simulate's `track`). Legs
+(takeoff, AUTO, landing) stay the exact leg model, the airframe meanwhile kept trimmed against
+the wind (thrust and integrator), so that the hand-over to GUIDED is bumpless.
 """
 
 from __future__ import annotations
@@ -15,8 +22,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from showc import vehicle as vehicle_model
+from showc.geo import enu_to_ned, ned_to_enu
 from showc.legs import Kinematics, direction_speed_limit, leg_phases
 from showc.show.schema import Limits
+from showc.simulate import TrackController, TrackGains
 
 POSITION_GAIN = 4.0  # 1/s^2: with the velocity gain, a critically damped 2 rad/s loop
 VELOCITY_GAIN = 4.0  # 1/s
@@ -120,11 +130,61 @@ class LegMotion:
         return self.start_m + self.unit * s, self.unit * u, False
 
 
-class PointMass:
-    """Position (m) and velocity (m/s) in home NED, flown within the fleet's limits."""
+class Airframe:
+    """A fake vehicle's flight in wind: `showc.vehicle`'s model under the autopilot's loops.
 
-    def __init__(self, limits: Limits) -> None:
+    The model's state lives in the ENU axes of the home (z up, as the model wants); positions
+    and velocities go in and out in home NED. `wind_enu_mps` (3,) is set by the fleet each tick.
+    """
+
+    def __init__(self, params: vehicle_model.VehicleParams, gains: TrackGains) -> None:
+        self.params = params
+        self.gains = gains
+        self.loop = TrackController(1, gains)
+        self.wind_enu_mps = np.zeros(3)
+        self.thrust_enu_mps2 = vehicle_model.GRAVITY_MPS2 * np.array([0.0, 0.0, 1.0])
+
+    def trim(self, velocity_ned_mps: np.ndarray) -> None:
+        """Thrust and integrator that hold the vehicle's velocity against the current wind
+        (while something else, a leg, moves it)."""
+        air = ned_to_enu(velocity_ned_mps) - self.wind_enu_mps
+        drag = self.params.drag_per_mass_per_m * float(np.linalg.norm(air)) * air
+        limit = self.gains.integral_limit_mps2
+        self.loop.integral[0] = np.clip(drag, -limit, limit)
+        self.thrust_enu_mps2 = vehicle_model.saturate_thrust(
+            self.params, drag + vehicle_model.GRAVITY_MPS2 * np.array([0.0, 0.0, 1.0])
+        )
+
+    def fly(
+        self,
+        mass: PointMass,
+        reference_ned: tuple[np.ndarray, np.ndarray, np.ndarray],
+        dt: float,
+    ) -> None:
+        """One step of dt: the loops' command from the reference (p, v, a in home NED), then
+        the model integrated (RK4) in the wind; on the ground it stands."""
+        p, v = ned_to_enu(mass.position_ned_m), ned_to_enu(mass.velocity_ned_mps)
+        x = np.concatenate([p, v, self.thrust_enu_mps2])[None]
+        reference = tuple(ned_to_enu(r)[None] for r in reference_ned)
+        u = self.loop.command(x, reference, dt)  # type: ignore[arg-type]
+        if not np.all(np.isfinite(u)):
+            u = np.zeros((1, 3))  # never integrate a non-number into the state
+        x = vehicle_model.step(self.params, x, u, dt, self.wind_enu_mps[None])[0]
+        if x[2] <= 0.0:  # the ground: no sinking, no sliding
+            x[2] = 0.0
+            x[3:6] = 0.0
+        mass.position_ned_m = enu_to_ned(x[0:3])
+        mass.velocity_ned_mps = enu_to_ned(x[3:6])
+        self.thrust_enu_mps2 = x[6:9]
+
+
+class PointMass:
+    """Position (m) and velocity (m/s) in home NED, flown within the fleet's limits; in wind,
+    GUIDED and the holds fly `airframe`."""
+
+    def __init__(self, limits: Limits, airframe: Airframe | None = None) -> None:
         self.limits = limits
+        self.airframe = airframe
         self.reset()
 
     def reset(self) -> None:
@@ -180,6 +240,8 @@ class PointMass:
         leg = self.leg
         assert leg is not None
         self.position_ned_m, self.velocity_ned_mps, arrived = leg.step(dt)
+        if self.airframe is not None:
+            self.airframe.trim(self.velocity_ned_mps)
         if not arrived:
             return None
         self.leg = None
@@ -188,6 +250,10 @@ class PointMass:
 
     def hold(self, dt: float) -> None:
         """Brake toward the hold point (PD, within the acceleration limit)."""
+        if self.airframe is not None:
+            zero = np.zeros(3)
+            self.airframe.fly(self, (self.hold_point_m, zero, zero), dt)
+            return
         self._integrate(
             POSITION_GAIN * (self.hold_point_m - self.position_ned_m)
             - VELOCITY_GAIN * self.velocity_ned_mps,
@@ -210,6 +276,17 @@ class PointMass:
         v_sp = sp.velocity_mps if sp.uses_velocity else np.zeros(3)
         v_t = v_sp + a_ff * age
         p_t = sp.position_m + v_sp * age + 0.5 * a_ff * age * age
+        if self.airframe is not None:
+            self.airframe.fly(
+                self,
+                (
+                    p_t if sp.uses_position else self.position_ned_m.copy(),
+                    v_t if sp.uses_velocity or sp.uses_position else self.velocity_ned_mps.copy(),
+                    a_ff,
+                ),
+                dt,
+            )
+            return
         command = a_ff.copy()
         if sp.uses_position:
             command += POSITION_GAIN * (p_t - self.position_ned_m)

@@ -23,7 +23,7 @@ from showc.mavlink.fake.commands import Commands
 from showc.mavlink.fake.faults import Faults
 from showc.mavlink.fake.mission import MissionServer
 from showc.mavlink.fake.params import Parameters, default_parameters
-from showc.mavlink.fake.physics import PointMass, Setpoint
+from showc.mavlink.fake.physics import Airframe, PointMass, Setpoint
 from showc.mavlink.fake.profiles import Boot, Profile
 from showc.mavlink.fake.telemetry import Telemetry
 from showc.mavlink.protocol import AUTOPILOT_COMPONENT_ID
@@ -50,6 +50,7 @@ class FakeVehicle:
         faults: Faults,
         profile: Profile,
         boot: Boot,
+        airframe: Airframe | None = None,
     ) -> None:
         self.fleet = fleet
         self.index = index
@@ -73,7 +74,7 @@ class FakeVehicle:
         self.params = Parameters(self, default_parameters(profile, self.system_id, limits))
         self.mission = MissionServer(self)
         self.commands = Commands(self)
-        self.flight = PointMass(limits)
+        self.flight = PointMass(limits, airframe)
         self.telemetry = Telemetry(self)
         self.auto = AutoMission(self)
         self.handlers: dict[str, Callable[[Any, float], None]] = {

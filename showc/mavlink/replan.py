@@ -1,0 +1,287 @@
+"""`showc fly --replan`: the MPC of `showc.mpc` live over MAVLink.
+
+Every control period (default 0.1 s) the fleet's state comes from telemetry: each drone's
+latest LOCAL_POSITION_NED (position and velocity, asked at twice the control rate), carried
+forward with the vehicle model from when the vehicle measured it (`time_boot_ms` through the
+vehicle's `BootClock`) to the control instant, in the show frame. The specific thrust, which
+no message reports, is the model's first-order response to the commands sent so far. The
+`MPCController` re-plans from that state, exactly as in `showc simulate --controller mpc`.
+
+What the autopilot is sent: an MPC command is an acceleration for the model (what p'' would
+be without drag and wind), while ArduCopter in GUIDED takes a position + velocity +
+acceleration target, which it advances by itself (p + v τ + a τ²/2) and tracks with its
+position P / velocity PI loops, the acceleration as feed-forward. So each setpoint, at the
+streaming rate, is the MPC's prediction at that moment: the state the model reaches from the
+control instant's state under the command and the disturbance estimate, as position and
+velocity, with the command itself as the acceleration feed-forward. Flown as predicted, the
+autopilot's loops see no error and its thrust is the MPC's; off the prediction, they pull the
+drone back toward it until the next re-plan starts from where it really is.
+
+The re-planning runs in a thread of its own, so setpoints keep streaming at their rate while a
+re-plan is computed. Deadline: a re-plan that takes longer than the control period is a
+deadline miss (counted; its command is still used, and the instants it overran are skipped).
+The MPC's solver time limit is `SOLVER_PERIODS` control periods; past it the MPC's fallback
+brakes and holds the drones of that QP.
+
+Frames: the plan and the MPC in the show frame (metres, z up); telemetry and setpoints in the
+NED frame of each drone's home. The map between the two is affine (a rotation through ECEF
+and an offset), computed once per drone with pymap3d (`showc.geo`).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from showc import geo
+from showc import vehicle as vehicle_model
+from showc.compiled.show import CompiledShow
+from showc.mavlink.vehicle import Vehicle
+from showc.mpc import FleetLimits, MPCController, MPCOptions
+
+Origin = tuple[float, float, float]
+_UP = np.array([0.0, 0.0, 1.0])
+MAX_EXTRAPOLATION_S = 0.5  # a setpoint predicted at most this far past its control instant
+SOLVER_PERIODS = 3.0  # the MPC's solver time limit, in control periods
+
+
+@dataclass
+class ReplanFigures:
+    """What the live MPC did: one entry per control instant it ran."""
+
+    period_s: float
+    replan_s: list[float] = field(default_factory=list)  # wall time of each re-plan
+    skipped: int = 0  # control instants lost because a re-plan overran them
+    replanned: list[int] = field(default_factory=list)  # drones in MPC per instant
+    fallbacks: int = 0  # cluster QPs that failed and braked
+
+    @property
+    def misses(self) -> int:
+        """Re-plans that took longer than the control period."""
+        return int(sum(1 for s in self.replan_s if s > self.period_s))
+
+    def summary_ms(self) -> tuple[float, float, float]:
+        """(median, p99, max) re-plan time in ms; NaN without any re-plan."""
+        if not self.replan_s:
+            return math.nan, math.nan, math.nan
+        ms = np.array(self.replan_s) * 1000
+        return float(np.median(ms)), float(np.percentile(ms, 99)), float(ms.max())
+
+
+class HomeFrames:
+    """Each drone's home NED <-> the show frame: show = ned @ rotation[i] + offset[i]."""
+
+    def __init__(self, compiled: CompiledShow, homes: Sequence[Origin]) -> None:
+        self.rotation = np.stack(
+            [
+                geo.home_ned_vectors_to_show(np.eye(3), compiled.origin, compiled.heading_deg, h)
+                for h in homes
+            ]
+        )  # (n, 3, 3), orthonormal
+        self.offset = np.stack(
+            [
+                geo.home_ned_to_show(np.zeros(3), compiled.origin, compiled.heading_deg, h)
+                for h in homes
+            ]
+        )  # (n, 3)
+
+    def to_show(self, ned_m: np.ndarray, vel_ned_mps: np.ndarray) -> tuple[np.ndarray, ...]:
+        """(n, 3) NED positions and velocities -> show frame."""
+        p = np.einsum("ni,nij->nj", ned_m, self.rotation) + self.offset
+        v = np.einsum("ni,nij->nj", vel_ned_mps, self.rotation)
+        return p, v
+
+    def to_ned(self, points_m: np.ndarray) -> np.ndarray:
+        return np.einsum("nj,nij->ni", points_m - self.offset, self.rotation)
+
+    def vectors_to_ned(self, vectors: np.ndarray) -> np.ndarray:
+        return np.einsum("nj,nij->ni", vectors, self.rotation)
+
+
+def controller_for(compiled: CompiledShow, period_s: float, horizon_s: float) -> MPCController:
+    """The MPC of `showc simulate --controller mpc` for this show, its solver bounded by
+    SOLVER_PERIODS control periods (past that it brakes and holds: a late solution is still
+    better than a brake in the middle of a show, an hung one is not)."""
+    lim = compiled.limits
+    return MPCController(
+        compiled.trajectory,
+        compiled.vehicle,
+        FleetLimits(
+            lim.max_speed_xy_mps, lim.max_speed_up_mps, lim.max_speed_down_mps, lim.max_accel_mps2
+        ),
+        compiled.safety_distance_m,
+        compiled.zones,
+        compiled.fence,
+        MPCOptions(
+            horizon_s=horizon_s, step_s=period_s, solver_time_limit_s=SOLVER_PERIODS * period_s
+        ),
+    )
+
+
+class LiveReplanner:
+    """Runs the MPC on telemetry in a thread of its own, one control instant per period, and
+    gives the setpoints to stream at any moment (module docstring)."""
+
+    def __init__(
+        self,
+        compiled: CompiledShow,
+        vehicles: Sequence[Vehicle],
+        homes: Sequence[Origin],
+        period_s: float,
+        horizon_s: float,
+    ) -> None:
+        self.vehicles = vehicles
+        self.params = compiled.vehicle
+        self.frames = HomeFrames(compiled, homes)
+        self.period_s = period_s
+        self.controller = controller_for(compiled, period_s, horizon_s)
+        self.figures = ReplanFigures(period_s)
+        n = len(vehicles)
+        self.thrust = np.tile(vehicle_model.GRAVITY_MPS2 * _UP, (n, 1))  # (n, 3) estimate
+        self.commands = np.zeros((n, 3))  # (n, 3) the MPC's last commands
+        self.error: str | None = None  # an unexpected failure of the re-planning thread
+        # published for the streaming loop: (state (n, 9), commands (n, 3), disturbance
+        # estimate (n, 3), monotonic time from which it applies); the last two, the newer one
+        # applying from its time on
+        self._published: list[tuple[np.ndarray, np.ndarray, np.ndarray, float]] = []
+        self._last: tuple[np.ndarray, np.ndarray, float] | None = None  # state, commands, time
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    # --- the re-planning thread ------------------------------------------------------------
+    def start(self, t0_local: float, t_first_s: float, duration_s: float) -> None:
+        """Re-plan at t0_local + k period (show time t_first_s + k period) until the end."""
+        self._thread = threading.Thread(
+            target=self._run, args=(t0_local, t_first_s, duration_s), name="replan", daemon=True
+        )
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=10.0)
+            self._thread = None
+
+    def _run(self, t0_local: float, t_first_s: float, duration_s: float) -> None:
+        k = 0
+        try:
+            while not self._stop.is_set():
+                due = t0_local + k * self.period_s
+                if k * self.period_s > duration_s + 1e-9:
+                    return
+                wait = due - time.monotonic()
+                if wait > 0 and self._stop.wait(wait):
+                    return
+                now = time.monotonic()
+                self.replan(t_first_s + now - t0_local, now)
+                behind = math.floor((time.monotonic() - t0_local) / self.period_s) - k
+                self.figures.skipped += max(0, behind)  # instants a late re-plan overran
+                k += 1 + max(0, behind)
+        except Exception as exc:  # the flight must hold, not fly on with stale setpoints
+            self.error = f"the re-planning failed: {type(exc).__name__}: {exc}"
+
+    def measured(self, local_now: float) -> np.ndarray:
+        """The fleet's state (n, 9) at local_now, show frame: each drone's latest position
+        report carried forward from when it was measured under the commands since then."""
+        ned = np.stack([v.ned_m for v in self.vehicles])
+        vel = np.stack([v.velocity_mps for v in self.vehicles])
+        age = np.zeros(len(self.vehicles))
+        for i, v in enumerate(self.vehicles):
+            reports = v.reports
+            if reports and v.clock.mapping() is not None:
+                measured_at = float(v.clock.to_local(np.array([reports[-1].boot_ms]))[0])
+                age[i] = min(max(local_now - measured_at, 0.0), self.period_s)
+        p, vs = self.frames.to_show(ned, vel)
+        x = np.hstack([p, vs, self.thrust])
+        disturbance = self.controller.observer.estimate_mps2
+        for d in (int(k) for k in np.flatnonzero(age > 1e-3)):
+            x[d] = vehicle_model.step(
+                self.params,
+                x[d : d + 1],
+                self.commands[d : d + 1],
+                float(age[d]),
+                None,
+                disturbance[d : d + 1],
+            )[0]
+        x[:, 6:9] = self.thrust  # the thrust estimate is already at local_now
+        return x
+
+    def latency_s(self) -> float:
+        """How long a re-plan is expected to take: the median of the last five, at most two
+        control periods (0 before the first)."""
+        recent = self.figures.replan_s[-5:]
+        return min(float(np.median(recent)), 2.0 * self.period_s) if recent else 0.0
+
+    def replan(self, show_t: float, local_now: float) -> None:
+        """One control instant: the state, the MPC, the commands (published for streaming).
+        The MPC plans from the state expected when its command can first be flown (the fleet
+        carried forward under the commands it flies now by the expected re-plan time), so a
+        slow re-plan does not start from the past. The MPC does not raise from its numerics:
+        its own fallback brakes and holds."""
+        latency = self.latency_s()
+        state = self.measured(local_now)
+        if latency > 1e-3:
+            state = vehicle_model.step(
+                self.params,
+                state,
+                self.commands,
+                latency,
+                None,
+                self.controller.observer.estimate_mps2,
+            )
+        effective = local_now + latency
+        if self._last is not None:
+            # the observer compares this state with its prediction from the last instant over
+            # the period it was told; a late instant tells it the time that really passed
+            last_state, last_commands, last_local = self._last
+            self.controller.observer.applied(last_state, last_commands, effective - last_local)
+        fallbacks = self.controller.stats.fallbacks
+        started = time.perf_counter()
+        commands = self.controller.command(show_t + latency, state, self.period_s)
+        self.figures.replan_s.append(time.perf_counter() - started)
+        stats = self.controller.stats
+        self.figures.replanned.append(stats.replanned[-1] if stats.replanned else 0)
+        self.figures.fallbacks += stats.fallbacks - fallbacks
+        self.commands = np.where(np.isfinite(commands), commands, 0.0)
+        self._last = (state, self.commands.copy(), effective)
+        published = (
+            state,
+            self.commands.copy(),
+            self.controller.observer.estimate_mps2.copy(),
+            effective,
+        )
+        with self._lock:
+            self._published = [*self._published[-1:], published]
+        # the thrust the vehicles reach over the next period (first-order response)
+        asked = vehicle_model.saturate_thrust(
+            self.params, self.commands + vehicle_model.GRAVITY_MPS2 * _UP
+        )
+        share = 1.0 - math.exp(-self.period_s / self.params.response_time_s)
+        self.thrust = self.thrust + share * (asked - self.thrust)
+
+    # --- the streaming loop's side -----------------------------------------------------------
+    def setpoints(self, local_now: float) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """(position, velocity, acceleration) (n, 3) each in home NED: the MPC's prediction
+        at local_now from the last control instant, its command as feed-forward; None before
+        the first re-plan. A late re-plan is extrapolated at most MAX_EXTRAPOLATION_S."""
+        with self._lock:
+            published = list(self._published)
+        due = [p for p in published if p[3] <= local_now] or published[:1]
+        if not due:
+            return None
+        state, commands, disturbance, instant = due[-1]
+        tau = min(max(local_now - instant, 0.0), MAX_EXTRAPOLATION_S)
+        x = state
+        if tau > 1e-4:
+            x = vehicle_model.step(self.params, state, commands, tau, None, disturbance)
+        return (
+            self.frames.to_ned(x[:, 0:3]),
+            self.frames.vectors_to_ned(x[:, 3:6]),
+            self.frames.vectors_to_ned(commands),
+        )
