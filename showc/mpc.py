@@ -140,6 +140,17 @@ class DisturbanceObserver:
         self._last = (states.copy(), commands.copy(), dt_s)
 
 
+@dataclass(frozen=True)
+class DronePlan:
+    """One drone's MPC solution: states (H+1, 9) at t_s + k step_s, commands (H, 3) held over
+    each step (show frame)."""
+
+    t_s: float
+    step_s: float
+    states: np.ndarray
+    commands: np.ndarray
+
+
 @dataclass
 class _Warm:
     states: np.ndarray  # (H+1, 9)
@@ -256,6 +267,17 @@ class MPCController:
             else:
                 batches.append(list(cluster))
         return batches
+
+    def plan_for(self, drone: int) -> DronePlan | np.ndarray | None:
+        """What the last `command` intends for one drone: its MPC solution (a DronePlan), the
+        point (3,) it brakes to and holds after a failed re-plan, or None when it tracks the
+        compiled plan (for `showc fly --replan`, which streams these to the autopilot)."""
+        if drone in self._hold:
+            return self._hold[drone].copy()
+        warm = self._warm.get(drone)
+        if warm is None:
+            return None
+        return DronePlan(warm.t_s, self.options.step_s, warm.states, warm.commands)
 
     # --- prediction and selection -----------------------------------------------------------
 

@@ -28,7 +28,8 @@ otherwise they hold and the operator decides.
 With `replan` (`showc fly --replan`) the setpoints come from the MPC instead, re-planned every
 control period from the fleet's telemetry (`showc.mavlink.replan`, which says how the MPC's
 commands become setpoints); LOCAL_POSITION_NED is then asked at twice the control rate at
-least. Before t = 0 and after the end the plan's own setpoints are streamed, as without it.
+least. Before t = 0 the plan's own setpoints are streamed; from t = 0 to END_S past the end
+(the final formation held) the MPC's.
 
 Telemetry (LOCAL_POSITION_NED, ATTITUDE, HEARTBEAT) is collected for the show's span into a
 `FlownTelemetry` in the show frame, each report at the time the vehicle stamped it
@@ -76,6 +77,7 @@ TYPE_MASK_PVA_YAW = 0b100000000000
 MIN_TAKEOFF_M = 1.0  # lowest NAV_TAKEOFF altitude
 REST_SPEED_MPS = 0.05  # planned speed below this counts as at rest
 FLIGHT_CLOCK_OFFSET_S = 1000.0  # setpoint time_boot_ms = (show time + this) * 1000
+END_S = 1.0  # setpoints streamed this long past the show's end (the final formation held)
 
 
 @dataclass(frozen=True)
@@ -325,7 +327,7 @@ class _Flight:
         for v in self.vehicles:
             v.recording = True
         if self.replanner is not None:
-            self.replanner.start(self.t0, self.t_first, self.duration)
+            self.replanner.start(self.t0, self.t_first, self.duration + END_S)
         try:
             self._stream_loop(period)
         finally:
@@ -344,15 +346,13 @@ class _Flight:
             show_t = self.t_first + max(t, 0.0)
             stamp = round((self.t_first + t + FLIGHT_CLOCK_OFFSET_S) * 1000)
             if not (
-                self.replanner is not None
-                and 0.0 <= t <= self.duration
-                and self._replanned_setpoints(show_t, stamp)
+                self.replanner is not None and t >= 0.0 and self._replanned_setpoints(show_t, stamp)
             ):
                 for v, table in zip(self.vehicles, self.tables, strict=True):
                     v.setpoint(*state_at(table, show_t), TYPE_MASK_PVA_YAW, stamp_ms=stamp)
             if 0.0 <= t <= self.duration:
                 self.ticks += 1
-            if t > self.duration + 1.0:
+            if t > self.duration + END_S:
                 self.ended = self.t0 + self.duration
                 return
             next_tick += period
@@ -364,17 +364,20 @@ class _Flight:
         assert replanner is not None
         if replanner.error is not None:
             raise _Abort(f"at t = {show_t:.1f} s {replanner.error}")
-        predicted = replanner.setpoints(time.monotonic())
+        predicted = replanner.setpoints(show_t)
         if predicted is None:
             return False
-        positions, velocities, accelerations = predicted
+        positions, velocities, accelerations, mine = predicted
         for i, (v, table) in enumerate(zip(self.vehicles, self.tables, strict=True)):
-            yaw = state_at(table, show_t)[3]
+            planned = state_at(table, show_t)
+            if not mine[i]:
+                v.setpoint(*planned, TYPE_MASK_PVA_YAW, stamp_ms=stamp)
+                continue
             v.setpoint(
                 positions[i],
                 velocities[i],
                 accelerations[i],
-                yaw,
+                planned[3],
                 TYPE_MASK_PVA_YAW,
                 stamp_ms=stamp,
             )

@@ -42,11 +42,10 @@ from showc import geo
 from showc import vehicle as vehicle_model
 from showc.compiled.show import CompiledShow
 from showc.mavlink.vehicle import Vehicle
-from showc.mpc import FleetLimits, MPCController, MPCOptions
+from showc.mpc import DronePlan, FleetLimits, MPCController, MPCOptions
 
 Origin = tuple[float, float, float]
 _UP = np.array([0.0, 0.0, 1.0])
-MAX_EXTRAPOLATION_S = 0.5  # a setpoint predicted at most this far past its control instant
 SOLVER_PERIODS = 3.0  # the MPC's solver time limit, in control periods
 
 
@@ -145,10 +144,9 @@ class LiveReplanner:
         self.thrust = np.tile(vehicle_model.GRAVITY_MPS2 * _UP, (n, 1))  # (n, 3) estimate
         self.commands = np.zeros((n, 3))  # (n, 3) the MPC's last commands
         self.error: str | None = None  # an unexpected failure of the re-planning thread
-        # published for the streaming loop: (state (n, 9), commands (n, 3), disturbance
-        # estimate (n, 3), monotonic time from which it applies); the last two, the newer one
-        # applying from its time on
-        self._published: list[tuple[np.ndarray, np.ndarray, np.ndarray, float]] = []
+        # published for the streaming loop: what the MPC intends for each drone (its
+        # solution, a hold point, or None: the compiled plan)
+        self._published: list[DronePlan | np.ndarray | None] | None = None
         self._last: tuple[np.ndarray, np.ndarray, float] | None = None  # state, commands, time
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -189,14 +187,17 @@ class LiveReplanner:
     def measured(self, local_now: float) -> np.ndarray:
         """The fleet's state (n, 9) at local_now, show frame: each drone's latest position
         report carried forward from when it was measured under the commands since then."""
-        ned = np.stack([v.ned_m for v in self.vehicles])
-        vel = np.stack([v.velocity_mps for v in self.vehicles])
-        age = np.zeros(len(self.vehicles))
+        n = len(self.vehicles)
+        ned, vel, age = np.empty((n, 3)), np.empty((n, 3)), np.zeros(n)
         for i, v in enumerate(self.vehicles):
-            reports = v.reports
+            reports = v.reports  # appended by the receiver thread: take one whole report
             if reports and v.clock.mapping() is not None:
-                measured_at = float(v.clock.to_local(np.array([reports[-1].boot_ms]))[0])
+                report = reports[-1]
+                ned[i], vel[i] = report.ned_m, report.velocity_mps
+                measured_at = float(v.clock.to_local(np.array([report.boot_ms]))[0])
                 age[i] = min(max(local_now - measured_at, 0.0), self.period_s)
+            else:
+                ned[i], vel[i] = v.ned_m, v.velocity_mps
         p, vs = self.frames.to_show(ned, vel)
         x = np.hstack([p, vs, self.thrust])
         disturbance = self.controller.observer.estimate_mps2
@@ -212,30 +213,11 @@ class LiveReplanner:
         x[:, 6:9] = self.thrust  # the thrust estimate is already at local_now
         return x
 
-    def latency_s(self) -> float:
-        """How long a re-plan is expected to take: the median of the last five, at most two
-        control periods (0 before the first)."""
-        recent = self.figures.replan_s[-5:]
-        return min(float(np.median(recent)), 2.0 * self.period_s) if recent else 0.0
-
     def replan(self, show_t: float, local_now: float) -> None:
         """One control instant: the state, the MPC, the commands (published for streaming).
-        The MPC plans from the state expected when its command can first be flown (the fleet
-        carried forward under the commands it flies now by the expected re-plan time), so a
-        slow re-plan does not start from the past. The MPC does not raise from its numerics:
-        its own fallback brakes and holds."""
-        latency = self.latency_s()
+        The MPC does not raise from its numerics: its own fallback brakes and holds."""
         state = self.measured(local_now)
-        if latency > 1e-3:
-            state = vehicle_model.step(
-                self.params,
-                state,
-                self.commands,
-                latency,
-                None,
-                self.controller.observer.estimate_mps2,
-            )
-        effective = local_now + latency
+        effective = local_now
         if self._last is not None:
             # the observer compares this state with its prediction from the last instant over
             # the period it was told; a late instant tells it the time that really passed
@@ -243,21 +225,16 @@ class LiveReplanner:
             self.controller.observer.applied(last_state, last_commands, effective - last_local)
         fallbacks = self.controller.stats.fallbacks
         started = time.perf_counter()
-        commands = self.controller.command(show_t + latency, state, self.period_s)
+        commands = self.controller.command(show_t, state, self.period_s)
         self.figures.replan_s.append(time.perf_counter() - started)
         stats = self.controller.stats
         self.figures.replanned.append(stats.replanned[-1] if stats.replanned else 0)
         self.figures.fallbacks += stats.fallbacks - fallbacks
         self.commands = np.where(np.isfinite(commands), commands, 0.0)
         self._last = (state, self.commands.copy(), effective)
-        published = (
-            state,
-            self.commands.copy(),
-            self.controller.observer.estimate_mps2.copy(),
-            effective,
-        )
+        intents = [self.controller.plan_for(d) for d in range(len(self.vehicles))]
         with self._lock:
-            self._published = [*self._published[-1:], published]
+            self._published = intents
         # the thrust the vehicles reach over the next period (first-order response)
         asked = vehicle_model.saturate_thrust(
             self.params, self.commands + vehicle_model.GRAVITY_MPS2 * _UP
@@ -266,22 +243,46 @@ class LiveReplanner:
         self.thrust = self.thrust + share * (asked - self.thrust)
 
     # --- the streaming loop's side -----------------------------------------------------------
-    def setpoints(self, local_now: float) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-        """(position, velocity, acceleration) (n, 3) each in home NED: the MPC's prediction
-        at local_now from the last control instant, its command as feed-forward; None before
-        the first re-plan. A late re-plan is extrapolated at most MAX_EXTRAPOLATION_S."""
+    def setpoints(
+        self, show_t: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+        """(position, velocity, acceleration) (n, 3) each in home NED at show time show_t, and
+        which drones they are for (n,) bool: a drone in MPC gets its solution's state there
+        (interpolated between the prediction steps) with the solution's command as the
+        acceleration feed-forward; a drone braking after a failed re-plan its hold point at
+        rest; the others (False) fly the compiled plan's own setpoints. None before the first
+        re-plan. A re-plan that comes late leaves the drones on the previous solution, which
+        reaches a whole horizon ahead."""
         with self._lock:
-            published = list(self._published)
-        due = [p for p in published if p[3] <= local_now] or published[:1]
-        if not due:
+            intents = self._published
+        if intents is None:
             return None
-        state, commands, disturbance, instant = due[-1]
-        tau = min(max(local_now - instant, 0.0), MAX_EXTRAPOLATION_S)
-        x = state
-        if tau > 1e-4:
-            x = vehicle_model.step(self.params, state, commands, tau, None, disturbance)
+        n = len(intents)
+        p, v, a = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
+        mine = np.zeros(n, dtype=bool)
+        for d, intent in enumerate(intents):
+            if intent is None:
+                continue
+            mine[d] = True
+            if isinstance(intent, DronePlan):
+                p[d], v[d], a[d] = _along(intent, show_t)
+            else:
+                p[d] = intent
         return (
-            self.frames.to_ned(x[:, 0:3]),
-            self.frames.vectors_to_ned(x[:, 3:6]),
-            self.frames.vectors_to_ned(commands),
+            self.frames.to_ned(p),
+            self.frames.vectors_to_ned(v),
+            self.frames.vectors_to_ned(a),
+            mine,
         )
+
+
+def _along(plan: DronePlan, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Position and velocity (linear between the steps) and the command held at t_s; the
+    last state at rest-command past the horizon."""
+    steps = len(plan.commands)
+    s = (t_s - plan.t_s) / plan.step_s
+    k = int(np.clip(math.floor(s), 0, steps - 1))
+    frac = float(np.clip(s - k, 0.0, 1.0))
+    x = plan.states[k] + frac * (plan.states[k + 1] - plan.states[k])
+    command = plan.commands[k] if s < steps else np.zeros(3)
+    return x[0:3], x[3:6], command
