@@ -10,12 +10,16 @@ no message reports, is the model's first-order response to the commands sent so 
 What the autopilot is sent: an MPC command is an acceleration for the model (what p'' would
 be without drag and wind), while ArduCopter in GUIDED takes a position + velocity +
 acceleration target, which it advances by itself (p + v τ + a τ²/2) and tracks with its
-position P / velocity PI loops, the acceleration as feed-forward. So each setpoint, at the
-streaming rate, is the MPC's prediction at that moment: the state the model reaches from the
-control instant's state under the command and the disturbance estimate, as position and
-velocity, with the command itself as the acceleration feed-forward. Flown as predicted, the
-autopilot's loops see no error and its thrust is the MPC's; off the prediction, they pull the
-drone back toward it until the next re-plan starts from where it really is.
+position P / velocity PI loops, the acceleration as feed-forward. So a drone in MPC is sent,
+at the streaming rate, its MPC solution at that moment (`MPCController.plan_for`: the states
+the model predicts over the horizon from the measured state under the solution's commands
+and the disturbance estimate): position and velocity there, and the command of that step as
+the acceleration feed-forward. Flown as predicted, the autopilot's loops see no error and its
+thrust is the MPC's; off the prediction, they pull the drone back toward it until the next
+re-plan starts from where the drone really is. A late re-plan leaves the drone on the
+previous solution, which reaches a whole horizon ahead. A drone the MPC lets track gets the
+compiled plan's own setpoint (as plain `fly` sends it), and one braking after a failed
+re-plan its hold point at rest.
 
 The re-planning runs in a thread of its own, so setpoints keep streaming at their rate while a
 re-plan is computed. Deadline: a re-plan that takes longer than the control period is a
