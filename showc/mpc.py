@@ -139,6 +139,11 @@ class DisturbanceObserver:
     def applied(self, states: np.ndarray, commands: np.ndarray, dt_s: float) -> None:
         self._last = (states.copy(), commands.copy(), dt_s)
 
+    def forget(self) -> None:
+        """The next update only records: its state is too far from the last one to compare
+        (a live loop that came late; one command held over that time predicts nothing)."""
+        self._last = None
+
 
 @dataclass(frozen=True)
 class DronePlan:

@@ -50,6 +50,7 @@ from showc.mpc import DronePlan, FleetLimits, MPCController, MPCOptions
 
 Origin = tuple[float, float, float]
 _UP = np.array([0.0, 0.0, 1.0])
+OBSERVER_SPAN = 1.5  # control instants further apart (periods) are not compared by the observer
 SOLVER_PERIODS = 3.0  # the MPC's solver time limit, in control periods
 
 
@@ -224,9 +225,14 @@ class LiveReplanner:
         effective = local_now
         if self._last is not None:
             # the observer compares this state with its prediction from the last instant over
-            # the period it was told; a late instant tells it the time that really passed
+            # the period it was told; a late instant tells it the time that really passed, and
+            # one much later than a period is not compared at all (the drones flew a whole
+            # solution since, not one held command)
             last_state, last_commands, last_local = self._last
-            self.controller.observer.applied(last_state, last_commands, effective - last_local)
+            if effective - last_local <= OBSERVER_SPAN * self.period_s:
+                self.controller.observer.applied(last_state, last_commands, effective - last_local)
+            else:
+                self.controller.observer.forget()
         fallbacks = self.controller.stats.fallbacks
         started = time.perf_counter()
         commands = self.controller.command(show_t, state, self.period_s)
