@@ -15,7 +15,11 @@ default); `14` 14 m/s, turbulence 4, from the east (SIM_WIND_DIR 90: the bearing
 comes from). Prints, per case, the worst deviation from the plan and the smallest separation
 flown for both modes, and for --replan the re-plan time (median / p99 / max) and deadline
 misses, with the load average: on a shared machine the re-plan times are inflated and the
-MPC misses its deadlines, which costs it accuracy (the figures say how much).
+MPC misses its deadlines, which costs it accuracy (the figures say how much). Note that the
+MPC keeps its horizontal command within the show's `max_accel_mps2` (showc.mpc's limit cones):
+sitl_tests/four_drones.yaml allows 2 m/s², less than the drag of a 14 m/s wind on the default
+vehicle (about 3.9 m/s²), so there --replan cannot hold the 14 m/s case; the paper show
+allows 6 m/s².
 Run it only inside a network namespace that has loopback alone: the simulator binds every
 interface.
 """
