@@ -1,0 +1,298 @@
+"""`showc fly --replan`: the MPC of `showc.mpc` live over MAVLink.
+
+Every control period (default 0.1 s) the fleet's state comes from telemetry: each drone's
+latest LOCAL_POSITION_NED (position and velocity, asked at twice the control rate), carried
+forward with the vehicle model from when the vehicle measured it (`time_boot_ms` through the
+vehicle's `BootClock`) to the control instant, in the show frame. The specific thrust, which
+no message reports, is the model's first-order response to the commands sent so far. The
+`MPCController` re-plans from that state, exactly as in `showc simulate --controller mpc`.
+
+What the autopilot is sent: an MPC command is an acceleration for the model (what p'' would
+be without drag and wind), while ArduCopter in GUIDED takes a position + velocity +
+acceleration target, which it advances by itself (p + v τ + a τ²/2) and tracks with its
+position P / velocity PI loops, the acceleration as feed-forward. So a drone in MPC is sent,
+at the streaming rate, its MPC solution at that moment (`MPCController.plan_for`: the states
+the model predicts over the horizon from the measured state under the solution's commands
+and the disturbance estimate): position and velocity there, and the command of that step as
+the acceleration feed-forward. Flown as predicted, the autopilot's loops see no error and its
+thrust is the MPC's; off the prediction, they pull the drone back toward it until the next
+re-plan starts from where the drone really is. A late re-plan leaves the drone on the
+previous solution, which reaches a whole horizon ahead. A drone the MPC lets track gets the
+compiled plan's own setpoint (as plain `fly` sends it), and one braking after a failed
+re-plan its hold point at rest.
+
+The re-planning runs in a thread of its own, so setpoints keep streaming at their rate while a
+re-plan is computed. Deadline: a re-plan that takes longer than the control period is a
+deadline miss (counted; its command is still used, and the instants it overran are skipped).
+The MPC's solver time limit is `SOLVER_PERIODS` control periods; past it the MPC's fallback
+brakes and holds the drones of that QP.
+
+Frames: the plan and the MPC in the show frame (metres, z up); telemetry and setpoints in the
+NED frame of each drone's home. The map between the two is affine (a rotation through ECEF
+and an offset), computed once per drone with pymap3d (`showc.geo`).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from showc import geo
+from showc import vehicle as vehicle_model
+from showc.compiled.show import CompiledShow
+from showc.mavlink.vehicle import Vehicle
+from showc.mpc import DronePlan, FleetLimits, MPCController, MPCOptions
+
+Origin = tuple[float, float, float]
+_UP = np.array([0.0, 0.0, 1.0])
+OBSERVER_SPAN = 1.5  # control instants further apart (periods) are not compared by the observer
+SOLVER_PERIODS = 3.0  # the MPC's solver time limit, in control periods
+
+
+@dataclass
+class ReplanFigures:
+    """What the live MPC did: one entry per control instant it ran."""
+
+    period_s: float
+    replan_s: list[float] = field(default_factory=list)  # wall time of each re-plan
+    skipped: int = 0  # control instants lost because a re-plan overran them
+    replanned: list[int] = field(default_factory=list)  # drones in MPC per instant
+    fallbacks: int = 0  # cluster QPs that failed and braked
+
+    @property
+    def misses(self) -> int:
+        """Re-plans that took longer than the control period."""
+        return int(sum(1 for s in self.replan_s if s > self.period_s))
+
+    def summary_ms(self) -> tuple[float, float, float]:
+        """(median, p99, max) re-plan time in ms; NaN without any re-plan."""
+        if not self.replan_s:
+            return math.nan, math.nan, math.nan
+        ms = np.array(self.replan_s) * 1000
+        return float(np.median(ms)), float(np.percentile(ms, 99)), float(ms.max())
+
+
+class HomeFrames:
+    """Each drone's home NED <-> the show frame: show = ned @ rotation[i] + offset[i]."""
+
+    def __init__(self, compiled: CompiledShow, homes: Sequence[Origin]) -> None:
+        self.rotation = np.stack(
+            [
+                geo.home_ned_vectors_to_show(np.eye(3), compiled.origin, compiled.heading_deg, h)
+                for h in homes
+            ]
+        )  # (n, 3, 3), orthonormal
+        self.offset = np.stack(
+            [
+                geo.home_ned_to_show(np.zeros(3), compiled.origin, compiled.heading_deg, h)
+                for h in homes
+            ]
+        )  # (n, 3)
+
+    def to_show(self, ned_m: np.ndarray, vel_ned_mps: np.ndarray) -> tuple[np.ndarray, ...]:
+        """(n, 3) NED positions and velocities -> show frame."""
+        p = np.einsum("ni,nij->nj", ned_m, self.rotation) + self.offset
+        v = np.einsum("ni,nij->nj", vel_ned_mps, self.rotation)
+        return p, v
+
+    def to_ned(self, points_m: np.ndarray) -> np.ndarray:
+        return np.einsum("nj,nij->ni", points_m - self.offset, self.rotation)
+
+    def vectors_to_ned(self, vectors: np.ndarray) -> np.ndarray:
+        return np.einsum("nj,nij->ni", vectors, self.rotation)
+
+
+def controller_for(compiled: CompiledShow, period_s: float, horizon_s: float) -> MPCController:
+    """The MPC of `showc simulate --controller mpc` for this show, its solver bounded by
+    SOLVER_PERIODS control periods (past that it brakes and holds: a late solution is still
+    better than a brake in the middle of a show, an hung one is not)."""
+    lim = compiled.limits
+    return MPCController(
+        compiled.trajectory,
+        compiled.vehicle,
+        FleetLimits(
+            lim.max_speed_xy_mps, lim.max_speed_up_mps, lim.max_speed_down_mps, lim.max_accel_mps2
+        ),
+        compiled.safety_distance_m,
+        compiled.zones,
+        compiled.fence,
+        MPCOptions(
+            horizon_s=horizon_s, step_s=period_s, solver_time_limit_s=SOLVER_PERIODS * period_s
+        ),
+    )
+
+
+class LiveReplanner:
+    """Runs the MPC on telemetry in a thread of its own, one control instant per period, and
+    gives the setpoints to stream at any moment (module docstring)."""
+
+    def __init__(
+        self,
+        compiled: CompiledShow,
+        vehicles: Sequence[Vehicle],
+        homes: Sequence[Origin],
+        period_s: float,
+        horizon_s: float,
+    ) -> None:
+        self.vehicles = vehicles
+        self.params = compiled.vehicle
+        self.frames = HomeFrames(compiled, homes)
+        self.period_s = period_s
+        self.controller = controller_for(compiled, period_s, horizon_s)
+        self.figures = ReplanFigures(period_s)
+        n = len(vehicles)
+        self.thrust = np.tile(vehicle_model.GRAVITY_MPS2 * _UP, (n, 1))  # (n, 3) estimate
+        self.commands = np.zeros((n, 3))  # (n, 3) the MPC's last commands
+        self.error: str | None = None  # an unexpected failure of the re-planning thread
+        # published for the streaming loop: what the MPC intends for each drone (its
+        # solution, a hold point, or None: the compiled plan)
+        self._published: list[DronePlan | np.ndarray | None] | None = None
+        self._last: tuple[np.ndarray, np.ndarray, float] | None = None  # state, commands, time
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    # --- the re-planning thread ------------------------------------------------------------
+    def start(self, t0_local: float, t_first_s: float, duration_s: float) -> None:
+        """Re-plan at t0_local + k period (show time t_first_s + k period) until the end."""
+        self._thread = threading.Thread(
+            target=self._run, args=(t0_local, t_first_s, duration_s), name="replan", daemon=True
+        )
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=10.0)
+            self._thread = None
+
+    def _run(self, t0_local: float, t_first_s: float, duration_s: float) -> None:
+        k = 0
+        try:
+            while not self._stop.is_set():
+                due = t0_local + k * self.period_s
+                if k * self.period_s > duration_s + 1e-9:
+                    return
+                wait = due - time.monotonic()
+                if wait > 0 and self._stop.wait(wait):
+                    return
+                now = time.monotonic()
+                self.replan(t_first_s + now - t0_local, now)
+                behind = math.floor((time.monotonic() - t0_local) / self.period_s) - k
+                self.figures.skipped += max(0, behind)  # instants a late re-plan overran
+                k += 1 + max(0, behind)
+        except Exception as exc:  # the flight must hold, not fly on with stale setpoints
+            self.error = f"the re-planning failed: {type(exc).__name__}: {exc}"
+
+    def measured(self, local_now: float) -> np.ndarray:
+        """The fleet's state (n, 9) at local_now, show frame: each drone's latest position
+        report carried forward from when it was measured under the commands since then."""
+        n = len(self.vehicles)
+        ned, vel, age = np.empty((n, 3)), np.empty((n, 3)), np.zeros(n)
+        for i, v in enumerate(self.vehicles):
+            reports = v.reports  # appended by the receiver thread: take one whole report
+            if reports and v.clock.mapping() is not None:
+                report = reports[-1]
+                ned[i], vel[i] = report.ned_m, report.velocity_mps
+                measured_at = float(v.clock.to_local(np.array([report.boot_ms]))[0])
+                age[i] = min(max(local_now - measured_at, 0.0), self.period_s)
+            else:
+                ned[i], vel[i] = v.ned_m, v.velocity_mps
+        p, vs = self.frames.to_show(ned, vel)
+        x = np.hstack([p, vs, self.thrust])
+        disturbance = self.controller.observer.estimate_mps2
+        for d in (int(k) for k in np.flatnonzero(age > 1e-3)):
+            x[d] = vehicle_model.step(
+                self.params,
+                x[d : d + 1],
+                self.commands[d : d + 1],
+                float(age[d]),
+                None,
+                disturbance[d : d + 1],
+            )[0]
+        x[:, 6:9] = self.thrust  # the thrust estimate is already at local_now
+        return x
+
+    def replan(self, show_t: float, local_now: float) -> None:
+        """One control instant: the state, the MPC, the commands (published for streaming).
+        The MPC does not raise from its numerics: its own fallback brakes and holds."""
+        state = self.measured(local_now)
+        effective = local_now
+        if self._last is not None:
+            # the observer compares this state with its prediction from the last instant over
+            # the period it was told; a late instant tells it the time that really passed, and
+            # one much later than a period is not compared at all (the drones flew a whole
+            # solution since, not one held command)
+            last_state, last_commands, last_local = self._last
+            if effective - last_local <= OBSERVER_SPAN * self.period_s:
+                self.controller.observer.applied(last_state, last_commands, effective - last_local)
+            else:
+                self.controller.observer.forget()
+        fallbacks = self.controller.stats.fallbacks
+        started = time.perf_counter()
+        commands = self.controller.command(show_t, state, self.period_s)
+        self.figures.replan_s.append(time.perf_counter() - started)
+        stats = self.controller.stats
+        self.figures.replanned.append(stats.replanned[-1] if stats.replanned else 0)
+        self.figures.fallbacks += stats.fallbacks - fallbacks
+        self.commands = np.where(np.isfinite(commands), commands, 0.0)
+        self._last = (state, self.commands.copy(), effective)
+        intents = [self.controller.plan_for(d) for d in range(len(self.vehicles))]
+        with self._lock:
+            self._published = intents
+        # the thrust the vehicles reach over the next period (first-order response)
+        asked = vehicle_model.saturate_thrust(
+            self.params, self.commands + vehicle_model.GRAVITY_MPS2 * _UP
+        )
+        share = 1.0 - math.exp(-self.period_s / self.params.response_time_s)
+        self.thrust = self.thrust + share * (asked - self.thrust)
+
+    # --- the streaming loop's side -----------------------------------------------------------
+    def setpoints(
+        self, show_t: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+        """(position, velocity, acceleration) (n, 3) each in home NED at show time show_t, and
+        which drones they are for (n,) bool: a drone in MPC gets its solution's state there
+        (interpolated between the prediction steps) with the solution's command as the
+        acceleration feed-forward; a drone braking after a failed re-plan its hold point at
+        rest; the others (False) fly the compiled plan's own setpoints. None before the first
+        re-plan. A re-plan that comes late leaves the drones on the previous solution, which
+        reaches a whole horizon ahead."""
+        with self._lock:
+            intents = self._published
+        if intents is None:
+            return None
+        n = len(intents)
+        p, v, a = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
+        mine = np.zeros(n, dtype=bool)
+        for d, intent in enumerate(intents):
+            if intent is None:
+                continue
+            mine[d] = True
+            if isinstance(intent, DronePlan):
+                p[d], v[d], a[d] = _along(intent, show_t)
+            else:
+                p[d] = intent
+        return (
+            self.frames.to_ned(p),
+            self.frames.vectors_to_ned(v),
+            self.frames.vectors_to_ned(a),
+            mine,
+        )
+
+
+def _along(plan: DronePlan, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Position and velocity (linear between the steps) and the command held at t_s; the
+    last state at rest-command past the horizon."""
+    steps = len(plan.commands)
+    s = (t_s - plan.t_s) / plan.step_s
+    k = int(np.clip(math.floor(s), 0, steps - 1))
+    frac = float(np.clip(s - k, 0.0, 1.0))
+    x = plan.states[k] + frac * (plan.states[k + 1] - plan.states[k])
+    command = plan.commands[k] if s < steps else np.zeros(3)
+    return x[0:3], x[3:6], command
