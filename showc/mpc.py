@@ -352,10 +352,15 @@ class MPCController:
         compiled plan (for `showc fly --replan`, which streams these to the autopilot)."""
         if drone in self._hold:
             return self._hold[drone].copy()
-        warm = self._warm.get(drone)
-        if warm is None:
+        warm = self._warm
+        if not np.isfinite(warm.t_s[drone]):
             return None
-        return DronePlan(warm.t_s, self.options.step_s, warm.states, warm.commands)
+        return DronePlan(
+            float(warm.t_s[drone]),
+            self.options.step_s,
+            warm.states[drone].copy(),
+            warm.commands[drone].copy(),
+        )
 
     # --- prediction and selection -----------------------------------------------------------
 
