@@ -153,6 +153,14 @@ def compile_command(
         typer.Option("--force", help="replace the output folder even if showc did not write it"),
     ] = False,
     data_dir: DataDir = None,
+    min_duration: Annotated[
+        bool,
+        typer.Option(
+            "--min-duration",
+            help="every transition as transition_s: auto: the shortest duration the limits "
+            "allow that plans and verifies (bound, then bisection; in report.json)",
+        ),
+    ] = False,
 ) -> None:
     """Plan a show, verify it in continuous time, and write its flight files.
 
@@ -202,6 +210,7 @@ def compile_command(
         force=force,
         data_dir=data_dir,
         time_limit_s=time_limit,
+        min_duration=min_duration,
     )
     with _signals_unwind(), bars:
         result = compile_show(script, output, options)
@@ -246,6 +255,22 @@ def _print_summary(report: dict[str, Any], output: Path) -> None:
         "",
     )
     stdout.print(table)
+    searched = [t for t in report["transitions"] if "duration_search" in t]
+    if searched:
+        durations = Table(title="shortest transitions (transition_s: auto)", box=None)
+        for name in ("transition", "bound", "chosen", "ratio", "tries", "time"):
+            durations.add_column(name, justify="left" if name == "transition" else "right")
+        for t in searched:
+            d = t["duration_search"]
+            durations.add_row(
+                f"{t['from']} -> {t['to']}",
+                f"{d['bound_s']:.2f} s",
+                f"{d['chosen_s']:.2f} s",
+                "-" if d["ratio_to_bound"] is None else f"{d['ratio_to_bound']:.3f}",
+                str(len(d["tries"])),
+                f"{d['time_s']:.1f} s",
+            )
+        stdout.print(durations)
     stdout.print(f"[green]verified[/green]: wrote {output}/", highlight=False)
 
 

@@ -48,6 +48,7 @@ class CompileOptions:
     extra_emitters: list[Emitter] = field(default_factory=list)
     force: bool = False  # replace the output folder even when showc did not write it
     data_dir: Path | None = None  # data files may also lie here (besides the script's folder)
+    min_duration: bool = False  # every transition_s as "auto": the shortest that verifies
 
 
 @dataclass(frozen=True)
@@ -124,6 +125,10 @@ def compile_show(
     options = options or CompileOptions()
     t0 = time.perf_counter()
     show = load_show(script, options.data_dir)
+    if options.min_duration:
+        from showc.plan.duration import every_transition_auto
+
+        show = every_transition_auto(show)
     # Everything that needs no planner first: a show that cannot work is refused at once, and
     # an output folder we may not replace before minutes of planning.
     preflight(show)

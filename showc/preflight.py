@@ -156,10 +156,12 @@ def _check_transition(
     found: Problems,
     loc: Loc,
     label: str,
-    duration_s: float,
+    duration_s: float | str,
     start: tuple[np.ndarray, np.ndarray],
     goal: tuple[np.ndarray, np.ndarray],
 ) -> None:
+    if isinstance(duration_s, str):  # "auto": planning searches upward from the bound itself
+        return
     need, where = transition_bound_s(start[0], start[1], goal[0], goal[1], limits, duration_s)
     if duration_s < need * (1.0 - BOUND_TOLERANCE) - BOUND_TOLERANCE_S:
         found.add(

@@ -23,6 +23,15 @@ from showc.errors import InfeasibleError, SolverError
 from showc.names import drone_name
 from showc.plan.assign import assign
 from showc.plan.conflicts import chord_closest, close_pairs, close_zones, clusters
+from showc.plan.duration import (
+    RESOLUTION,
+    DurationSearch,
+    Outcome,
+    bounds_s,
+    failure_reason,
+    first_steps,
+    shortest,
+)
 from showc.plan.profile import (
     Profile,
     choose_profile,
@@ -39,8 +48,10 @@ from showc.plan.scp import (
     SCPOptions,
     solve_cluster,
 )
-from showc.show.model import Loc, Show, fence_clearance, field_path
-from showc.trajectory import Segment, ShowTrajectory
+from showc.show.model import MAX_DRONE_STEPS, Loc, Show, fence_clearance, field_path
+from showc.show.schema import Keyframe
+from showc.trajectory import Segment, SegmentKind, ShowTrajectory
+from showc.verify import verify
 
 MAX_REPAIR_ROUNDS = 8
 DEFAULT_TIME_LIMIT_S = 3600.0  # for a whole show, unless --time-limit says otherwise
@@ -63,6 +74,7 @@ class TransitionStats:
     reference_cost: float = 0.0
     initial_guess: str = "straight lines"
     straight_line_pairs: int | None = None  # conflicts of the straight lines, when not used
+    duration_search: DurationSearch | None = None  # transition_s: auto (plan/duration.py)
 
     def to_report(self) -> dict[str, Any]:
         iterations = max((len(c.cost) - 1 for c in self.clusters), default=0)
@@ -124,6 +136,11 @@ class TransitionStats:
             else "not needed (straight lines are clear)",
             "assign_s": self.assign_s,
             "plan_s": self.plan_s,
+            **(
+                {}
+                if self.duration_search is None
+                else {"duration_search": self.duration_search.to_report()}
+            ),
         }
 
 
@@ -136,6 +153,9 @@ class TimeLimit:
     show_s: float = DEFAULT_TIME_LIMIT_S
     transition_s: float | None = None
     started_s: float = field(default_factory=time.time)  # time.time() when planning began
+
+    def show_exhausted(self) -> bool:
+        return time.time() >= self.started_s + self.show_s
 
     def deadline(self) -> tuple[float, float]:
         """(time.time() deadline, the limit it comes from) for a transition starting now."""
@@ -855,16 +875,33 @@ def plan_show(
     for index, key in enumerate(remaining, start=first_index):
         target = show.formations[key.formation]
         dt = key.step_s or timeline.step_s
-        steps = round(key.transition_s / dt)
         t0 = time.perf_counter()
         goals, in_slot = assign(current, target.slots_m, target.parking_m)
         elapsed = time.perf_counter() - t0
         assign_s += elapsed
-        stats = TransitionStats(
-            current_name, key.formation, key.transition_s, steps, dt, assign_s=elapsed
-        )
         with _located(show, ("timeline", "keyframes", index, "transition_s")):
-            leg = plan_transition(show, current, goals, steps, dt, stats, progress, map_fn, limit)
+            if isinstance(key.transition_s, str):  # AUTO
+                stats, leg = _shortest_transition(
+                    show,
+                    current,
+                    goals,
+                    dt,
+                    (current_name, key.formation),
+                    "transition",
+                    elapsed,
+                    progress,
+                    map_fn,
+                    limit,
+                )
+            else:
+                steps = round(key.transition_s / dt)
+                stats = TransitionStats(
+                    current_name, key.formation, key.transition_s, steps, dt, assign_s=elapsed
+                )
+                leg = plan_transition(
+                    show, current, goals, steps, dt, stats, progress, map_fn, limit
+                )
+        steps = stats.steps
         transitions.append(stats)
         new_colours = np.where(in_slot[:, None], target.color_rgb[None, :], 0.0)
         pieces.append(
@@ -887,7 +924,6 @@ def plan_show(
         landing = timeline.landing
         altitude = landing.altitude_m or (timeline.takeoff.altitude_m if timeline.takeoff else 0.0)
         lift = np.array([0.0, 0.0, altitude])
-        steps = round(landing.transition_s / timeline.step_s)
         above, elapsed = show.homes_m + lift, 0.0
         if landing.homes == "any":
             t0 = time.perf_counter()
@@ -896,14 +932,42 @@ def plan_show(
             assign_s += elapsed
         # else every drone returns to its own home: a fixed assignment, so paths may cross.
         spots = above - lift
-        stats = TransitionStats(
-            current_name, "homes", landing.transition_s, steps, timeline.step_s, assign_s=elapsed
-        )
         with _located(show, ("timeline", "landing", "transition_s")):
             try:
-                leg = plan_transition(
-                    show, current, above, steps, timeline.step_s, stats, progress, map_fn, limit
-                )
+                if isinstance(landing.transition_s, str):  # AUTO
+                    stats, leg = _shortest_transition(
+                        show,
+                        current,
+                        above,
+                        timeline.step_s,
+                        (current_name, "homes"),
+                        "landing",
+                        elapsed,
+                        progress,
+                        map_fn,
+                        limit,
+                    )
+                else:
+                    steps = round(landing.transition_s / timeline.step_s)
+                    stats = TransitionStats(
+                        current_name,
+                        "homes",
+                        landing.transition_s,
+                        steps,
+                        timeline.step_s,
+                        assign_s=elapsed,
+                    )
+                    leg = plan_transition(
+                        show,
+                        current,
+                        above,
+                        steps,
+                        timeline.step_s,
+                        stats,
+                        progress,
+                        map_fn,
+                        limit,
+                    )
             except InfeasibleError as exc:
                 if landing.homes == "any":
                     raise
@@ -912,6 +976,7 @@ def plan_show(
                 hint = f"{exc.hint}, {also}" if exc.hint else also
                 raise InfeasibleError(exc.message, hint=hint) from exc
         transitions.append(stats)
+        steps = stats.steps
         pieces.append(
             _Piece(
                 leg.positions_m,
@@ -943,6 +1008,71 @@ def plan_show(
         pieces.append(_hold(current, colours, 0.0, timeline.step_s, current_name))
     trajectory = _assemble(pieces)
     return PlanResult(trajectory, transitions, assign_s, time.perf_counter() - t_plan - assign_s)
+
+
+def _piece_violation(
+    show: Show, leg: Iterate, dt_s: float, kind: SegmentKind, source: str, target: str
+) -> str | None:
+    """The verifier's first violation in one planned transition on its own, or None."""
+    steps = leg.accelerations_mps2.shape[1]
+    n = show.n_drones
+    timeline = show.timeline
+    if timeline.takeoff is None and source in show.formations:
+        # The piece starts in `source`, not in the show's first formation.
+        timeline = timeline.model_copy(update={"keyframes": [Keyframe(formation=source)]})
+    piece = ShowTrajectory(
+        times_s=dt_s * np.arange(steps + 1),
+        positions_m=leg.positions_m,
+        velocities_mps=leg.velocities_mps,
+        accelerations_mps2=leg.accelerations_mps2,
+        colors_rgb=np.zeros((n, steps + 1, 3)),
+        segments=(Segment(kind, 0, steps, source, target),),
+    )
+    found = verify(replace(show, timeline=timeline), piece)
+    if found.passed:
+        return None
+    return "verification failed: " + found.failure_message().splitlines()[-1]
+
+
+def _shortest_transition(
+    show: Show,
+    start_m: np.ndarray,
+    goal_m: np.ndarray,
+    dt_s: float,
+    names: tuple[str, str],
+    kind: SegmentKind,
+    assign_s: float,
+    progress: ProgressFn | None,
+    map_fn: MapFn,
+    limit: TimeLimit,
+) -> tuple[TransitionStats, Iterate]:
+    """`transition_s: auto`: the shortest duration on the step grid that plans and verifies
+    (showc.plan.duration), its statistics (with the search) and its plan."""
+    source, target = names
+    displacement = goal_m - start_m
+    bound, any_path, worst = bounds_s(displacement, show.limits)
+    first = first_steps(displacement, bound, dt_s, show.limits)
+    search = DurationSearch(bound, any_path, worst, first * dt_s, RESOLUTION * bound)
+
+    def attempt(steps: int) -> Outcome[tuple[TransitionStats, Iterate]]:
+        stats = TransitionStats(
+            source, target, round(steps * dt_s, 9), steps, dt_s, assign_s=assign_s
+        )
+        try:
+            leg = plan_transition(
+                show, start_m, goal_m, steps, dt_s, stats, progress, map_fn, limit
+            )
+        except (InfeasibleError, SolverError) as exc:
+            if limit.show_exhausted():
+                raise
+            return Outcome(None, failure_reason(exc))
+        problem = _piece_violation(show, leg, dt_s, kind, source, target)
+        return Outcome(None, problem) if problem else Outcome((stats, leg))
+
+    max_steps = MAX_DRONE_STEPS // max(show.n_drones, 1)
+    _, (stats, leg) = shortest(search, first, dt_s, attempt, f"{source} -> {target}", max_steps)
+    stats.duration_search = search
+    return stats, leg
 
 
 def _assemble(pieces: list[_Piece]) -> ShowTrajectory:

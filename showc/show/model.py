@@ -16,7 +16,7 @@ import numpy as np
 
 from showc.errors import Problem, ShowScriptError
 from showc.show.formations import colour_rgb, local_slots, min_spacing, place
-from showc.show.schema import Limits, Planner, ShowScript, Timeline
+from showc.show.schema import AUTO, Limits, Planner, ShowScript, Timeline
 
 Loc = tuple[str | int, ...]
 Locate = Callable[[Loc], int | None]
@@ -244,7 +244,7 @@ BYTES_PER_DRONE_STEP = 165
 def show_steps(timeline: Timeline) -> list[tuple[Loc, int]]:
     """Planning steps of every part of the timeline, with the field that sets each."""
     step = timeline.step_s
-    parts: list[tuple[Loc, float, float]] = []
+    parts: list[tuple[Loc, float | str, float]] = []
     if timeline.takeoff is not None:
         parts.append((("timeline", "takeoff", "duration_s"), timeline.takeoff.duration_s, step))
     for k, key in enumerate(timeline.keyframes):
@@ -255,7 +255,12 @@ def show_steps(timeline: Timeline) -> list[tuple[Loc, int]]:
         landing = timeline.landing
         parts.append((("timeline", "landing", "transition_s"), landing.transition_s, step))
         parts.append((("timeline", "landing", "descent_s"), landing.descent_s, step))
-    return [(loc, round(duration / dt)) for loc, duration, dt in parts]
+    # An "auto" transition's length is found while planning (showc.plan.duration), which
+    # refuses any duration past this bound itself; it counts its shortest (0) here.
+    return [
+        (loc, 0 if isinstance(duration, str) else round(duration / dt))
+        for loc, duration, dt in parts
+    ]
 
 
 def _check_problem_size(script: ShowScript, problems: Problems) -> bool:
@@ -469,7 +474,9 @@ def _formations(
     return formations
 
 
-def _check_multiple(duration: float, step: float, loc: Loc, problems: Problems) -> None:
+def _check_multiple(duration: float | str, step: float, loc: Loc, problems: Problems) -> None:
+    if isinstance(duration, str):  # "auto": chosen on the step grid
+        return
     count = duration / step
     if abs(count - round(count)) > 1e-6:
         problems.add(loc, f"{duration} s is not a whole number of {step} s steps")
@@ -500,13 +507,15 @@ def _check_timeline(script: ShowScript, problems: Problems) -> None:
                 f"unknown formation '{key.formation}'; defined: " + ", ".join(names),
             )
         first_without_takeoff = k == 0 and timeline.takeoff is None
-        if first_without_takeoff and key.transition_s > 0:
+        seconds = 0.0 if isinstance(key.transition_s, str) else key.transition_s
+        auto = key.transition_s == AUTO
+        if first_without_takeoff and (auto or seconds > 0):
             problems.add(
                 (*loc, "transition_s"),
                 "the first keyframe has no transition without a takeoff "
                 "(the show starts at rest in it); add timeline.takeoff or remove transition_s",
             )
-        if not first_without_takeoff and key.transition_s <= 0:
+        if not first_without_takeoff and not auto and seconds <= 0:
             problems.add(
                 (*loc, "transition_s"), "a keyframe needs a transition_s > 0 to be reached"
             )

@@ -11,8 +11,18 @@ import re
 from datetime import datetime
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PlainValidator,
+    TypeAdapter,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 from pydantic import Strict as StrictType
+from pydantic_core import PydanticCustomError
 
 FORMAT_VERSION = 1
 
@@ -327,11 +337,38 @@ class Takeoff(Strict):
     duration_s: PositiveDuration
 
 
+AUTO = "auto"  # a transition's duration: the shortest the fleet's limits allow (plan/duration.py)
+
+
+def _seconds_or_auto(seconds: TypeAdapter[float]) -> PlainValidator:
+    """A duration in seconds, or "auto"; one error naming both when it is neither."""
+
+    def check(value: object) -> float | str:
+        if isinstance(value, str) and value == AUTO:
+            return AUTO
+        try:
+            return seconds.validate_python(value)
+        except ValidationError as exc:
+            raise PydanticCustomError(
+                "duration_or_auto",
+                "{reason}; or 'auto' for the shortest duration the fleet's limits allow",
+                {"reason": exc.errors()[0]["msg"]},
+            ) from None
+
+    return PlainValidator(check, json_schema_input_type=float | Literal["auto"])
+
+
+DurationOrAuto = Annotated[float | Literal["auto"], _seconds_or_auto(TypeAdapter(Duration))]
+PositiveDurationOrAuto = Annotated[
+    float | Literal["auto"], _seconds_or_auto(TypeAdapter(PositiveDuration))
+]
+
+
 class Landing(Strict):
     altitude_m: PositiveAltitude | None = (
         None  # where drones gather above their homes; default: takeoff's
     )
-    transition_s: PositiveDuration  # last formation to above-home
+    transition_s: PositiveDurationOrAuto  # last formation to above-home; "auto": shortest
     descent_s: PositiveDuration  # vertical descent to the ground
     # own: every drone lands where it took off (a fixed assignment, so paths may cross);
     # any: the fleet lands on the home grid by the minimum-distance assignment, each drone on
@@ -341,7 +378,8 @@ class Landing(Strict):
 
 class Keyframe(Strict):
     formation: Annotated[str, Field(min_length=1)]
-    transition_s: Duration = 0.0  # time to reach this formation from the previous one
+    # time to reach this formation from the previous one; "auto": the shortest that verifies
+    transition_s: DurationOrAuto = 0.0
     hold_s: Duration = 0.0
     step_s: Step | None = None  # planning step of the transition; default: timeline.step_s
 
