@@ -159,6 +159,7 @@ def write_outputs(
     folder holds it (timing.emit_s and timing.total_s, since `started_s`, a
     time.perf_counter(), measured when the log's ticks are written)."""
     from showc.emit.drones import write_drone_files
+    from showc.emit.html import write_report_html
     from showc.emit.pool import EmitPool
     from showc.mcaplog.writer import write_compiled_mcap
 
@@ -192,6 +193,7 @@ def write_outputs(
 
         # The log carries the report's planner and verification figures, and the final report.
         compiled = compiled_from_documents(stage, meta, report, trajectory, json_text(meta))
+        report["outputs"].update(write_report_html(compiled, stage / "report.html"))
         write_compiled_mcap(
             compiled,
             show.script_text,
