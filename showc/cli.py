@@ -12,7 +12,7 @@ from typing import Annotated, Any
 import typer
 import typer.core
 
-from showc.commands import logs, mavlink, simulate, sitl
+from showc.commands import logs, mavlink, preview, simulate, sitl
 from showc.console import stderr, stdout
 from showc.errors import ShowcError
 
@@ -275,5 +275,5 @@ def _print_summary(report: dict[str, Any], output: Path) -> None:
 
 
 # The edges' commands (showc/commands/), after the core's own.
-for _module in (logs, mavlink, simulate, sitl):
+for _module in (logs, mavlink, preview, simulate, sitl):
     _module.register(app)
