@@ -149,3 +149,33 @@ def test_report_renders_every_plot_in_headless_chromium(
         (compiled / "report.html").as_uri(),
     )
     assert (tmp_path / "report_raw.png").stat().st_size > 10_000
+
+
+def test_large_fleets_get_envelopes_and_rasterized_paths(tmp_path: Path, write_script) -> None:
+    from tests.conftest import base_script
+
+    data = base_script()
+    data["fleet"]["drones"] = 121
+    data["fleet"]["homes"] = {"grid": {"rows": 11, "columns": 11, "spacing_m": 4.0}}
+    data["formations"] = [
+        {"name": "low", "shape": {"grid": {"rows": 11, "columns": 11, "spacing_m": 4.0}},
+         "offset_m": [20.0, 20.0, 10.0]},
+        {"name": "high", "shape": {"grid": {"rows": 11, "columns": 11, "spacing_m": 5.0}},
+         "offset_m": [20.0, 20.0, 20.0], "color": "#00ff00"},
+    ]  # fmt: skip
+    data["timeline"]["keyframes"] = [
+        {"formation": "low", "transition_s": 4.0, "hold_s": 1.0},
+        {"formation": "high", "transition_s": 6.0, "hold_s": 1.0},
+    ]
+    data["timeline"]["landing"] = {"transition_s": "auto", "descent_s": 4.0, "homes": "any"}
+    out = tmp_path / "big"
+    result = runner.invoke(app, ["compile", str(write_script(data)), "-o", str(out), "-q"])
+    assert result.exit_code == 0, result.output
+    text = (out / "report.html").read_text(encoding="utf-8")
+    assert text.count("min-max of 121") == 4  # speed, climb, acceleration, altitude
+    assert "each of 121 drones" not in text
+    for view in ("plot-top", "plot-side"):
+        figure = text[text.index(f'<figure id="{view}"') :]
+        figure = figure[: figure.index("</figure>")]
+        assert "<image" in figure and "data:image/png;base64," in figure
+    assert len(text) < 2_000_000
