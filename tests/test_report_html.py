@@ -141,14 +141,7 @@ def test_report_renders_every_plot_in_headless_chromium(
         colours = len(np.unique(crop.reshape(-1, 3), axis=0))
         assert drawn.mean() > 0.02, (plot, drawn.mean())
         assert colours > 10, (plot, colours)
-    # Kept for a person to look at (pytest's tmp_path): the raw report, as rendered.
-    _headless(
-        chromium,
-        f"--window-size={WIDTH},{height}",
-        f"--screenshot={tmp_path / 'report_raw.png'}",
-        (compiled / "report.html").as_uri(),
-    )
-    assert (tmp_path / "report_raw.png").stat().st_size > 10_000
+    # report.png stays in pytest's tmp_path for a person to look at.
 
 
 def test_large_fleets_get_envelopes_and_rasterized_paths(tmp_path: Path, write_script) -> None:

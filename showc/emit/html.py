@@ -74,7 +74,7 @@ def _svg(fig: Any, name: str) -> str:
 
     buffer = io.StringIO()
     with matplotlib.rc_context({"svg.hashsalt": name, "svg.fonttype": "none"}):
-        fig.savefig(buffer, format="svg")
+        fig.savefig(buffer, format="svg", metadata={"Date": None})  # same input, same bytes
     text = buffer.getvalue()
     return text[text.index("<svg") :]  # no XML declaration or doctype inside HTML
 
