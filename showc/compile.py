@@ -49,6 +49,7 @@ class CompileOptions:
     extra_emitters: list[Emitter] = field(default_factory=list)
     force: bool = False  # replace the output folder even when showc did not write it
     data_dir: Path | None = None  # data files may also lie here (besides the script's folder)
+    min_duration: bool = False  # every transition_s as "auto": the shortest that verifies
 
 
 @dataclass(frozen=True)
@@ -125,6 +126,10 @@ def compile_show(
     options = options or CompileOptions()
     t0 = time.perf_counter()
     show = load_show(script, options.data_dir)
+    if options.min_duration:
+        from showc.plan.duration import every_transition_auto
+
+        show = every_transition_auto(show)
     # Everything that needs no planner first: a show that cannot work is refused at once, and
     # an output folder we may not replace before minutes of planning.
     preflight(show)
@@ -157,6 +162,7 @@ def write_outputs(
     time.perf_counter(), measured when the log's ticks are written). show.skyc is `skyc`
     when given (an imported show's own curves), else the plan's exact export."""
     from showc.emit.drones import write_drone_files
+    from showc.emit.html import write_report_html
     from showc.emit.pool import EmitPool
     from showc.mcaplog.writer import write_compiled_mcap
     from showc.skyc.convert import skyc_from_plan
@@ -194,6 +200,7 @@ def write_outputs(
 
         # The log carries the report's planner and verification figures, and the final report.
         compiled = compiled_from_documents(stage, meta, report, trajectory, json_text(meta))
+        report["outputs"].update(write_report_html(compiled, stage / "report.html"))
         write_compiled_mcap(
             compiled,
             show.script_text,
