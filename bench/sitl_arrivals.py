@@ -30,7 +30,7 @@ import numpy as np
 
 from showc import geo
 from showc.compile import compile_show
-from showc.compiled.mission import MAV_CMD_NAV_WAYPOINT, read_waypoints
+from showc.compiled.mission import read_waypoints
 from showc.compiled.show import read_compiled
 from showc.mavlink import mavlink, mavutil
 from showc.names import drone_name
@@ -40,7 +40,7 @@ SITL = ROOT.parent.parent / "shared" / "sitl" / "arducopter"
 if not SITL.exists():
     SITL = Path("/work/shared/sitl/arducopter")
 BASE_PORT = 5760
-ARRIVED_M = 0.1  # a waypoint is arrived at when the drone is this close to it
+ARRIVAL_WINDOW_S = 3.0  # a waypoint's arrival is sought this near its predicted time
 
 
 def wait_heartbeat(conn, system: int, timeout_s: float) -> None:
@@ -208,19 +208,33 @@ def main() -> None:
                 target = geo.geodetic_to_ned(
                     np.array([items[seq].latitude_deg, items[seq].longitude_deg,
                               homes[k][2] + items[seq].z]), tuple(homes[k]))  # fmt: skip
-                close = np.linalg.norm(tr[:, 1:] - target, axis=1) < ARRIVED_M
-                arrived = float(tr[np.argmax(close), 0]) if close.any() else math.nan
-                rows.append((a, max(seen) if seen else math.nan, arrived))
-            first = next(r for r in rows if r[0]["command"] == MAV_CMD_NAV_WAYPOINT)
-            for a, seen, arrived in rows:
-                pred = a["predicted_s"] - first[0]["predicted_s"]
+                # arrival: the closest approach to the item's position within ARRIVAL_WINDOW_S
+                # of its predicted time (the flown clock is anchored at the takeoff's reached)
+                rows.append((a, max(seen) if seen else math.nan, target))
+            anchor = rows[0]
+            for r, (a, seen, target) in enumerate(rows):
+                due = anchor[1] + a["predicted_s"] - anchor[0]["reached_s"]
+                window = np.abs(tr[:, 0] - due) <= ARRIVAL_WINDOW_S
+                gap = np.linalg.norm(tr[:, 1:] - target, axis=1)
+                gap = np.where(window, gap, np.inf)
+                arrived = float(tr[np.argmin(gap), 0]) if np.isfinite(gap).any() else math.nan
+                rows[r] = (a, seen, arrived, float(gap.min()))
+            first = rows[0]  # NAV_TAKEOFF: both clocks from its completion
+            errors = []
+            for a, seen, arrived, gap in rows:
+                pred = a["predicted_s"] - first[0]["reached_s"]
                 reach = a["reached_s"] - first[0]["reached_s"]
+                flown = arrived - first[1]
+                if a is not first[0]:
+                    errors.append(flown - pred)
                 print(
                     f"  seq {a['seq']:2d} cmd {a['command']:3d}: arrival predicted {pred:7.2f} s "
-                    f"flown {arrived - first[2]:7.2f} s ({arrived - first[2] - pred:+.2f}); "
+                    f"flown {flown:7.2f} s ({flown - pred:+.2f}, closest {gap:.2f} m); "
                     f"reached predicted {reach:7.2f} s flown {seen - first[1]:7.2f} s "
                     f"({seen - first[1] - reach:+.2f})"
                 )
+            worst = max(errors, key=abs, default=math.nan)
+            print(f"  worst arrival error after the takeoff: {worst:+.2f} s")
             results.append(
                 {"drone": drone_name(k), "reached": reached[k], "landed_miss_m": miss,
                  "track": track[k]}

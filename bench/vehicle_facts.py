@@ -393,10 +393,91 @@ def hostile(probe: Probe) -> None:
             return
 
 
+def wait_mission_store(probe: Probe, timeout_s: float = 120.0) -> None:
+    """Until MISSION_COUNT is answered with a request (the store is ready), then cancel."""
+    while probe.t() < timeout_s:
+        probe.conn.mav.mission_count_send(probe.system, 1, 1, 0)
+        if probe.pump(0.5, "MISSION_REQUEST") or probe.last.pop("MISSION_REQUEST_INT", None):
+            probe.conn.mav.mission_ack_send(
+                probe.system, 1, mavlink.MAV_MISSION_OPERATION_CANCELLED, 0
+            )
+            probe.pump(1.0)
+            return
+    raise SystemExit("the mission store never became ready")
+
+
+def upload_items(probe: Probe, items: list[Any]) -> int | None:
+    """Upload items (seq 0 home first) with the plain protocol; the final ack type."""
+    probe.conn.mav.mission_count_send(probe.system, 1, len(items), 0)
+    for k, it in enumerate(items):
+        if probe.pump(2.0, "MISSION_REQUEST", lambda m, s=k: m.seq == s) is None:
+            return None
+        probe.conn.mav.send(it)
+    done = probe.pump(2.0, "MISSION_ACK")
+    return None if done is None else int(done.type)
+
+
+def download_item(probe: Probe, seq: int) -> Any:
+    probe.conn.mav.mission_request_int_send(probe.system, 1, seq, 0)
+    return probe.pump(1.0, "MISSION_ITEM_INT", lambda m: m.seq == seq)
+
+
+def mission_facts(probe: Probe) -> None:
+    """What ArduCopter keeps of a NAV_WAYPOINT hold time (param1), and how it flies legs
+    behind slow DO_CHANGE_SPEED items (ground 0.1 m/s horizontally, descent 0.1 m/s straight
+    down): the times between their `Mission: N WP` and `Reached command #N` texts."""
+    wait_mission_store(probe)
+    lat, lon = round(HOME[0] * 1e7), round(HOME[1] * 1e7)
+    holds = (2.5, 255.0, 256.0, 300.0, 301.0, 1000.0, 65535.0, 65536.0, 100000.0)
+    items = [item(0, 16, 0, (0, 0, 0, 0), lat, lon, 0.0)]
+    items += [item(k + 1, 16, 3, (h, 0, 0, 0), lat, lon, 5.0) for k, h in enumerate(holds)]
+    fact("hold upload ack", upload_items(probe, items))
+    for k, h in enumerate(holds):
+        m = download_item(probe, k + 1)
+        fact(f"  NAV_WAYPOINT hold {h:g} s stored as", None if m is None else m.param1)
+    mav = probe.conn.mav
+    for msg_id in (
+        mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+        mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT,
+    ):
+        probe.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 100_000)
+    north = round(1.5 / 111_320 * 1e7)  # 1.5 m north in 1e-7 degree
+    flight = [
+        item(0, 16, 0, (0, 0, 0, 0), lat, lon, 0.0),
+        item(1, 22, 3, (0, 0, 0, 0), lat, lon, 5.0),
+        item(2, 178, 2, (1, 0.1, -1, 0), 0, 0, 0),
+        item(3, 16, 3, (0, 0, 0, 0), lat + north, lon, 5.0),
+        item(4, 178, 2, (3, 0.1, -1, 0), 0, 0, 0),
+        item(5, 16, 3, (0, 0, 0, 0), lat + north, lon, 4.0),
+        item(6, 178, 2, (1, 0.05, -1, 0), 0, 0, 0),
+        item(7, 16, 3, (0, 0, 0, 0), lat, lon, 4.0),
+        item(8, 21, 3, (0, 0, 0, 0), lat, lon, 0.0),
+    ]
+    fact("flight upload ack", upload_items(probe, flight))
+    fact("DO_SET_MODE GUIDED", probe.command(mavlink.MAV_CMD_DO_SET_MODE, 1, GUIDED))
+    while probe.t() < 150 and probe.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) != 0:
+        probe.pump(2.0)
+    fact("armed at (s after connect)", round(probe.t(), 1))
+    fact("DO_SET_MODE AUTO", probe.command(mavlink.MAV_CMD_DO_SET_MODE, 1, AUTO))
+    texts = len(probe.statustext)
+    fact("MISSION_START", probe.command(mavlink.MAV_CMD_MISSION_START, 0, 0))
+    start = probe.t()
+    while probe.t() - start < 120:
+        probe.pump(0.5)
+        hb = probe.last.get("HEARTBEAT")
+        if hb is not None and not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED:
+            break
+    fact("texts", [(round(t - start, 1), x) for t, x in probe.statustext[texts:]])
+    mav.mission_clear_all_send(probe.system, 1, 0)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sitl", action="store_true", help="start ArduCopter SITL here")
     parser.add_argument("--fake", choices=("ardupilot", "generic"), help="one fake vehicle")
+    parser.add_argument(
+        "--missions", action="store_true", help="with --sitl: hold times and slow legs only"
+    )
     parser.add_argument("--boot-scale", type=float, default=1.0, help="the fake's boot timings x")
     args = parser.parse_args()
     if args.sitl:
@@ -423,7 +504,7 @@ def main() -> None:
             try:
                 probe = Probe("tcp:127.0.0.1:5760", 1)
                 probe.alive = lambda: proc.poll() is None
-                run(probe)
+                mission_facts(probe) if args.missions else run(probe)
             finally:
                 proc.terminate()
                 proc.wait(10)

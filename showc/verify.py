@@ -1154,10 +1154,13 @@ def _mission_window(motions: list[Motion], t: np.ndarray) -> tuple[ShowTrajector
     return ShowTrajectory(t, positions, velocities, accelerations, colors, ()), legs
 
 
-def verify_missions(show: Show, missions: list[MissionLegs]) -> MissionVerification:
+def verify_missions(
+    show: Show, missions: list[MissionLegs], plan: ShowTrajectory | None = None
+) -> MissionVerification:
     """Check what the missions fly, all drones together, in continuous time: the same exact
     separation, zone and fence checks as the plan's, on the leg model's motion (a piecewise
-    constant acceleration, so exact on the grid of every drone's phase boundaries)."""
+    constant acceleration, so exact on the grid of every drone's phase boundaries). With the
+    `plan`, each separation failure also says how far apart the plan has the pair then."""
     if len(missions) != show.n_drones:
         raise ValueError(f"{len(missions)} missions for a show of {show.n_drones} drones")
     motions = [mission_motion(m) for m in missions]
@@ -1189,6 +1192,10 @@ def verify_missions(show: Show, missions: list[MissionLegs]) -> MissionVerificat
                 f"{_drone(d)} on its leg to mission item {missions[d].seq[legs[d, k]]}"
                 for d in v.drones
             )
+            if v.kind == "separation" and plan is not None and len(v.drones) == 2:
+                at = plan.state_at(float(np.clip(v.t_s, plan.times_s[0], plan.times_s[-1])))[0]
+                apart = float(np.linalg.norm(at[v.drones[0]] - at[v.drones[1]]))
+                where += f"; the plan has them {apart:.3f} m apart then"
             found.append(replace(v, message=f"mission: {v.message} ({where})"))
     found.sort(key=lambda v: (v.t_s, v.drones))
     return MissionVerification(

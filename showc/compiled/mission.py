@@ -34,7 +34,10 @@ SETPOINTS_HEADER = (
     "t_s,north_m,east_m,down_m,vn_mps,ve_mps,vd_mps,an_mps2,ae_mps2,ad_mps2,yaw_deg,r,g,b"
 )
 LATLON_SCALE = 1e7  # MISSION_ITEM_INT x, y are degrees * 1e7
-MAX_HOLD_S = 255  # ArduPilot keeps a waypoint's hold time in one byte of whole seconds
+# ArduPilot keeps a waypoint's hold time as a uint16 of whole seconds: measured on ArduCopter
+# 4.7 SITL (bench/vehicle_facts.py --sitl --missions), 65535 s is read back as sent, 65536 as 0
+# and 100000 as 34464 (modulo 2^16); 2.5 s as 2.
+MAX_HOLD_S = 65535
 
 
 def waypoint_hold_s(planned_s: float) -> float:

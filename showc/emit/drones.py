@@ -105,7 +105,7 @@ def write_drone_files(
     section = missions_section(show, trajectory, entries, tolerance_m, start)
     if not check:
         return section
-    checked = verify_missions(show, [entry["_legs"] for entry in entries])
+    checked = verify_missions(show, [entry["_legs"] for entry in entries], trajectory)
     # Zone and fence violations are geometric (the legs' own path) and fail the compile.
     # Separation under the leg model also depends on how ArduCopter's S-curves time short
     # legs; those violations are reported in report.json (missions.verification), not yet

@@ -19,7 +19,7 @@ Waypoints are chosen greedily (longest leg first) so that every straight leg sta
 tolerance of the exact zero-order-hold path, and leg speeds are solved against a point-mass
 model with the fleet's acceleration limit (`leg_motion`) so that the modelled arrival times
 follow the plan. Holds become whole-second waypoint hold times (ArduPilot keeps whole
-seconds, at most 255); the next leg's speed absorbs the fraction. The fake vehicles fly AUTO
+seconds, at most 65535); the next leg's speed absorbs the fraction. The fake vehicles fly AUTO
 with the same model; a real autopilot's speed
 controller differs, so the report's arrival errors are what to expect from that model.
 """
