@@ -73,3 +73,18 @@ def write_script(tmp_path: Path):
         return path
 
     return write
+
+
+@pytest.fixture(scope="session")
+def compiled_paper(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The bundled paper show compiled once per session (read-only for its users)."""
+    from typer.testing import CliRunner
+
+    from showc.cli import app
+
+    out = tmp_path_factory.mktemp("compiled") / "paper"
+    result = CliRunner().invoke(
+        app, ["compile", str(SHOWS / "paper_grid_to_circle.yaml"), "-o", str(out), "-q"]
+    )
+    assert result.exit_code == 0, result.output
+    return out

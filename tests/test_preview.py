@@ -12,19 +12,8 @@ from typer.testing import CliRunner
 
 from showc.cli import app
 from showc.emit.preview import BACKGROUND, frame_times
-from tests.conftest import SHOWS
 
 runner = CliRunner()
-
-
-@pytest.fixture(scope="module")
-def compiled(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("preview") / "paper"
-    result = runner.invoke(
-        app, ["compile", str(SHOWS / "paper_grid_to_circle.yaml"), "-o", str(out), "-q"]
-    )
-    assert result.exit_code == 0, result.output
-    return out
 
 
 def _near(frame: np.ndarray, rgb: tuple[int, int, int], tolerance: int = 40) -> int:
@@ -40,10 +29,10 @@ def test_frame_times_cover_the_show():
 
 
 @pytest.mark.parametrize("view", ["top", "side", "3d"])
-def test_gif_has_a_frame_per_tick_and_shows_the_lights(compiled: Path, tmp_path: Path, view):
+def test_gif_has_a_frame_per_tick_and_shows_the_lights(compiled_paper: Path, tmp_path: Path, view):
     target = tmp_path / f"show_{view}.gif"
     result = runner.invoke(
-        app, ["preview", str(compiled), "-o", str(target), "--fps", "10", "--view", view]
+        app, ["preview", str(compiled_paper), "-o", str(target), "--fps", "10", "--view", view]
     )
     assert result.exit_code == 0, result.output
     assert "51 frames" in result.stdout
@@ -62,10 +51,10 @@ def test_gif_has_a_frame_per_tick_and_shows_the_lights(compiled: Path, tmp_path:
     assert _near(last, BACKGROUND, 4) > 0.9 * last.shape[0] * last.shape[1]
 
 
-def test_mp4_has_the_expected_frames(compiled: Path, tmp_path: Path):
+def test_mp4_has_the_expected_frames(compiled_paper: Path, tmp_path: Path):
     target = tmp_path / "show.mp4"
     result = runner.invoke(
-        app, ["preview", str(compiled), "-o", str(target), "--fps", "20", "--width", "320"]
+        app, ["preview", str(compiled_paper), "-o", str(target), "--fps", "20", "--width", "320"]
     )
     assert result.exit_code == 0, result.output
     frames, _ = imageio_ffmpeg.count_frames_and_secs(str(target))
@@ -81,13 +70,13 @@ def test_mp4_has_the_expected_frames(compiled: Path, tmp_path: Path):
     assert _near(frame, (0xFF, 0x80, 0x20), 60) > 16  # the orange circle, through H.264
 
 
-def test_default_output_and_bad_suffix(compiled: Path, tmp_path: Path):
-    result = runner.invoke(app, ["preview", str(compiled), "--fps", "2"])
+def test_default_output_and_bad_suffix(compiled_paper: Path, tmp_path: Path):
+    result = runner.invoke(app, ["preview", str(compiled_paper), "--fps", "2"])
     assert result.exit_code == 0, result.output
-    assert (compiled / "preview.gif").is_file()
-    (compiled / "preview.gif").unlink()
+    assert (compiled_paper / "preview.gif").is_file()
+    (compiled_paper / "preview.gif").unlink()
     bad = tmp_path / "show.avi"
-    result = runner.invoke(app, ["preview", str(compiled), "-o", str(bad)])
+    result = runner.invoke(app, ["preview", str(compiled_paper), "-o", str(bad)])
     assert result.exit_code == 6
     assert "a preview is a .gif or an .mp4 file" in result.output
     assert not bad.exists() and not list(tmp_path.glob(".show.avi*"))

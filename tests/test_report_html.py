@@ -17,7 +17,6 @@ from typer.testing import CliRunner
 
 from showc.cli import app
 from showc.emit.html import PLOTS, TABLES
-from tests.conftest import SHOWS
 
 runner = CliRunner()
 WIDTH = 1100  # CSS pixels of the headless window (device scale factor 1)
@@ -39,16 +38,6 @@ for (const id of %s) {
 document.getElementById("probe").textContent = JSON.stringify(out);
 </script>
 """
-
-
-@pytest.fixture(scope="module")
-def compiled(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("html") / "paper"
-    result = runner.invoke(
-        app, ["compile", str(SHOWS / "paper_grid_to_circle.yaml"), "-o", str(out), "-q"]
-    )
-    assert result.exit_code == 0, result.output
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -89,9 +78,9 @@ def _headless(chromium: str, *args: str) -> subprocess.CompletedProcess[str]:
     )
 
 
-def test_every_compile_writes_a_self_contained_report(compiled: Path) -> None:
-    text = (compiled / "report.html").read_text(encoding="utf-8")
-    report = json.loads((compiled / "report.json").read_text())
+def test_every_compile_writes_a_self_contained_report(compiled_paper: Path) -> None:
+    text = (compiled_paper / "report.html").read_text(encoding="utf-8")
+    report = json.loads((compiled_paper / "report.json").read_text())
     assert report["outputs"]["report_html"] == "report.html"
     for plot in PLOTS:
         assert re.search(rf'<figure id="{plot}" class="plot"><svg', text), plot
@@ -108,10 +97,10 @@ def test_every_compile_writes_a_self_contained_report(compiled: Path) -> None:
 
 
 def test_report_renders_every_plot_in_headless_chromium(
-    compiled: Path, chromium: str, tmp_path: Path
+    compiled_paper: Path, chromium: str, tmp_path: Path
 ) -> None:
     probe = tmp_path / "probe.html"
-    page = (compiled / "report.html").read_text(encoding="utf-8")
+    page = (compiled_paper / "report.html").read_text(encoding="utf-8")
     ids = json.dumps([*PLOTS, *TABLES])
     probe.write_text(page.replace("</body>", _PROBE % ids + "</body>"), encoding="utf-8")
     dom = _headless(chromium, f"--window-size={WIDTH},1000", "--dump-dom", probe.as_uri()).stdout

@@ -494,8 +494,8 @@ class ClusterJob:
 
 @dataclass(frozen=True)
 class ClusterFailure:
-    """Why a cluster job failed, as plain data: exceptions with keyword arguments do not
-    survive the trip back from a worker process, and this one must keep its evidence."""
+    """Why a cluster job failed, as plain data returned from a worker process, so that the
+    round can name the transition in the error it raises (`error`)."""
 
     kind: Literal["infeasible", "solver"]
     message: str
