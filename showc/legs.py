@@ -22,6 +22,12 @@ from dataclasses import dataclass
 import numpy as np
 
 MIN_LEG_SPEED_MPS = 0.1
+# ArduCopter 4.7 takes about this long to complete a leg that starts on its own target (within
+# WPNAV_RADIUS): the first waypoint right above the takeoff was reported reached 0.42-0.68 s
+# after NAV_TAKEOFF, and NAV_LAND's flight to the spot it is already above took 0.38-0.62 s
+# before the descent (ArduCopter SITL, bench/sitl_arrivals.py on sitl_tests/four_drones*.yaml;
+# the S-curve alone gives 0.08 s and 0 s). A leg that really moves has no such delay.
+SETTLE_S = 0.5
 _BISECTIONS = 60
 
 
@@ -200,7 +206,9 @@ def direction_accel_limit(
 class MissionLegs:
     """One drone's mission as the leg model flies it (show frame, z up): from `start_m` at show
     time `start_s`, straight to each target in turn at its cruise speed along the leg, stopping
-    where `stop` says (and always before a hold), then holding `hold_s`."""
+    where `stop` says (and always before a hold), then holding `hold_s`. A leg with a
+    `settle_s` waits that long at its start before it flies (ArduCopter's time to complete a
+    leg it starts on its own target, `SETTLE_S`)."""
 
     start_s: float
     start_m: np.ndarray  # (3,)
@@ -210,6 +218,7 @@ class MissionLegs:
     hold_s: np.ndarray  # (m,) at each target, after arriving
     kinematics: tuple[Kinematics, ...]  # (m,) limits of each leg's speed changes
     seq: tuple[int, ...]  # (m,) the mission item (NAV command) each leg flies to
+    settle_s: np.ndarray | None = None  # (m,) at rest before each leg flies; None: all 0
 
 
 @dataclass(frozen=True)
@@ -249,6 +258,12 @@ def mission_motion(legs: MissionLegs) -> Motion:
         length = float(np.linalg.norm(delta))
         unit = delta / length if length > 0 else np.zeros(3)
         stop = bool(legs.stop[k]) or legs.hold_s[k] > 0
+        settle = 0.0 if legs.settle_s is None else float(legs.settle_s[k])
+        if settle > 0:
+            rows.append((position, np.zeros(3), np.zeros(3), k))
+            t += settle
+            times.append(t)
+            speed = 0.0
         at = position
         for phase in leg_phases(length, speed, float(legs.cruise_mps[k]), stop, legs.kinematics[k]):
             if phase.duration_s <= 0:

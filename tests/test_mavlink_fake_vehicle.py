@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -12,9 +13,11 @@ from test_missions_fixtures import PAPER, compile_with_missions, endpoints_for
 from showc import geo
 from showc.compiled.mission import MissionItem, read_waypoints
 from showc.compiled.show import read_compiled
+from showc.legs import SETTLE_S
 from showc.mavlink import mavlink, mavutil
 from showc.mavlink.fake import FakeFleet, homes_for_show
 from showc.mavlink.fake.mission import ardupilot_stored, home_item
+from showc.mavlink.fake.profiles import GENERIC
 from showc.mavlink.protocol import COPTER_MODES
 from showc.mavlink.upload import MissionLink, upload_fleet
 
@@ -303,9 +306,11 @@ def test_auto_arrivals_follow_the_planned_times(tmp_path: Path) -> None:
     speedup = 4.0
     homes = homes_for_show(show.origin, show.heading_deg, show.homes_m)
     # generic: one MISSION_ITEM_REACHED per waypoint on arrival (ArduCopter reports an item
-    # when it completes, after its hold, and only the last of a waypoint and its DO items)
+    # when it completes, after its hold, and only the last of a waypoint and its DO items),
+    # with ArduCopter's settle over a spot it is already at, which the model predicts
+    profile = replace(GENERIC, settle_s=SETTLE_S)
     with FakeFleet(
-        4, 0, homes=homes, limits=show.limits, speedup=speedup, autopilot="generic"
+        4, 0, homes=homes, limits=show.limits, speedup=speedup, autopilot=profile
     ) as fleet:
         for vehicle in fleet.vehicles:  # OUT/ardupilot.parm: what the missions are timed for
             for line in (out / "ardupilot.parm").read_text().splitlines():

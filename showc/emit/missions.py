@@ -58,6 +58,7 @@ from showc.compiled.mission import (
 )
 from showc.emit.compiled import accel_row_table, csv_bytes, fleet_part
 from showc.legs import (
+    SETTLE_S,
     Kinematics,
     MissionLegs,
     direction_accel_limit,
@@ -391,7 +392,9 @@ def start_plan(show: Show, trajectory: ShowTrajectory, settings: VehicleSettings
     for drone in range(show.n_drones):
         delta = first[drone] - np.array([homes[drone, 0], homes[drone, 1], first[drone, 2]])
         length = float(np.linalg.norm(delta))
-        if length > 0:
+        if length < settings.radius_m:  # already there: ArduCopter's settle (SETTLE_S)
+            transfer_s = max(transfer_s, SETTLE_S + length / (settings.speed_xy_mps / 2))
+        else:
             unit = delta / length
             limit = direction_speed_limit(
                 unit, settings.speed_xy_mps, settings.speed_up_mps, settings.speed_down_mps
@@ -478,6 +481,9 @@ def _local_tolerance(
     return tol
 
 
+_Nav = tuple[int, float, bool, float, Kinematics, float | None, float]
+
+
 def _build_mission(
     show: Show,
     trajectory: ShowTrajectory,
@@ -520,15 +526,25 @@ def _build_mission(
             current=1,
         ),
     ]
-    # (item, along-leg cruise speed, stop, hold, kinematics, planned arrival) of every NAV item
-    # after home, in order; the flown times come from the leg model over the stored numbers
-    navs: list[tuple[int, float, bool, float, Kinematics, float | None]] = []
+    # (item, along-leg cruise speed, stop, hold, kinematics, planned arrival, settle before the
+    # leg) of every NAV item after home, in order; the flown times come from the leg model over
+    # the stored numbers
+    navs: list[_Nav] = []
     vertical = settings.vertical_kinematics
     takeoff_alt = relative_alt(samples_geo[first])
     height = max(float(samples[first, 2] - where.home_m[2]), 0.0)
+    initial_hold, spans = _spans(trajectory, path, first, last)
+    initial_hold = waypoint_hold_s(initial_hold)
+    above_home = np.array([where.home_m[0], where.home_m[1], samples[first, 2]])
+    # the first formation point right above the takeoff: ArduCopter settles onto it
+    first_settle = (
+        SETTLE_S if float(np.linalg.norm(samples[first] - above_home)) < settings.radius_m else 0.0
+    )
     if takeoff is not None:
         climb_time = float(times[first] - times[0])
         t0 = float(times[0])
+        if initial_hold:  # arrive at the first point on time, settle included
+            climb_time = max(climb_time - first_settle, 0.1)
     else:
         climb_time = start.climb_s
         t0 = float(times[0]) - start.lead_s
@@ -539,13 +555,11 @@ def _build_mission(
         positioned(MAV_CMD_NAV_TAKEOFF, MAV_FRAME_GLOBAL_RELATIVE_ALT, home_geo, takeoff_alt)
     )
     navs.append(
-        (len(items) - 1, climb, True, 0.0, vertical, float(times[first]) if takeoff else None)
+        (len(items) - 1, climb, True, 0.0, vertical, float(times[first]) if takeoff else None, 0.0)
     )
     # later legs climb within the fleet's limit again
     items.append(change_speed(SPEED_TYPE_CLIMB, settings.speed_up_mps))
-    initial_hold, spans = _spans(trajectory, path, first, last)
-    initial_hold = waypoint_hold_s(initial_hold)
-    position = np.array([where.home_m[0], where.home_m[1], samples[first, 2]])
+    position = above_home
     clock = t0 + leg_motion(height, 0.0, climb, True, vertical)[0]
     if takeoff is None or initial_hold:
         # the first formation point: straight from above home, arriving at show time 0
@@ -556,7 +570,8 @@ def _build_mission(
             unit, settings.speed_xy_mps, settings.speed_up_mps, settings.speed_down_mps
         )
         kin = settings.leg_kinematics(unit)
-        speed = solve_leg_speed(length, float(times[first]) - clock, 0.0, True, kin, limit)
+        available = float(times[first]) - clock - first_settle
+        speed = solve_leg_speed(length, available, 0.0, True, kin, limit)
         speed = _ground_speed_item(items, unit, speed, settings)
         items.append(
             positioned(
@@ -567,8 +582,12 @@ def _build_mission(
                 initial_hold,
             )
         )
-        navs.append((len(items) - 1, speed, True, initial_hold, kin, float(times[first])))
-        clock = float(times[first]) + initial_hold
+        navs.append(
+            (len(items) - 1, speed, True, initial_hold, kin, float(times[first]), first_settle)
+        )
+        # from where the model has it: a late arrival is made up by the next leg's speed
+        arrival = clock + first_settle + leg_motion(length, 0.0, speed, True, kin)[0]
+        clock = max(arrival, float(times[first])) + initial_hold
     position = samples[first]
     speed_in = 0.0
     deviation = 0.0
@@ -606,7 +625,7 @@ def _build_mission(
                     hold,
                 )
             )
-            navs.append((len(items) - 1, speed, stop, hold, kin, planned))
+            navs.append((len(items) - 1, speed, stop, hold, kin, planned, 0.0))
             deviation = max(deviation, path.deviation(start_leg, end) + arc_m)
             position = target
     # NAV_LAND: straight down at the landing speed, onto the planned spot of a planned
@@ -618,14 +637,15 @@ def _build_mission(
     items.append(change_speed(SPEED_TYPE_DESCENT, land))
     items.append(positioned(MAV_CMD_NAV_LAND, MAV_FRAME_GLOBAL_RELATIVE_ALT, land_geo, 0.0))
     touchdown = float(times[descent.stop]) if descent is not None else None
-    navs.append((len(items) - 1, land, True, 0.0, vertical, touchdown))
+    # NAV_LAND first flies to the spot it is above: ArduCopter's settle (SETTLE_S)
+    navs.append((len(items) - 1, land, True, 0.0, vertical, touchdown, SETTLE_S))
     mission = Mission(tuple(items))
     flown = mission_legs(mission, navs, t0, show)
     motion = mission_motion(flown)
     arrivals: list[dict[str, Any]] = []
     planned_arrivals: list[tuple[int, float]] = []
     errors = []
-    for k, (seq, _speed, _stop, hold, _kin, due) in enumerate(navs):
+    for k, (seq, _speed, _stop, hold, _kin, due, _settle) in enumerate(navs):
         predicted = float(motion.arrivals_s[k])
         if due is not None:
             errors.append(predicted - due)
@@ -701,7 +721,7 @@ MIN_DO_SPEED = 0.2  # m/s: ArduCopter ignores slower DO_CHANGE_SPEED ground spee
 
 def mission_legs(
     mission: Mission,
-    navs: list[tuple[int, float, bool, float, Kinematics, float | None]],
+    navs: list[_Nav],
     start_s: float,
     show: Show,
 ) -> MissionLegs:
@@ -729,6 +749,7 @@ def mission_legs(
         hold_s=np.array([n[3] for n in navs]),
         kinematics=tuple(n[4] for n in navs),
         seq=tuple(n[0] for n in navs),
+        settle_s=np.array([n[6] for n in navs]),
     )
 
 

@@ -51,6 +51,7 @@ class AutoMission:
     def reset(self) -> None:
         params = self.vehicle.params
         self.hold_until: float | None = None  # simulated time a waypoint's hold ends
+        self.settle_s = 0.0  # the current leg starts on its target: the profile's settle
         self.reached: int | None = None  # MISSION_ITEM_REACHED waiting to be sent
         self.speeds = {  # m/s, set by DO_CHANGE_SPEED: horizontal, climb and descent limits
             "ground": params["WPNAV_SPEED"] / 100,
@@ -100,11 +101,14 @@ class AutoMission:
             and not v.profile.reached_on_completion
         ):
             v.send(mavlink.MAVLink_mission_item_reached_message(seq))  # on arrival, as PX4
-        if item.command == MAV_CMD_NAV_LAND:
+        settle, self.settle_s = self.settle_s, 0.0
+        if item.command == MAV_CMD_NAV_LAND and settle > 0:
+            self.hold_until = sim_now - leg.leftover_s + settle  # then the descent
+        elif item.command == MAV_CMD_NAV_LAND:
             v.landing_phase = "descent"
-        elif item.command == MAV_CMD_NAV_WAYPOINT and item.param1 > 0:
-            # the hold runs from the moment of arrival, inside this step
-            self.hold_until = sim_now - leg.leftover_s + item.param1
+        elif item.command == MAV_CMD_NAV_WAYPOINT and (item.param1 > 0 or settle > 0):
+            # the hold runs from the moment of arrival (settled), inside this step
+            self.hold_until = sim_now - leg.leftover_s + settle + item.param1
         else:
             self.complete(now)
 
@@ -116,6 +120,10 @@ class AutoMission:
             return 0.0
         late = min(sim_now - self.hold_until, dt)
         self.hold_until = None
+        v = self.vehicle
+        if v.missions[0][v.mission.current_seq].command == MAV_CMD_NAV_LAND:
+            v.landing_phase = "descent"  # settled over the spot
+            return late
         self.complete(now)
         return late
 
@@ -163,10 +171,13 @@ class AutoMission:
                 )
                 target = self.item_target(item)
                 unit = _unit(target - f.position_ned_m)
+                if stop:
+                    self._settle_if_there(target)
                 f.start_leg(target, self.leg_speed(unit), stop, self.leg_kinematics(unit))
             elif item.command == MAV_CMD_NAV_LAND:
                 target = self.item_target(item) if (item.x or item.y) else f.position_ned_m.copy()
                 target[2] = f.position_ned_m[2]
+                self._settle_if_there(target)
                 unit = _unit(target - f.position_ned_m)
                 f.start_leg(target, self.leg_speed(unit), True, self.leg_kinematics(unit))
                 v.landing_phase = "approach"
@@ -179,6 +190,13 @@ class AutoMission:
             return
         self._send_reached()
         f.stop_here()  # mission done: hover (LOITER-like)
+
+    def _settle_if_there(self, target_ned: np.ndarray) -> None:
+        """A stop within WPNAV_RADIUS of where the leg starts takes the profile's settle."""
+        v = self.vehicle
+        radius_m = v.params["WPNAV_RADIUS"] / 100
+        distance = float(np.linalg.norm(target_ned - v.flight.position_ned_m))
+        self.settle_s = v.profile.settle_s if distance < radius_m else 0.0
 
     def complete(self, now: float) -> None:
         """The current NAV item is done (arrived, its hold over): on to the next."""

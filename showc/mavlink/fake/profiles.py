@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 from showc.errors import LinkError
+from showc.legs import SETTLE_S
 from showc.mavlink import mavlink
 from showc.mavlink.protocol import COPTER_MODES, ITEM_TIMEOUT_S, MAX_RETRIES
 
@@ -53,6 +54,9 @@ class Profile:
     mission_current_on_change: bool  # MISSION_CURRENT unasked when the item changes
     sysid_param: str  # the system id parameter
     boot: Boot
+    # time to complete a stop within WPNAV_RADIUS of where the leg starts (the first waypoint
+    # above the takeoff, NAV_LAND over its spot): ArduCopter's, as measured (legs.SETTLE_S)
+    settle_s: float = 0.0
 
 
 ARDUPILOT = Profile(
@@ -74,6 +78,7 @@ ARDUPILOT = Profile(
     mission_current_on_change=False,
     sysid_param="MAV_SYSID",
     boot=Boot(mission_store_s=3.0, home_s=20.0, position_s=45.0),
+    settle_s=SETTLE_S,
 )
 
 # PX4's custom mode of AUTO.LOITER ("Hold"): main mode 4 << 16 | sub mode 3 << 24

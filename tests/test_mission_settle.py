@@ -1,0 +1,78 @@
+"""ArduCopter's settle: a leg that starts on its own target (the first formation point right
+above the takeoff, NAV_LAND over its spot) takes `SETTLE_S` to complete on ArduCopter 4.7
+SITL, which the leg model alone gives as 0.08 s and 0 s. The missions are timed with it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_missions_fixtures import compile_with_missions
+
+from showc.compiled.mission import MAV_CMD_NAV_LAND
+from showc.compiled.show import read_compiled
+from showc.emit.missions import build_mission
+from showc.legs import SETTLE_S, mission_motion
+from showc.script_file import load_show
+
+ROOT = Path(__file__).resolve().parent.parent
+ABOVE_HOMES = ROOT / "sitl_tests" / "four_drones.yaml"  # no takeoff; first points above homes
+
+
+def _missions(script: Path, out: Path):
+    compiled = read_compiled(compile_with_missions(script, out))
+    show = load_show(out / "show.yaml")
+    return [build_mission(show, compiled.trajectory, i) for i in range(show.n_drones)]
+
+
+@pytest.fixture(scope="module")
+def above_homes(tmp_path_factory: pytest.TempPathFactory):
+    return _missions(ABOVE_HOMES, tmp_path_factory.mktemp("settle") / "out")
+
+
+def test_the_first_point_above_the_takeoff_and_the_landing_settle(above_homes) -> None:
+    for built in above_homes:
+        legs = built.legs
+        assert legs is not None and legs.settle_s is not None
+        settle = legs.settle_s
+        # takeoff, the first point (right above it), the circle's point, NAV_LAND
+        assert settle[0] == 0.0
+        assert settle[1] == SETTLE_S
+        assert np.all(settle[2:-1] == 0.0)
+        assert built.mission.items[legs.seq[-1]].command == MAV_CMD_NAV_LAND
+        assert settle[-1] == SETTLE_S
+
+
+def test_the_settle_is_in_the_predicted_times_and_the_first_point_is_still_on_time(
+    above_homes,
+) -> None:
+    for built in above_homes:
+        legs = built.legs
+        assert legs is not None
+        motion = mission_motion(legs)
+        rows = {row["seq"]: row for row in built.arrival_table}
+        first = rows[legs.seq[1]]
+        # the mission starts early enough to settle onto the first point by its planned time
+        assert first["planned_s"] is not None
+        assert abs(first["predicted_s"] - first["planned_s"]) < 0.1
+        # the motion rests SETTLE_S at the top of the climb before the first point counts
+        assert motion.arrivals_s[1] - motion.arrivals_s[0] >= SETTLE_S
+        # NAV_LAND: SETTLE_S over the spot before the descent starts
+        climb_down = motion.arrivals_s[-1] - motion.arrivals_s[-2] - legs.hold_s[-2]
+        without = mission_motion(
+            type(legs)(**{**legs.__dict__, "settle_s": np.zeros(len(legs.seq))})
+        )
+        climb_down_without = without.arrivals_s[-1] - without.arrivals_s[-2] - legs.hold_s[-2]
+        assert climb_down - climb_down_without == pytest.approx(SETTLE_S, abs=1e-9)
+
+
+def test_a_first_leg_that_moves_has_no_settle(tmp_path: Path) -> None:
+    text = ABOVE_HOMES.read_text()
+    # the first formation 3 m east of the homes: a leg that moves after the climb
+    text = text.replace("offset_m: [0.0, 0.0, 10.0]", "offset_m: [3.0, 0.0, 10.0]")
+    script = tmp_path / "moved.yaml"
+    script.write_text(text)
+    for built in _missions(script, tmp_path / "out"):
+        assert built.legs is not None and built.legs.settle_s is not None
+        assert built.legs.settle_s[1] == 0.0
