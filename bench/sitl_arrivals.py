@@ -96,24 +96,49 @@ def set_param(conn, system: int, name: str, value: float) -> None:
     conn.mav.param_set_send(system, 1, name.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32)
 
 
+def _chosen_drones(spec: str | None, entries: list[dict]) -> list[int]:
+    """Indices of the drones to fly: all, a list of numbers from 1, or 'legs:N'."""
+    if spec is None:
+        return list(range(len(entries)))
+    if spec.startswith("legs:"):
+        most = sorted(range(len(entries)), key=lambda d: -entries[d]["waypoints"])
+        return sorted(most[: int(spec[5:])])
+    chosen = [int(x) - 1 for x in spec.split(",")]
+    if any(not 0 <= d < len(entries) for d in chosen):
+        raise SystemExit(f"--drones {spec}: the show has drones 1..{len(entries)}")
+    return chosen
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("script", type=Path)
     parser.add_argument("--sitl", type=Path, default=SITL)
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--json", type=Path, default=None, help="write the measurements here")
+    parser.add_argument(
+        "--drones",
+        default=None,
+        help="fly only these drones of the show (numbers from 1, comma-separated; the others "
+        "are not simulated), or 'legs:N' for the N drones whose missions have the most legs",
+    )
+    parser.add_argument(
+        "--compiled", type=Path, default=None, help="an OUT folder compiled already (no compile)"
+    )
     args = parser.parse_args()
     if {name for _i, name in socket.if_nameindex()} != {"lo"}:
         raise SystemExit("run inside a network namespace with only loopback (unshare -rn)")
     work = Path(tempfile.mkdtemp(prefix="sitl_arrivals_"))
-    out = args.out or work / "out"
-    compile_show(args.script, out)
+    out = args.compiled or args.out or work / "out"
+    if args.compiled is None:
+        compile_show(args.script, out)
     compiled = read_compiled(out)
     report = json.loads((out / "report.json").read_text())
-    entries = report["missions"]["drones"]
     parm = (out / "ardupilot.parm").read_text() if (out / "ardupilot.parm").exists() else ""
-    n = compiled.n_drones
-    homes = geo.show_to_geodetic(compiled.homes_m, compiled.origin, compiled.heading_deg)
+    chosen = _chosen_drones(args.drones, report["missions"]["drones"])
+    entries = [report["missions"]["drones"][d] for d in chosen]
+    names = [drone_name(d) for d in chosen]
+    n = len(chosen)
+    homes = geo.show_to_geodetic(compiled.homes_m[chosen], compiled.origin, compiled.heading_deg)
     defaults = args.sitl.parent / "copter.parm"
     procs = []
     try:
@@ -146,7 +171,7 @@ def main() -> None:
         for k, conn in enumerate(conns):
             for msg_id, rate_hz in ((33, 50.0), (32, 50.0), (24, 2.0), (1, 2.0)):
                 command(conn, k + 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / rate_hz)
-        missions = [read_waypoints(out / "drones" / f"{drone_name(k)}.waypoints") for k in range(n)]
+        missions = [read_waypoints(out / "drones" / f"{name}.waypoints") for name in names]
         for k, conn in enumerate(conns):
             upload(conn, k + 1, missions[k])
         print(f"uploaded {n} missions", file=sys.stderr)
@@ -184,7 +209,7 @@ def main() -> None:
                     elif kind == "HEARTBEAT" and msg.get_srcSystem() == k + 1:
                         armed[k] = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
                     elif kind == "STATUSTEXT":
-                        print(f"{drone_name(k)}: {msg.text}", file=sys.stderr)
+                        print(f"{names[k]}: {msg.text}", file=sys.stderr)
                     msg = conn.recv_match(blocking=False)
             time.sleep(0.005)
         results = []
@@ -195,7 +220,7 @@ def main() -> None:
             landed = geo.geodetic_to_show(where[k], origin, compiled.heading_deg)
             spot = entry["landing_spot_m"]
             miss = math.hypot(landed[0] - spot[0], landed[1] - spot[1])
-            print(f"{drone_name(k)}: landed {miss:.2f} m from landing_spot_m {spot}")
+            print(f"{names[k]}: landed {miss:.2f} m from landing_spot_m {spot}")
             tr = np.array(track[k])
             rows = []
             arrivals = entry["arrivals"]
@@ -236,7 +261,7 @@ def main() -> None:
             worst = max(errors, key=abs, default=math.nan)
             print(f"  worst arrival error after the takeoff: {worst:+.2f} s")
             results.append(
-                {"drone": drone_name(k), "reached": reached[k], "landed_miss_m": miss,
+                {"drone": names[k], "reached": reached[k], "landed_miss_m": miss,
                  "track": track[k]}
             )  # fmt: skip
         if args.json:

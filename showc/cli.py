@@ -248,6 +248,13 @@ def _print_summary(report: dict[str, Any], output: Path) -> None:
     )
     table.add_row("max acceleration", f"{v['max_accel_mps2']:.2f} m/s²", "")
     table.add_row("terminal error max", f"{v['terminal_error_max_m'] * 1000:.3f} mm", "")
+    missions = (report.get("missions") or {}).get("verification")
+    if missions and missions.get("min_separation_m") is not None:
+        table.add_row(
+            "missions in AUTO: min separation",
+            f"{missions['min_separation_m']:.3f} m",
+            f">= {report['safety_distance_m']:.3f} m",
+        )
     t = report["timing"]
     table.add_row(
         "time: plan / verify / total",
@@ -272,6 +279,17 @@ def _print_summary(report: dict[str, Any], output: Path) -> None:
             )
         stdout.print(durations)
     stdout.print(f"[green]verified[/green]: wrote {output}/", highlight=False)
+    if missions and not missions["passed"]:
+        at = missions["min_separation_at"]
+        stderr.print(
+            f"[yellow]warning[/yellow]: flown in AUTO, the missions' leg model comes within "
+            f"{missions['min_separation_m']:.3f} m ({' & '.join(at['drones'])} at "
+            f"{at['t_s']:.2f} s; {missions['violation_count']} violation(s) in report.json "
+            "missions.verification). The plan and its setpoints are verified: fly this show "
+            "with `showc fly` (GUIDED), not its .waypoints in AUTO.",
+            highlight=False,
+            soft_wrap=True,
+        )
 
 
 # The edges' commands (showc/commands/), after the core's own.

@@ -72,7 +72,20 @@ def upload(
     from showc.mavlink.protocol import read_signing_key
     from showc.mavlink.upload import upload_fleet
 
-    count = read_compiled(compiled).n_drones
+    show = read_compiled(compiled)
+    count = show.n_drones
+    check = show.missions_check
+    if check is not None and not check.passed:
+        closest = check.min_separation
+        stderr.print(
+            f"[yellow]warning[/yellow]: {compiled}: flown in AUTO, these missions' leg model "
+            f"comes within {closest.distance_m:.3f} m ({' & '.join(closest.drones)} at "
+            f"{closest.t_s or 0.0:.2f} s), under the safety distance "
+            f"{show.safety_distance_m:g} m: fly the show with `showc fly` (GUIDED), not in "
+            "AUTO. Uploading them anyway.",
+            highlight=False,
+            soft_wrap=True,
+        )
     missions = [
         read_waypoints(compiled / "drones" / f"{drone_name(i)}.waypoints") for i in range(count)
     ]

@@ -101,6 +101,17 @@ class DroneMissionSummary:
 
 
 @dataclass(frozen=True)
+class MissionsCheck:
+    """report.json's check of what the missions fly in AUTO (their leg model, takeoff to
+    touchdown): separation, no-fly zones and fence. Zone and fence failures stop a compile;
+    a separation failure is reported here and warned of."""
+
+    passed: bool
+    min_separation: SeparationFigure
+    violation_count: int
+
+
+@dataclass(frozen=True)
 class ShowHeader:
     """show.json's header, checked (each field's type, shape and range): where the show is
     and where each drone starts. What a log's reader needs without the trajectories."""
@@ -135,6 +146,7 @@ class CompiledShow:
     trajectory: ShowTrajectory
     verification: VerificationSummary
     missions: tuple[DroneMissionSummary, ...]  # empty when the folder has no missions
+    missions_check: MissionsCheck | None  # None when the folder has no checked missions
     show_json_text: str  # show.json as written, for attaching to logs
     report_json_text: str  # report.json as written
     formation_slots_m: dict[str, np.ndarray]  # (m, 3) per formation name
@@ -341,6 +353,23 @@ def _missions(data: dict[str, Any] | None) -> tuple[DroneMissionSummary, ...]:
     )
 
 
+def _missions_check(data: dict[str, Any] | None) -> MissionsCheck | None:
+    check = (data or {}).get("verification")
+    if not check:
+        return None
+    at = check.get("min_separation_at") or {}
+    distance = _float_or_none(check.get("min_separation_m"))
+    return MissionsCheck(
+        passed=bool(check["passed"]),
+        min_separation=SeparationFigure(
+            math.inf if distance is None else distance,
+            tuple(str(d) for d in at.get("drones") or ()),
+            _float_or_none(at.get("t_s")),
+        ),
+        violation_count=int(check.get("violation_count", 0)),
+    )
+
+
 def _read_json(path: Path, folder: Path) -> tuple[str, dict[str, Any]]:
     try:
         text = path.read_text(encoding="utf-8")
@@ -444,6 +473,7 @@ def compiled_from_documents(
             trajectory=trajectory,
             verification=_verification(report["verification"]),
             missions=_missions(report.get("missions")),
+            missions_check=_missions_check(report.get("missions")),
             show_json_text=json.dumps(meta) if meta_text is None else meta_text,
             report_json_text=json.dumps(report) if report_text is None else report_text,
             formation_slots_m={

@@ -402,7 +402,22 @@ def start_plan(show: Show, trajectory: ShowTrajectory, settings: VehicleSettings
             kin = settings.leg_kinematics(unit)
             transfer_s = max(transfer_s, leg_motion(length, 0.0, limit / 2, True, kin)[0])
     # whole tenths of a second, so the show clock starts on a round figure
-    return StartPlan(climb_s, math.ceil((climb_s + transfer_s) * 10.0) / 10.0)
+    # and the hold that makes the first point a stop (START_HOLD_S), when the plan has none
+    opening = trajectory.segments[0] if trajectory.segments else None
+    planned_hold = (
+        float(trajectory.times_s[opening.stop] - trajectory.times_s[0])
+        if opening is not None and opening.kind == "hold" and opening.start == 0
+        else 0.0
+    )
+    lead_s = climb_s + transfer_s + (0.0 if waypoint_hold_s(planned_hold) else START_HOLD_S)
+    return StartPlan(climb_s, math.ceil(lead_s * 10.0) / 10.0)
+
+
+# A waypoint without a hold that another waypoint follows is flown through by ArduCopter, but
+# the plan starts at rest on its first formation point: without a planned hold there, the
+# missions arrive this long before show time 0 and hold (whole seconds, as ArduCopter keeps
+# holds) so that the stop the model flies is the one ArduCopter flies.
+START_HOLD_S = 1.0
 
 
 def landing_in_place_problem(show: Show, trajectory: ShowTrajectory) -> str | None:
@@ -562,7 +577,9 @@ def _build_mission(
     position = above_home
     clock = t0 + leg_motion(height, 0.0, climb, True, vertical)[0]
     if takeoff is None or initial_hold:
-        # the first formation point: straight from above home, arriving at show time 0
+        # the first formation point: straight from above home, arriving at show time 0 (or
+        # START_HOLD_S before it, to stop there, when the plan holds there for less)
+        first_due = float(times[first]) - (0.0 if initial_hold else START_HOLD_S)
         delta = samples[first] - position
         length = float(np.linalg.norm(delta))
         unit = delta / length if length > 0 else np.array([1.0, 0.0, 0.0])
@@ -570,24 +587,25 @@ def _build_mission(
             unit, settings.speed_xy_mps, settings.speed_up_mps, settings.speed_down_mps
         )
         kin = settings.leg_kinematics(unit)
-        available = float(times[first]) - clock - first_settle
+        available = first_due - clock - first_settle
         speed = solve_leg_speed(length, available, 0.0, True, kin, limit)
         speed = _ground_speed_item(items, unit, speed, settings)
+        # held until the plan leaves the point, from where the model has the drone arrive
+        # (whole seconds, at least one: a stop); the next leg's speed makes up the fraction
+        arrival = clock + first_settle + leg_motion(length, 0.0, speed, True, kin)[0]
+        departure = float(times[first]) + initial_hold
+        first_hold = float(min(max(round(departure - arrival), 1), MAX_HOLD_S))
         items.append(
             positioned(
                 MAV_CMD_NAV_WAYPOINT,
                 MAV_FRAME_GLOBAL_RELATIVE_ALT,
                 samples_geo[first],
                 relative_alt(samples_geo[first]),
-                initial_hold,
+                first_hold,
             )
         )
-        navs.append(
-            (len(items) - 1, speed, True, initial_hold, kin, float(times[first]), first_settle)
-        )
-        # from where the model has it: a late arrival is made up by the next leg's speed
-        arrival = clock + first_settle + leg_motion(length, 0.0, speed, True, kin)[0]
-        clock = max(arrival, float(times[first])) + initial_hold
+        navs.append((len(items) - 1, speed, True, first_hold, kin, first_due, first_settle))
+        clock = arrival + first_hold
     position = samples[first]
     speed_in = 0.0
     deviation = 0.0
@@ -753,6 +771,13 @@ def mission_legs(
     )
 
 
+def _pass_through(legs: MissionLegs | None) -> int:
+    """NAV_WAYPOINTs of a mission flown through without stopping or holding."""
+    if legs is None:
+        return 0
+    return int(np.count_nonzero(~legs.stop.astype(bool) & (legs.hold_s <= 0)))
+
+
 def setpoint_table(
     show: Show, trajectory: ShowTrajectory, drone: int, accel_rows: np.ndarray | None = None
 ) -> np.ndarray:
@@ -810,6 +835,8 @@ def write_drone_missions(
                 "drone": name,
                 "items": len(built.mission.items),
                 "waypoints": built.waypoints,
+                # flown through without stopping: ArduCopter is later than the model there
+                "pass_through_waypoints": _pass_through(built.legs),
                 "max_arrival_error_s": round(built.max_arrival_error_s, 4),
                 "max_deviation_m": round(built.max_deviation_m, 4),
                 # Where NAV_LAND touches down, in show metres: the ground crew's pick-up spot.
@@ -850,6 +877,13 @@ def missions_section(
     notes.append(
         "arrival times are predicted for ArduCopter with OUT/ardupilot.parm set; "
         "ArduCopter reports a waypoint reached when its hold is over (reached_s)"
+    )
+    notes.append(
+        "measured on ArduCopter 4.7 SITL (bench/sitl_arrivals.py): legs between stops arrive "
+        "within about 0.5 s of reached_s, but ArduCopter flies a chain of pass-through "
+        "waypoints (pass_through_waypoints) later than the model, by up to about 0.4 s per "
+        "waypoint: the more a mission has, the less its AUTO timing (and the separation checked "
+        "under it) can be trusted; `showc fly` streams the verified plan instead"
     )
     return {
         "missions": {
