@@ -702,22 +702,29 @@ def _ground_speed_item(
     ArduCopter takes the ground speed as the horizontal limit and the climb and descent
     speeds as the vertical ones, and flies a leg at the largest speed within all three
     (`direction_speed_limit`). A leg whose ground speed would be too slow to set (steep or
-    vertical legs) is timed by its vertical limit instead, which the next leg restores."""
+    vertical legs) is timed by its vertical limit instead, which the next leg restores.
+
+    The vertical limit the leg needs comes first: ArduCopter runs the first DO item before a
+    waypoint as it starts the leg and the others just after, and a climb speed changed once
+    a leg has started was not flown on SITL (a steep climb behind its climb speed as second
+    item arrived 6 s early, bench/sitl_arrivals.py), while a ground speed change was."""
     horizontal = float(np.hypot(unit[0], unit[1]))
     kind = SPEED_TYPE_CLIMB if unit[2] > 0 else SPEED_TYPE_DESCENT
     if horizontal < VERTICAL_LEG or speed_mps * horizontal < MIN_DO_SPEED:
         vertical = max(speed_mps * abs(float(unit[2])), MIN_DO_SPEED)
-        items.append(change_speed(SPEED_TYPE_GROUND, settings.speed_xy_mps))
         items.append(change_speed(kind, vertical))
-        stored = items[-1].param2
+        items.append(change_speed(SPEED_TYPE_GROUND, settings.speed_xy_mps))
+        stored = items[-2].param2
         up, down = settings.speed_up_mps, settings.speed_down_mps
         up, down = (stored, down) if unit[2] > 0 else (up, stored)
-        return direction_speed_limit(unit, items[-2].param2, up, down)
-    # the vertical limits back at the fleet's where a steep leg before changed them
-    for speed_type, fleet in (
+        return direction_speed_limit(unit, items[-1].param2, up, down)
+    # the vertical limits back at the fleet's where a steep leg before changed them, the
+    # one in this leg's direction first
+    restores = [
         (SPEED_TYPE_CLIMB, settings.speed_up_mps),
         (SPEED_TYPE_DESCENT, settings.speed_down_mps),
-    ):
+    ]
+    for speed_type, fleet in restores if unit[2] > 0 else restores[::-1]:
         last = next(
             (
                 it
