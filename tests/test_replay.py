@@ -108,10 +108,12 @@ def test_every_drone_streams_under_its_own_system_id_in_time(show_log):
         if kind == "GLOBAL_POSITION_INT"
     ]
     log_s, arrival_s = np.array(rows).T
-    slope = np.polyfit(log_s, arrival_s, 1)[0]
-    assert abs(slope - 0.1) <= 0.3 * 0.1, slope
-    span = arrival_s.max() - arrival_s.min()
-    assert abs(span - trajectory.duration_s / 10) <= 0.05 * trajectory.duration_s / 10 + 0.02, span
+    fit = np.polyfit(log_s, arrival_s, 1)
+    assert abs(fit[0] - 0.1) <= 0.3 * 0.1, fit
+    # and each tick on that line, not in bursts: the typical message within 20 ms of it (a
+    # median, which one datagram the machine delayed by 150 ms does not move)
+    residual_s = np.abs(arrival_s - np.polyval(fit, log_s))
+    assert float(np.median(residual_s)) <= 0.02, np.percentile(residual_s, [50, 90, 100])
 
 
 def test_replayed_values_are_the_plan_in_global_and_home_ned_frames(show_log):
