@@ -348,3 +348,49 @@ def test_auto_arrivals_follow_the_planned_times(tmp_path: Path) -> None:
                 f"drone {k + 1} seq {seq}: {flown:.2f} s, planned {t_plan:.2f} s"
             )
         assert np.linalg.norm(landed[k]) < 0.05
+
+
+def _climb_behind_a_second_do_item(profile) -> float:
+    """Seconds from NAV_TAKEOFF's arrival to the waypoint 4 m straight above it, when the
+    climb speed of 0.5 m/s is the second of the two DO items before that waypoint."""
+    from showc.compiled.mission import Mission, deg_to_int
+
+    home = (47.3977, 8.5456, 488.0)
+    lat, lon = deg_to_int(home[0]), deg_to_int(home[1])
+    rel = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT
+    speed = mavlink.MAV_CMD_DO_CHANGE_SPEED
+    mission = Mission(
+        (
+            MissionItem(mavlink.MAV_CMD_NAV_WAYPOINT, 0, x=lat, y=lon, z=home[2], current=1),
+            MissionItem(speed, 2, 2, 2.5, -1),  # climb 2.5 m/s for the takeoff
+            MissionItem(mavlink.MAV_CMD_NAV_TAKEOFF, rel, x=lat, y=lon, z=5.0),
+            MissionItem(speed, 2, 1, 5.0, -1),  # ground speed first
+            MissionItem(speed, 2, 2, 0.5, -1),  # then the climb speed the next leg needs
+            MissionItem(mavlink.MAV_CMD_NAV_WAYPOINT, rel, x=lat, y=lon, z=9.0),
+            MissionItem(mavlink.MAV_CMD_NAV_LAND, rel, x=lat, y=lon),
+        )
+    )
+    speedup = 4.0
+    with FakeFleet(1, 0, homes=[home], speedup=speedup, autopilot=profile) as fleet:
+        (conn,) = upload_and_arm(fleet, [mission])
+        conn.mav.command_long_send(1, 1, mavlink.MAV_CMD_MISSION_START, 0, 0, 0, 0, 0, 0, 0, 0)
+        started = time.monotonic()
+        reached: dict[int, float] = {}
+        while 5 not in reached and time.monotonic() < started + 30 / speedup:
+            msg = conn.recv_match(type="MISSION_ITEM_REACHED", blocking=True, timeout=0.05)
+            if msg is not None:
+                reached.setdefault(int(msg.seq), (time.monotonic() - started) * speedup)
+        conn.close()
+    assert 2 in reached and 5 in reached, reached
+    return reached[5] - reached[2]
+
+
+def test_a_climb_speed_after_the_first_do_item_reaches_only_the_next_leg() -> None:
+    # ArduCopter (measured, sitl_tests/README.md "DO_CHANGE_SPEED order"): the leg flies at
+    # the climb speed in force before it, 2.5 m/s (with the S-curve's ramps, 5-6 s here); a
+    # vehicle that runs every DO item first flies it at 0.5 m/s (8 s and more)
+    late = _climb_behind_a_second_do_item(replace(GENERIC, late_vertical_speeds=True))
+    at_once = _climb_behind_a_second_do_item(GENERIC)
+    print(f"climb behind a second DO item: {late:.2f} s late-vertical, {at_once:.2f} s at once")
+    assert late < 6.5, late
+    assert at_once > 8.0, at_once

@@ -144,6 +144,8 @@ class AutoMission:
         items, f = v.missions[0], v.flight
         if advance:
             v.mission.current_seq += 1
+        late: dict[str, float] = {}  # vertical speeds that reach only the next leg
+        walked = 0  # DO items run since the last NAV item
         while v.mission.current_seq < len(items):
             seq = v.mission.current_seq
             item = items[seq]
@@ -152,7 +154,11 @@ class AutoMission:
                     item.param1, "ground"
                 )
                 if item.param2 > 0:
-                    self.speeds[key] = item.param2
+                    if walked and key != "ground" and v.profile.late_vertical_speeds:
+                        late[key] = item.param2
+                    else:
+                        self.speeds[key] = item.param2
+                walked += 1
                 if v.profile.reached_on_completion:
                     self.reached = seq  # a DO item completes at once
                 v.mission.current_seq += 1
@@ -184,10 +190,12 @@ class AutoMission:
             else:
                 v.mission.current_seq += 1  # commands this model does not fly are skipped
                 continue
+            self.speeds.update(late)
             self._send_reached()
             if v.profile.mission_current_on_change:
                 v.telemetry.mission_current()
             return
+        self.speeds.update(late)
         self._send_reached()
         f.stop_here()  # mission done: hover (LOITER-like)
 

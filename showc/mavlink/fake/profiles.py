@@ -57,6 +57,10 @@ class Profile:
     # time to complete a stop within WPNAV_RADIUS of where the leg starts (the first waypoint
     # above the takeoff, NAV_LAND over its spot): ArduCopter's, as measured (legs.SETTLE_S)
     settle_s: float = 0.0
+    # of several DO items before a NAV item, only the first runs before its leg starts; a
+    # climb or descent speed among the later ones takes effect from the next leg (ArduCopter,
+    # measured: sitl_tests/README.md, "DO_CHANGE_SPEED order")
+    late_vertical_speeds: bool = False
 
 
 ARDUPILOT = Profile(
@@ -79,6 +83,7 @@ ARDUPILOT = Profile(
     sysid_param="MAV_SYSID",
     boot=Boot(mission_store_s=3.0, home_s=20.0, position_s=45.0),
     settle_s=SETTLE_S,
+    late_vertical_speeds=True,
 )
 
 # PX4's custom mode of AUTO.LOITER ("Hold"): main mode 4 << 16 | sub mode 3 << 24
