@@ -89,12 +89,7 @@ def _run(
         loop = mpc.MPCController(
             trajectory,
             params,
-            mpc.FleetLimits(
-                lim.max_speed_xy_mps,
-                lim.max_speed_up_mps,
-                lim.max_speed_down_mps,
-                lim.max_accel_mps2,
-            ),
+            mpc.FleetLimits.of(lim),
             compiled.safety_distance_m,
             compiled.zones,
             compiled.fence,

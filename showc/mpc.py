@@ -19,15 +19,16 @@ from the previous solution shifted by one period):
    new to MPC: the tracking law's) and linearized about that path (successive linearization,
    x(k+1) = A_k x(k) + B_k u(k) + c_k; one Jacobian per command block, for every drone of the
    instant at once) with the disturbance estimate d̂ of each drone as its additive term; the
-   command kept inside the
-   thrust-magnitude, tilt and minimum-thrust limits (second-order cones); horizontal speed
-   (cone) and climb/descent limits; separation from the other drones' predictions as the
+   command kept inside the vehicle's thrust-magnitude, tilt and minimum-thrust limits
+   (second-order cones) and the fleet's horizontal acceleration limit kept on the
+   acceleration flown, command + d̂ - drag (a cone: wind compensation beyond the limit is
+   allowed, a manoeuvre is not); horizontal speed (cone) and climb/descent limits; separation from the other drones' predictions as the
    offline planner's inner half-spaces n·(p_i - p_j) >= d + margin with n from the warm start;
    no-fly zones and the fence likewise; a position trust region around the warm start; limit
    and trust-region rows only where the warm start or a first solution comes near them; L1
    slacks on separation and zone rows so an infeasible start still gives a solution (and the
    slack says by how much). Cost: position and velocity tracking of the compiled plan, command
-   effort about the plan's acceleration.
+   effort about the command that flies the plan's acceleration in the estimated disturbance.
 4. A cluster's QP that fails (solver status other than Solved) falls back to brake and hold:
    its drones brake to rest where they are and hold that point (`Fallback`). Never an
    exception in the loop.
@@ -55,6 +56,7 @@ from showc import vehicle as vm
 from showc.errors import SolverError
 from showc.plan.qp import ConicProblem, SolverSettings, solve
 from showc.show.model import CylinderZone, Fence, fence_clearance, zone_clearance
+from showc.show.schema import Limits
 from showc.simulate import TrackController, TrackGains
 from showc.trajectory import ShowTrajectory
 
@@ -123,7 +125,17 @@ class FleetLimits:
     max_speed_xy_mps: float
     max_speed_up_mps: float
     max_speed_down_mps: float
-    max_accel_mps2: float  # horizontal
+    max_accel_mps2: float  # horizontal, of the acceleration flown (not of the command)
+
+    @classmethod
+    def of(cls, limits: Limits) -> FleetLimits:
+        """The MPC's limits from a show's."""
+        return cls(
+            limits.max_speed_xy_mps,
+            limits.max_speed_up_mps,
+            limits.max_speed_down_mps,
+            limits.max_accel_mps2,
+        )
 
 
 @dataclass
@@ -205,6 +217,7 @@ class _Linearization:
     g: np.ndarray  # (m, H+1, 9, W) sensitivity of the states to the decision variables
     w_bar: np.ndarray  # (m, W) the warm start's decision variables
     expand: np.ndarray  # (3H, W)
+    d_hat: np.ndarray  # (m, 3) the disturbance estimate (m/s²) the path was flown with
 
     @property
     def width(self) -> int:
@@ -213,7 +226,12 @@ class _Linearization:
     def take(self, rows: slice) -> _Linearization:
         """The same data for a subset of the drones."""
         return _Linearization(
-            self.x_bar[rows], self.u_bar[rows], self.g[rows], self.w_bar[rows], self.expand
+            self.x_bar[rows],
+            self.u_bar[rows],
+            self.g[rows],
+            self.w_bar[rows],
+            self.expand,
+            self.d_hat[rows],
         )
 
 
@@ -543,7 +561,7 @@ class MPCController:
         for k in range(steps):
             b = self._block_of_step[k]
             g[:, k + 1] = a_b[:, b] @ g[:, k] + b_b[:, b] @ self._units[k]
-        return _Linearization(x_bar, u_bar, g, w_bar, self._expand)
+        return _Linearization(x_bar, u_bar, g, w_bar, self._expand, d_hat)
 
     def _solve_cluster(
         self, cluster: list[int], lin: _Linearization, predicted: np.ndarray, horizon
@@ -556,7 +574,7 @@ class MPCController:
         ones the solution then reaches."""
         o = self.options
         m, steps, width = len(cluster), o.steps, lin.width
-        near = [self._near_limits(lin.x_bar, lin.u_bar, lin.x_bar)]
+        near = [self._near_limits(lin.x_bar, lin.u_bar, lin.x_bar, lin.d_hat)]
         hessian, gradient = self._cost(lin, horizon, cluster)
         for attempt in range(2):
             rows = _Rows(m, width)
@@ -580,7 +598,7 @@ class MPCController:
             w = solution.x[: rows.width].reshape(m, width)
             u = (w @ self._expand.T).reshape(m, steps, 3)
             x = lin.x_bar + np.einsum("mkij,mj->mki", lin.g, w - lin.w_bar)
-            reached = self._near_limits(x, u, lin.x_bar)
+            reached = self._near_limits(x, u, lin.x_bar, lin.d_hat)
             chosen = [np.logical_or.reduce([mask[i] for mask in near]) for i in range(8)]
             missed = [bool(np.any(reached[i] & ~chosen[i])) for i in range(8)]
             if attempt == 0:
@@ -595,11 +613,12 @@ class MPCController:
         return x, u
 
     def _near_limits(
-        self, x: np.ndarray, u: np.ndarray, x_bar: np.ndarray
+        self, x: np.ndarray, u: np.ndarray, x_bar: np.ndarray, d_hat: np.ndarray
     ) -> tuple[np.ndarray, ...]:
         """Masks of the steps where states x (m, H+1, 9) and commands u (m, H, 3) pass
         `active_share` of a limit: climb (m, H), descent, horizontal speed, then (m, H) of the
-        commands: minimum thrust, thrust magnitude, tilt, horizontal acceleration; and last
+        commands: minimum thrust, thrust magnitude, tilt, horizontal acceleration flown (the
+        command with the disturbance estimates d_hat (m, 3), less drag); and last
         (m, blocks) the trust region about x_bar at the blocks' last steps."""
         o = self.options
         share = o.active_share
@@ -614,12 +633,14 @@ class MPCController:
             thrust[..., 2] < params.min_thrust_mps2 / share,
             np.linalg.norm(thrust, axis=-1) > share * params.max_thrust_mps2,
             np.hypot(thrust[..., 0], thrust[..., 1]) > share * tan_tilt * thrust[..., 2],
-            np.hypot(u[..., 0], u[..., 1]) > share * lim.max_accel_mps2,
+            np.linalg.norm(_ground_acceleration(params, x, u, d_hat), axis=-1)
+            > share * lim.max_accel_mps2,
             moved.max(axis=-1) > share * o.trust_radius_m,
         )
 
     def _cost(self, lin: _Linearization, horizon, cluster) -> tuple[np.ndarray, np.ndarray]:
-        """Tracking of the plan's positions and velocities, commands about its accelerations:
+        """Tracking of the plan's positions and velocities, commands about the ones that fly
+        its accelerations:
         Σ weight |r_bar + G (w - w_bar)|² per drone, as ½ wᵀ H w + qᵀ w: H (m, W, W), q (m, W)."""
         o = self.options
         p_ref, v_ref, a_ref = (r[cluster] for r in horizon)
@@ -628,7 +649,11 @@ class MPCController:
         gv = lin.g[:, 1:, 3:6].reshape(m, -1, width)
         rp = (lin.x_bar[:, 1:, 0:3] - p_ref[:, 1:]).reshape(m, -1, 1)
         rv = (lin.x_bar[:, 1:, 3:6] - v_ref[:, 1:]).reshape(m, -1, 1)
-        ru = (lin.u_bar - a_ref[:, :-1]).reshape(m, -1)
+        # about the command that flies the plan's acceleration in the estimated disturbance
+        # (a wind's compensation is no effort to save)
+        drag, _ = _drag(self.params, v_ref[:, :-1])
+        flies_plan = a_ref[:, :-1] - lin.d_hat[:, None] + drag
+        ru = (lin.u_bar - flies_plan).reshape(m, -1)
         gpt, gvt = gp.transpose(0, 2, 1), gv.transpose(0, 2, 1)
         hessian = (
             2 * o.position_weight * (gpt @ gp)
@@ -645,7 +670,8 @@ class MPCController:
     def _limit_rows(self, rows: _Rows, lin: _Linearization, near, v_ref: np.ndarray) -> None:
         """Trust region, climb/descent and horizontal speed (softened by one slack per drone:
         a drone measured above a limit cannot be back under it at once), and the thrust
-        magnitude, tilt and minimum-thrust cones on the commands, each where one of the masks
+        magnitude, tilt and minimum-thrust cones on the commands and the fleet's horizontal
+        acceleration cone on the acceleration they fly, each where one of the masks
         `near` (of `_near_limits`) has it. The speed bounds are `limit_share` of the fleet's
         limits, or the plan's own speed at the step (v_ref (m, H, 3)) where the plan, proven
         within the limits, flies faster: a take-off at the climb limit is not braked."""
@@ -710,19 +736,33 @@ class MPCController:
             np.concatenate([-tan_tilt * units[k, 2:3], -units[k, 0:2]], axis=1),
             np.tile([tan_tilt * vm.GRAVITY_MPS2, 0.0, 0.0], (len(c), 1)),
         )
+        # the fleet's acceleration limit on what the drone does, not on what it is told:
+        # a_xy = u_xy + d̂_xy - drag(v_k)_xy (the model's drag is against the ground, d̂ holds
+        # the wind's), the drag linearized about the warm start's velocity at the step's start
         c, k = np.nonzero(accelerating)
-        rows.cones(
-            c,
-            np.concatenate([np.zeros((len(c), 1, width)), -units[k, 0:2]], axis=1),
-            np.tile([lim.max_accel_mps2, 0.0, 0.0], (len(c), 1)),
-        )
+        if len(c):
+            v_bar = x_bar[c, k, 3:6]  # (P, 3)
+            gv = g[c, k, 3:6]  # (P, 3, W)
+            drag, drag_jac = _drag(self.params, v_bar)
+            moved = -np.einsum("pab,pbw->paw", drag_jac[:, 0:2], gv)  # (P, 2, W)
+            matrix = units[k, 0:2] + moved
+            offset = lin.d_hat[c, 0:2] - drag[:, 0:2] - np.einsum("paw,pw->pa", moved, w_bar[c])
+            rows.cones(
+                c,
+                np.concatenate([np.zeros((len(c), 1, width)), -matrix], axis=1),
+                np.column_stack([np.full(len(c), lim.max_accel_mps2), offset]),
+            )
 
     def _separation_rows(self, rows: _Rows, cluster, lin: _Linearization, predicted) -> None:
         """n·(p_i - p_j) + s >= D at every step for pairs predicted closer than D + margin."""
         o = self.options
         # Between two prediction steps a pair's relative path dips at most |Δa| h²/8 below
-        # its chord's ends (the offline planner's inner approximation); |Δa| <= 2 a_max, the
-        # commands being kept within the fleet's acceleration limit.
+        # its chord's ends (the offline planner's inner approximation); |Δa| <= 2 a_max, each
+        # drone's horizontal acceleration (its command with the disturbance estimate, less
+        # drag: `_limit_rows`) being kept within the fleet's limit. Within a step the thrust
+        # moves from its value at the step's start towards the held command (first-order
+        # lag), so the acceleration stays between two values that are both within it (from
+        # step 1 on; the measured start is what it is).
         required = self._required_m
         index = np.full(len(predicted), -1)
         index[cluster] = np.arange(len(cluster))
@@ -806,6 +846,25 @@ class MPCController:
                 rows.at_most(
                     c, gz, fence.ceiling_m - dip - p[c, k, 2] + np.einsum("pw,pw->p", gz, w_bar[c])
                 )
+
+
+def _drag(params: vm.VehicleParams, v_mps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The model's drag acceleration k_d |v| v (P, 3) at ground velocities v (P, 3) (no wind:
+    the MPC's model leaves it to the disturbance estimate) and its Jacobian (P, 3, 3)."""
+    k_d = params.drag_per_mass_per_m
+    speed = np.linalg.norm(v_mps, axis=-1)[..., None]
+    outer = v_mps[..., :, None] * v_mps[..., None, :] / np.maximum(speed, 1e-12)[..., None]
+    return k_d * speed * v_mps, k_d * (speed[..., None] * np.eye(3) + outer)
+
+
+def _ground_acceleration(
+    params: vm.VehicleParams, x: np.ndarray, u: np.ndarray, d_hat: np.ndarray
+) -> np.ndarray:
+    """(m, H, 2) the horizontal acceleration the model flies towards over each step of states
+    x (m, H+1, 9) under commands u (m, H, 3) and disturbances d_hat (m, 3): the thrust's once
+    it has followed the command, plus d_hat, less the drag at the step's start."""
+    drag, _ = _drag(params, x[:, :-1, 3:6])
+    return u[..., 0:2] + d_hat[:, None, 0:2] - drag[..., 0:2]
 
 
 class _Rows:

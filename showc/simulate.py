@@ -46,7 +46,7 @@ class TrackGains:
     position_z_per_s: float = 1.0
     velocity_z_per_s: float = 5.0
     velocity_z_integral_per_s2: float = 0.0
-    integral_limit_mps2: float = 2.0
+    integral_limit_mps2: float = 10.0  # PSC_VELXY_IMAX 1000 cm/s²
 
 
 @dataclass(frozen=True)

@@ -27,13 +27,10 @@ def paper(tmp_path_factory):
 
 
 def _controller(compiled, **options) -> mpc.MPCController:
-    lim = compiled.limits
     return mpc.MPCController(
         compiled.trajectory,
         PARAMS,
-        mpc.FleetLimits(
-            lim.max_speed_xy_mps, lim.max_speed_up_mps, lim.max_speed_down_mps, lim.max_accel_mps2
-        ),
+        mpc.FleetLimits.of(compiled.limits),
         compiled.safety_distance_m,
         compiled.zones,
         compiled.fence,

@@ -165,12 +165,7 @@ def simulate(
         loop = MPCController(
             show.trajectory,
             params,
-            FleetLimits(
-                limits.max_speed_xy_mps,
-                limits.max_speed_up_mps,
-                limits.max_speed_down_mps,
-                limits.max_accel_mps2,
-            ),
+            FleetLimits.of(limits),
             show.safety_distance_m,
             show.zones,
             show.fence,
@@ -208,14 +203,17 @@ def simulate(
         table.add_row(f"formation error: {formation}", f"{error:.3f} m", f"at {t_s:.2f} s")
     if isinstance(loop, MPCController):
         stats = loop.stats
-        replan_ms = np.array(stats.replan_s) * 1000
-        misses = int(np.sum(replan_ms > control_period * 1000))
-        table.add_row(
-            "re-plan time median / p99 / max",
-            f"{np.median(replan_ms):.1f} / {np.percentile(replan_ms, 99):.1f} / "
-            f"{replan_ms.max():.1f} ms",
-            f"{misses} of {len(replan_ms)} past the {control_period * 1000:.0f} ms period",
-        )
+        # wall clock and the process's CPU time of each re-plan: on a loaded machine the
+        # wall clock includes the time other processes held the cores, the CPU time does not
+        for label, seconds in (("wall", stats.replan_s), ("CPU", stats.replan_cpu_s)):
+            replan_ms = np.array(seconds) * 1000
+            misses = int(np.sum(replan_ms > control_period * 1000))
+            table.add_row(
+                f"re-plan time ({label}) median / p99 / max",
+                f"{np.median(replan_ms):.1f} / {np.percentile(replan_ms, 99):.1f} / "
+                f"{replan_ms.max():.1f} ms",
+                f"{misses} of {len(replan_ms)} past the {control_period * 1000:.0f} ms period",
+            )
         table.add_row(
             "drones re-planned",
             f"{np.mean(stats.replanned):.1f} on average",

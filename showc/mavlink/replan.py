@@ -111,13 +111,10 @@ def controller_for(compiled: CompiledShow, period_s: float, horizon_s: float) ->
     """The MPC of `showc simulate --controller mpc` for this show, its solver bounded by
     SOLVER_PERIODS control periods (past that it brakes and holds: a late solution is still
     better than a brake in the middle of a show, an hung one is not)."""
-    lim = compiled.limits
     return MPCController(
         compiled.trajectory,
         compiled.vehicle,
-        FleetLimits(
-            lim.max_speed_xy_mps, lim.max_speed_up_mps, lim.max_speed_down_mps, lim.max_accel_mps2
-        ),
+        FleetLimits.of(compiled.limits),
         compiled.safety_distance_m,
         compiled.zones,
         compiled.fence,
