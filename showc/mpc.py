@@ -570,8 +570,8 @@ class MPCController:
         their planned states (m, H+1, 9) and commands (m, H, 3).
 
         Limit and trust-region rows only where a point of `near` comes close to them (at
-        first the warm start, which is at the trust region's centre); a second pass adds the
-        ones the solution then reaches."""
+        first the warm start, which is at the trust region's centre); a second pass, when the
+        solution passes a limit that had no row, adds the ones it comes near."""
         o = self.options
         m, steps, width = len(cluster), o.steps, lin.width
         near = [self._near_limits(lin.x_bar, lin.u_bar, lin.x_bar, lin.d_hat)]
@@ -598,14 +598,17 @@ class MPCController:
             w = solution.x[: rows.width].reshape(m, width)
             u = (w @ self._expand.T).reshape(m, steps, 3)
             x = lin.x_bar + np.einsum("mkij,mj->mki", lin.g, w - lin.w_bar)
-            reached = self._near_limits(x, u, lin.x_bar, lin.d_hat)
+            # Rows left out that the solution satisfies would not have changed it (it is the
+            # optimum with them too): a second pass only for a limit it passes (to within
+            # `limit_share`) where no row held it, with the rows of every point it comes near.
+            passed = self._near_limits(x, u, lin.x_bar, lin.d_hat, o.limit_share)
             chosen = [np.logical_or.reduce([mask[i] for mask in near]) for i in range(8)]
-            missed = [bool(np.any(reached[i] & ~chosen[i])) for i in range(8)]
+            missed = [bool(np.any(passed[i] & ~chosen[i])) for i in range(8)]
             if attempt == 0:
                 self.stats.missed_rows.append(missed)
             if not any(missed):
                 break
-            near.append(reached)
+            near.append(self._near_limits(x, u, lin.x_bar, lin.d_hat))
         if rows.slacks:
             self.stats.max_slack_m = max(
                 self.stats.max_slack_m, float(solution.x[rows.width :].max())
@@ -613,15 +616,20 @@ class MPCController:
         return x, u
 
     def _near_limits(
-        self, x: np.ndarray, u: np.ndarray, x_bar: np.ndarray, d_hat: np.ndarray
+        self,
+        x: np.ndarray,
+        u: np.ndarray,
+        x_bar: np.ndarray,
+        d_hat: np.ndarray,
+        share: float | None = None,
     ) -> tuple[np.ndarray, ...]:
         """Masks of the steps where states x (m, H+1, 9) and commands u (m, H, 3) pass
-        `active_share` of a limit: climb (m, H), descent, horizontal speed, then (m, H) of the
+        `share` (default `active_share`) of a limit: climb (m, H), descent, horizontal speed, then (m, H) of the
         commands: minimum thrust, thrust magnitude, tilt, horizontal acceleration flown (the
         command with the disturbance estimates d_hat (m, 3), less drag); and last
         (m, blocks) the trust region about x_bar at the blocks' last steps."""
         o = self.options
-        share = o.active_share
+        share = o.active_share if share is None else share
         lim, params = self.limits, self.params
         tan_tilt = math.tan(math.radians(params.max_tilt_deg))
         thrust = u + vm.GRAVITY_MPS2 * _UP

@@ -13,10 +13,12 @@ acceleration target, which it advances by itself (p + v τ + a τ²/2) and track
 position P / velocity PI loops, the acceleration as feed-forward. So a drone in MPC is sent,
 at the streaming rate, its MPC solution at that moment (`MPCController.plan_for`: the states
 the model predicts over the horizon from the measured state under the solution's commands
-and the disturbance estimate): position and velocity there, and the command of that step as
-the acceleration feed-forward. Flown as predicted, the autopilot's loops see no error and its
-thrust is the MPC's; off the prediction, they pull the drone back toward it until the next
-re-plan starts from where the drone really is. A late re-plan leaves the drone on the
+and the disturbance estimate): position and velocity there, and the predicted acceleration
+of that step (command + disturbance estimate - drag, from the predicted velocities) as the
+feed-forward: the autopilot's velocity integrator cancels the wind on its own, and the
+command, which cancels the estimate as well, would have it cancelled twice. Flown as
+predicted, the autopilot's loops see no error; off the prediction, they pull the drone back
+toward it until the next re-plan starts from where the drone really is. A late re-plan leaves the drone on the
 previous solution, which reaches a whole horizon ahead. A drone the MPC lets track gets the
 compiled plan's own setpoint (as plain `fly` sends it), and one braking after a failed
 re-plan its hold point at rest.
@@ -37,8 +39,10 @@ from __future__ import annotations
 import math
 import threading
 import time
+import traceback
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -184,7 +188,11 @@ class LiveReplanner:
                 self.figures.skipped += max(0, behind)  # instants a late re-plan overran
                 k += 1 + max(0, behind)
         except Exception as exc:  # the flight must hold, not fly on with stale setpoints
-            self.error = f"the re-planning failed: {type(exc).__name__}: {exc}"
+            frame = traceback.extract_tb(exc.__traceback__)[-1]
+            self.error = (
+                f"the re-planning failed: {type(exc).__name__}: {exc} "
+                f"(in {Path(frame.filename).name}:{frame.lineno}, {frame.name})"
+            )
 
     def measured(self, local_now: float) -> np.ndarray:
         """The fleet's state (n, 9) at local_now, show frame: each drone's latest position
@@ -284,12 +292,15 @@ class LiveReplanner:
 
 
 def _along(plan: DronePlan, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Position and velocity (linear between the steps) and the command held at t_s; the
-    last state at rest-command past the horizon."""
+    """Position and velocity (linear between the steps) at t_s and the acceleration of the
+    step under way, (v_{k+1} - v_k) / step: what the drone is predicted to do, disturbance
+    included (the autopilot's integrator cancels the wind itself; the MPC's command, which
+    cancels the estimated one too, sent as the feed-forward would cancel it twice); the last
+    state at rest past the horizon."""
     steps = len(plan.commands)
     s = (t_s - plan.t_s) / plan.step_s
     k = int(np.clip(math.floor(s), 0, steps - 1))
     frac = float(np.clip(s - k, 0.0, 1.0))
     x = plan.states[k] + frac * (plan.states[k + 1] - plan.states[k])
-    command = plan.commands[k] if s < steps else np.zeros(3)
-    return x[0:3], x[3:6], command
+    accel = (plan.states[k + 1, 3:6] - plan.states[k, 3:6]) / plan.step_s
+    return x[0:3], x[3:6], accel if s < steps else np.zeros(3)

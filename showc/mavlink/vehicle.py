@@ -113,25 +113,31 @@ class BootClock:
         self._minima: dict[int, tuple[float, float]] = {}  # window -> (boot_s, arrival - boot)
         self._last_boot_s = -1.0
         self.resets = 0
+        # the receiver thread adds while others (fly --replan's re-planning) map
+        self._lock = threading.Lock()
 
     def add(self, boot_ms: int, arrival_s: float) -> None:
         boot_s = boot_ms / 1000.0
         if boot_s + 5.0 < self._last_boot_s:  # the vehicle rebooted
-            self._minima.clear()
+            with self._lock:
+                self._minima.clear()
             self.resets += 1
         self._last_boot_s = boot_s
         key = int(boot_s // self.window_s)
         lag = arrival_s - boot_s
-        known = self._minima.get(key)
-        if known is None or lag < known[1]:
-            self._minima[key] = (boot_s, lag)
+        with self._lock:
+            known = self._minima.get(key)
+            if known is None or lag < known[1]:
+                self._minima[key] = (boot_s, lag)
 
     def mapping(self) -> tuple[float, float] | None:
         """(offset_s, rate): local = offset + rate * boot_s; None before any report."""
-        if not self._minima:
+        with self._lock:
+            minima = list(self._minima.values())
+        if not minima:
             return None
-        boot = np.array([b for b, _ in self._minima.values()])
-        lag = np.array([lag for _, lag in self._minima.values()])
+        boot = np.array([b for b, _ in minima])
+        lag = np.array([lag for _, lag in minima])
         if len(boot) < 3 or float(np.ptp(boot)) < 5.0:
             return float(lag.min()), 1.0
         slope, intercept = np.polyfit(boot, lag, 1)
