@@ -490,11 +490,17 @@ def _flight_summary(
             f"{median:.1f} / {p99:.1f} / {worst:.1f} ms",
             f"{len(figures.replan_s)} re-plans every {figures.period_s * 1000:.0f} ms",
         )
+        median, p99, worst = figures.summary_ms(cpu=True)
+        table.add_row(
+            "re-plan CPU time median / p99 / max",
+            f"{median:.1f} / {p99:.1f} / {worst:.1f} ms",
+            "the MPC process's own",
+        )
         table.add_row(
             "deadline misses",
             str(figures.misses),
-            f"re-plans past the {figures.period_s * 1000:.0f} ms period; "
-            f"{figures.skipped} instants skipped",
+            f"re-plans past the {figures.period_s * 1000:.0f} ms period "
+            f"({figures.cpu_misses} by CPU time alone); {figures.skipped} instants skipped",
         )
         table.add_row(
             "drones re-planned",

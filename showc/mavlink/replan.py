@@ -24,7 +24,8 @@ compiled plan's own setpoint (as plain `fly` sends it), and one braking after a 
 re-plan its hold point at rest.
 
 The re-planning runs in a thread of its own, so setpoints keep streaming at their rate while a
-re-plan is computed. Deadline: a re-plan that takes longer than the control period is a
+re-plan is computed, and the MPC itself in a process of its own (`_MPCProcess`), so that it
+does not share an interpreter lock with the telemetry receivers. Deadline: a re-plan that takes longer than the control period is a
 deadline miss (counted; its command is still used, and the instants it overran are skipped).
 The MPC's solver time limit is `SOLVER_PERIODS` control periods; past it the MPC's fallback
 brakes and holds the drones of that QP.
@@ -37,11 +38,12 @@ and an offset), computed once per drone with pymap3d (`showc.geo`).
 from __future__ import annotations
 
 import math
+import multiprocessing
 import threading
 import time
 import traceback
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -64,20 +66,33 @@ class ReplanFigures:
 
     period_s: float
     replan_s: list[float] = field(default_factory=list)  # wall time of each re-plan
+    show_t_s: list[float] = field(default_factory=list)  # the show time each re-plan was for
+    # CPU time of the MPC's process in each re-plan: the wall time less what other processes
+    # took of the cores meanwhile (and the pipe's transfer)
+    replan_cpu_s: list[float] = field(default_factory=list)
+    # the largest horizontal disturbance estimate (m/s²) over the fleet after each re-plan
+    disturbance_mps2: list[float] = field(default_factory=list)
     skipped: int = 0  # control instants lost because a re-plan overran them
     replanned: list[int] = field(default_factory=list)  # drones in MPC per instant
     fallbacks: int = 0  # cluster QPs that failed and braked
 
     @property
     def misses(self) -> int:
-        """Re-plans that took longer than the control period."""
+        """Re-plans that took longer than the control period (wall clock)."""
         return int(sum(1 for s in self.replan_s if s > self.period_s))
 
-    def summary_ms(self) -> tuple[float, float, float]:
-        """(median, p99, max) re-plan time in ms; NaN without any re-plan."""
-        if not self.replan_s:
+    @property
+    def cpu_misses(self) -> int:
+        """Re-plans whose CPU time alone was longer than the control period."""
+        return int(sum(1 for s in self.replan_cpu_s if s > self.period_s))
+
+    def summary_ms(self, cpu: bool = False) -> tuple[float, float, float]:
+        """(median, p99, max) re-plan time in ms, wall clock or (`cpu`) the thread's CPU
+        time; NaN without any re-plan."""
+        seconds = self.replan_cpu_s if cpu else self.replan_s
+        if not seconds:
             return math.nan, math.nan, math.nan
-        ms = np.array(self.replan_s) * 1000
+        ms = np.array(seconds) * 1000
         return float(np.median(ms)), float(np.percentile(ms, 99)), float(ms.max())
 
 
@@ -123,7 +138,9 @@ def controller_for(compiled: CompiledShow, period_s: float, horizon_s: float) ->
         compiled.zones,
         compiled.fence,
         MPCOptions(
-            horizon_s=horizon_s, step_s=period_s, solver_time_limit_s=SOLVER_PERIODS * period_s
+            horizon_s=horizon_s,
+            step_s=period_s,
+            solver_time_limit_s=SOLVER_PERIODS * period_s,
         ),
     )
 
@@ -144,9 +161,10 @@ class LiveReplanner:
         self.params = compiled.vehicle
         self.frames = HomeFrames(compiled, homes)
         self.period_s = period_s
-        self.controller = controller_for(compiled, period_s, horizon_s)
         self.figures = ReplanFigures(period_s)
         n = len(vehicles)
+        self._mpc = _MPCProcess(compiled, period_s, horizon_s)
+        self.disturbance = np.zeros((n, 3))  # (n, 3) the MPC's last disturbance estimate
         self.thrust = np.tile(vehicle_model.GRAVITY_MPS2 * _UP, (n, 1))  # (n, 3) estimate
         self.commands = np.zeros((n, 3))  # (n, 3) the MPC's last commands
         self.error: str | None = None  # an unexpected failure of the re-planning thread
@@ -161,6 +179,7 @@ class LiveReplanner:
     # --- the re-planning thread ------------------------------------------------------------
     def start(self, t0_local: float, t_first_s: float, duration_s: float) -> None:
         """Re-plan at t0_local + k period (show time t_first_s + k period) until the end."""
+        self._mpc.wait_ready()
         self._thread = threading.Thread(
             target=self._run, args=(t0_local, t_first_s, duration_s), name="replan", daemon=True
         )
@@ -171,6 +190,7 @@ class LiveReplanner:
         if self._thread is not None:
             self._thread.join(timeout=10.0)
             self._thread = None
+        self._mpc.close()
 
     def _run(self, t0_local: float, t_first_s: float, duration_s: float) -> None:
         k = 0
@@ -210,7 +230,7 @@ class LiveReplanner:
                 ned[i], vel[i] = v.ned_m, v.velocity_mps
         p, vs = self.frames.to_show(ned, vel)
         x = np.hstack([p, vs, self.thrust])
-        disturbance = self.controller.observer.estimate_mps2
+        disturbance = self.disturbance
         for d in (int(k) for k in np.flatnonzero(age > 1e-3)):
             x[d] = vehicle_model.step(
                 self.params,
@@ -228,6 +248,7 @@ class LiveReplanner:
         The MPC does not raise from its numerics: its own fallback brakes and holds."""
         state = self.measured(local_now)
         effective = local_now
+        observed: _Observed = None
         if self._last is not None:
             # the observer compares this state with its prediction from the last instant over
             # the period it was told; a late instant tells it the time that really passed, and
@@ -235,19 +256,22 @@ class LiveReplanner:
             # solution since, not one held command)
             last_state, last_commands, last_local = self._last
             if effective - last_local <= OBSERVER_SPAN * self.period_s:
-                self.controller.observer.applied(last_state, last_commands, effective - last_local)
+                observed = (last_state, last_commands, effective - last_local)
             else:
-                self.controller.observer.forget()
-        fallbacks = self.controller.stats.fallbacks
+                observed = "forget"
         started = time.perf_counter()
-        commands = self.controller.command(show_t, state, self.period_s)
+        step = self._mpc.step(show_t, state, observed)
         self.figures.replan_s.append(time.perf_counter() - started)
-        stats = self.controller.stats
-        self.figures.replanned.append(stats.replanned[-1] if stats.replanned else 0)
-        self.figures.fallbacks += stats.fallbacks - fallbacks
-        self.commands = np.where(np.isfinite(commands), commands, 0.0)
+        self.figures.show_t_s.append(show_t)
+        self.figures.replan_cpu_s.append(step.cpu_s)
+        self.disturbance = step.disturbance_mps2
+        estimate = step.disturbance_mps2
+        self.figures.disturbance_mps2.append(float(np.hypot(estimate[:, 0], estimate[:, 1]).max()))
+        self.figures.replanned.append(step.replanned)
+        self.figures.fallbacks += step.fallbacks
+        self.commands = np.where(np.isfinite(step.commands), step.commands, 0.0)
         self._last = (state, self.commands.copy(), effective)
-        intents = [self.controller.plan_for(d) for d in range(len(self.vehicles))]
+        intents = step.intents
         with self._lock:
             self._published = intents
         # the thrust the vehicles reach over the next period (first-order response)
@@ -267,7 +291,8 @@ class LiveReplanner:
         acceleration feed-forward; a drone braking after a failed re-plan its hold point at
         rest; the others (False) fly the compiled plan's own setpoints. None before the first
         re-plan. A re-plan that comes late leaves the drones on the previous solution, which
-        reaches a whole horizon ahead."""
+        reaches a whole horizon ahead; past it (re-plans later still) a drone gets the plan's
+        setpoint again rather than the solution's last state, where it would stop."""
         with self._lock:
             intents = self._published
         if intents is None:
@@ -278,11 +303,13 @@ class LiveReplanner:
         for d, intent in enumerate(intents):
             if intent is None:
                 continue
-            mine[d] = True
             if isinstance(intent, DronePlan):
+                if show_t > intent.t_s + len(intent.commands) * intent.step_s:
+                    continue  # past its horizon (re-plans came late): the plan's setpoint
                 p[d], v[d], a[d] = _along(intent, show_t)
             else:
                 p[d] = intent
+            mine[d] = True
         return (
             self.frames.to_ned(p),
             self.frames.vectors_to_ned(v),
@@ -291,16 +318,149 @@ class LiveReplanner:
         )
 
 
+# what the observer is told before a re-plan: (state, commands, dt_s) applied since the last
+# one, "forget" (too long ago to compare), or None (the first)
+_Observed = tuple[np.ndarray, np.ndarray, float] | str | None
+
+
+@dataclass(frozen=True)
+class _Step:
+    """One re-plan's outcome, from the MPC's process."""
+
+    commands: np.ndarray  # (n, 3)
+    intents: list[DronePlan | np.ndarray | None]  # MPCController.plan_for of every drone
+    replanned: int  # drones in MPC
+    fallbacks: int  # cluster QPs that failed in this re-plan
+    cpu_s: float  # the MPC process's CPU time for it
+    disturbance_mps2: np.ndarray  # (n, 3) the observer's estimate
+
+
+class _MPCProcess:
+    """The MPC in a process of its own. In the flight's process it shares one interpreter
+    lock with the telemetry receivers (a thread per drone) and the streaming loop: measured
+    on 16 SITL drones, its re-plans took 2-3 times their CPU time there. Spawned (not forked:
+    the flight's process has threads), it builds the controller from the pickled show."""
+
+    def __init__(self, compiled: CompiledShow, period_s: float, horizon_s: float) -> None:
+        context = multiprocessing.get_context("spawn")
+        self._conn, child = context.Pipe()
+        self._process = context.Process(
+            target=_serve,
+            args=(child, compiled, period_s, horizon_s),
+            name="showc-replan",
+            daemon=True,
+        )
+        self._process.start()
+        child.close()
+        self._ready = False
+
+    def _receive(self) -> object:
+        try:
+            reply = self._conn.recv()
+        except EOFError:
+            raise RuntimeError("the MPC's process ended") from None
+        if isinstance(reply, BaseException):
+            raise reply
+        return reply
+
+    def wait_ready(self) -> None:
+        if not self._ready:
+            self._receive()  # the controller is built
+            self._ready = True
+
+    def step(self, show_t: float, state: np.ndarray, observed: _Observed) -> _Step:
+        self.wait_ready()
+        self._conn.send((show_t, state, observed))
+        reply = self._receive()
+        assert isinstance(reply, _Step)
+        return reply
+
+    def close(self) -> None:
+        if self._process.is_alive():
+            try:
+                self._conn.send(None)
+            except OSError:
+                pass
+            self._process.join(timeout=5.0)
+            if self._process.is_alive():
+                self._process.terminate()
+                self._process.join(timeout=5.0)
+        self._conn.close()
+
+
+def _serve(conn, compiled: CompiledShow, period_s: float, horizon_s: float) -> None:
+    """The MPC's process: one re-plan per request until None (or the flight's end of the
+    pipe closes). A failure goes back as the exception, the process ends."""
+    try:
+        controller = controller_for(compiled, period_s, horizon_s)
+        _warm_up(compiled, controller)
+        conn.send("ready")
+        while True:
+            try:
+                request = conn.recv()
+            except EOFError:
+                return
+            if request is None:
+                return
+            show_t, state, observed = request
+            if isinstance(observed, tuple):
+                controller.observer.applied(*observed)
+            elif observed == "forget":
+                controller.observer.forget()
+            fallbacks = controller.stats.fallbacks
+            started = time.process_time()
+            commands = controller.command(show_t, state, period_s)
+            cpu_s = time.process_time() - started
+            stats = controller.stats
+            conn.send(
+                _Step(
+                    commands,
+                    [controller.plan_for(d) for d in range(len(state))],
+                    stats.replanned[-1] if stats.replanned else 0,
+                    stats.fallbacks - fallbacks,
+                    cpu_s,
+                    controller.observer.estimate_mps2.copy(),
+                )
+            )
+    except Exception as exc:
+        frame = traceback.extract_tb(exc.__traceback__)[-1]
+        conn.send(
+            RuntimeError(
+                f"{type(exc).__name__}: {exc} (in {Path(frame.filename).name}:{frame.lineno})"
+            )
+        )
+    finally:
+        conn.close()
+
+
+def _warm_up(compiled: CompiledShow, controller: MPCController) -> None:
+    """One re-plan of every drone on a copy of the controller, at the plan's first state: the
+    first one pays one-time costs (measured: a first re-plan of 16 SITL drones took 2.5 s of
+    wall clock for 0.1 s of CPU), better paid before the show than at its start."""
+    trial = MPCController(
+        controller.trajectory,
+        controller.params,
+        controller.limits,
+        controller.safety_m,
+        controller.zones,
+        controller.fence,
+        replace(controller.options, replan_all=True),
+    )
+    t0 = float(compiled.trajectory.times_s[0])
+    p, v = compiled.trajectory.state_at(t0)
+    trial.command(t0, compiled.vehicle.hover_state(p, v), controller.options.step_s)
+
+
 def _along(plan: DronePlan, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Position and velocity (linear between the steps) at t_s and the acceleration of the
-    step under way, (v_{k+1} - v_k) / step: what the drone is predicted to do, disturbance
-    included (the autopilot's integrator cancels the wind itself; the MPC's command, which
-    cancels the estimated one too, sent as the feed-forward would cancel it twice); the last
-    state at rest past the horizon."""
+    """Position and velocity (linear between the steps) at t_s (within the horizon) and the
+    acceleration of the step under way, (v_{k+1} - v_k) / step: what the drone is predicted
+    to do, disturbance included (the autopilot's integrator cancels the wind itself; the
+    MPC's command, which cancels the estimated one too, sent as the feed-forward would cancel
+    it twice)."""
     steps = len(plan.commands)
     s = (t_s - plan.t_s) / plan.step_s
     k = int(np.clip(math.floor(s), 0, steps - 1))
     frac = float(np.clip(s - k, 0.0, 1.0))
     x = plan.states[k] + frac * (plan.states[k + 1] - plan.states[k])
     accel = (plan.states[k + 1, 3:6] - plan.states[k, 3:6]) / plan.step_s
-    return x[0:3], x[3:6], accel if s < steps else np.zeros(3)
+    return x[0:3], x[3:6], accel
