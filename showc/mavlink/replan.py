@@ -5,23 +5,33 @@ latest LOCAL_POSITION_NED (position and velocity, asked at twice the control rat
 forward with the vehicle model from when the vehicle measured it (`time_boot_ms` through the
 vehicle's `BootClock`) to the control instant, in the show frame. The specific thrust, which
 no message reports, is the model's first-order response to the commands sent so far. The
-`MPCController` re-plans from that state, exactly as in `showc simulate --controller mpc`.
+`MPCController` is the one of `showc simulate --controller mpc`; how it is used differs
+(below).
 
-What the autopilot is sent: an MPC command is an acceleration for the model (what p'' would
-be without drag and wind), while ArduCopter in GUIDED takes a position + velocity +
-acceleration target, which it advances by itself (p + v τ + a τ²/2) and tracks with its
-position P / velocity PI loops, the acceleration as feed-forward. So a drone in MPC is sent,
-at the streaming rate, its MPC solution at that moment (`MPCController.plan_for`: the states
-the model predicts over the horizon from the measured state under the solution's commands
-and the disturbance estimate): position and velocity there, and the predicted acceleration
-of that step (command + disturbance estimate - drag, from the predicted velocities) as the
-feed-forward: the autopilot's velocity integrator cancels the wind on its own, and the
-command, which cancels the estimate as well, would have it cancelled twice. Flown as
-predicted, the autopilot's loops see no error; off the prediction, they pull the drone back
-toward it until the next re-plan starts from where the drone really is. A late re-plan leaves the drone on the
-previous solution, which reaches a whole horizon ahead. A drone the MPC lets track gets the
-compiled plan's own setpoint (as plain `fly` sends it), and one braking after a failed
-re-plan its hold point at rest.
+What the autopilot is sent, and where each re-plan starts: ArduCopter in GUIDED takes a
+position + velocity + acceleration target, which it advances by itself and tracks with its own
+position P / velocity PI loops (the acceleration as feed-forward): its velocity integrator
+cancels the wind, and it shapes every jump of the target with its own acceleration and jerk
+limits. So the MPC plans the target, and the autopilot tracks it. A drone in MPC is sent, at
+the streaming rate, its MPC solution at that moment (`MPCController.plan_for`): position and
+velocity there and the solution's acceleration of that step as the feed-forward; a drone the
+MPC lets track gets the compiled plan's own setpoint (as plain `fly` sends it), and one braking
+after a failed re-plan its hold point at rest. Each re-plan starts from the nominal state
+(`LiveReplanner.nominal`): where the stream has the drone at that instant (the last solution's
+state there, or the plan's for a drone that tracked), so the target continues smoothly and the
+autopilot keeps its position error and its integrator. A re-plan that started from the
+measured state moved the target onto the drone ten times a second: the autopilot's feedback
+was thrown away at every re-plan, and the MPC's commands, which the drone does not fly (it
+flies the autopilot's loops around the target), fed an observer that ran away (measured on
+ArduCopter SITL under 14 m/s of wind: 2.4-4.7 m off the plan where plain `fly` was 0.6-0.9 m;
+in-process on the fake vehicles' airframe in 8 m/s: 16 m against 0.63 m, tests/
+test_replan_nominal.py). The measured state decides the rest (`MPCController.command`): who
+needs re-planning, the separation and zone rows (each drone where its nominal path plus its
+present error puts it; `SAFETY_MARGIN_M` above the safety distance, for the error's changes
+between re-plans), and the cost, which counts on `ERROR_FEEDBACK` of the present error
+persisting (offset-free at 1: the solution leads the autopilot by its lag, so that the drone
+itself flies the plan). The solutions are planned in calm air (`OBSERVER_GAIN`). A late
+re-plan leaves the drone on the previous solution, which reaches a whole horizon ahead.
 
 The re-planning runs in a thread of its own, so setpoints keep streaming at their rate while a
 re-plan is computed, and the MPC itself in a process of its own (`_MPCProcess`), so that it
@@ -58,6 +68,16 @@ Origin = tuple[float, float, float]
 _UP = np.array([0.0, 0.0, 1.0])
 OBSERVER_SPAN = 1.5  # control instants further apart (periods) are not compared by the observer
 SOLVER_PERIODS = 3.0  # the MPC's solver time limit, in control periods
+# In flight the autopilot's own loops cancel the wind (its velocity integrator) and the drone
+# flies the autopilot's loops around the streamed solution, not the MPC's commands: an
+# observer that compares the measured velocity with the model under those commands sees no
+# error in a steady wind and integrates the autopilot's transients instead (measured
+# in-process with re-plans from the measured state: 9.6 m/s² in an 8 m/s wind whose drag is
+# 1.3 m/s²), an estimate that means nothing here and moves the commands the thrust and tilt
+# limits are checked on. So the solutions are planned in calm air: the observer's gain is 0.
+OBSERVER_GAIN = 0.0
+ERROR_FEEDBACK = 1.0  # MPCOptions.error_feedback in flight
+SAFETY_MARGIN_M = 0.15  # MPCOptions.safety_margin_m in flight
 
 
 @dataclass
@@ -141,6 +161,9 @@ def controller_for(compiled: CompiledShow, period_s: float, horizon_s: float) ->
             horizon_s=horizon_s,
             step_s=period_s,
             solver_time_limit_s=SOLVER_PERIODS * period_s,
+            observer_gain=OBSERVER_GAIN,
+            error_feedback=ERROR_FEEDBACK,
+            safety_margin_m=SAFETY_MARGIN_M,
         ),
     )
 
@@ -159,6 +182,7 @@ class LiveReplanner:
     ) -> None:
         self.vehicles = vehicles
         self.params = compiled.vehicle
+        self.trajectory = compiled.trajectory
         self.frames = HomeFrames(compiled, homes)
         self.period_s = period_s
         self.figures = ReplanFigures(period_s)
@@ -243,6 +267,27 @@ class LiveReplanner:
         x[:, 6:9] = self.thrust  # the thrust estimate is already at local_now
         return x
 
+    def nominal(self, show_t: float, measured: np.ndarray) -> np.ndarray:
+        """The states (n, 9) the re-plan starts from: where each drone's setpoint stream has
+        it at show_t, so that a new solution continues the one being streamed. A drone in
+        MPC: its solution's state there; one that tracks: the compiled plan's state (its
+        setpoints) with the thrust estimate; one braking to a hold point: its measured state
+        (the measured states, (n, 9), decide everything else, `MPCController.command`)."""
+        with self._lock:
+            intents = self._published
+        start = measured.copy()
+        p_plan, v_plan = self.trajectory.state_at(show_t)
+        for d in range(len(start)):
+            intent = None if intents is None else intents[d]
+            if isinstance(intent, DronePlan):
+                if show_t <= intent.t_s + len(intent.commands) * intent.step_s:
+                    start[d] = _state_along(intent, show_t)
+                    continue
+                intent = None  # past its horizon: streamed the plan's setpoint
+            if intent is None:
+                start[d, 0:3], start[d, 3:6] = p_plan[d], v_plan[d]
+        return start
+
     def replan(self, show_t: float, local_now: float) -> None:
         """One control instant: the state, the MPC, the commands (published for streaming).
         The MPC does not raise from its numerics: its own fallback brakes and holds."""
@@ -259,8 +304,9 @@ class LiveReplanner:
                 observed = (last_state, last_commands, effective - last_local)
             else:
                 observed = "forget"
+        start = self.nominal(show_t, state)
         started = time.perf_counter()
-        step = self._mpc.step(show_t, state, observed)
+        step = self._mpc.step(show_t, state, observed, start)
         self.figures.replan_s.append(time.perf_counter() - started)
         self.figures.show_t_s.append(show_t)
         self.figures.replan_cpu_s.append(step.cpu_s)
@@ -368,9 +414,11 @@ class _MPCProcess:
             self._receive()  # the controller is built
             self._ready = True
 
-    def step(self, show_t: float, state: np.ndarray, observed: _Observed) -> _Step:
+    def step(
+        self, show_t: float, state: np.ndarray, observed: _Observed, start: np.ndarray
+    ) -> _Step:
         self.wait_ready()
-        self._conn.send((show_t, state, observed))
+        self._conn.send((show_t, state, observed, start))
         reply = self._receive()
         assert isinstance(reply, _Step)
         return reply
@@ -402,14 +450,14 @@ def _serve(conn, compiled: CompiledShow, period_s: float, horizon_s: float) -> N
                 return
             if request is None:
                 return
-            show_t, state, observed = request
+            show_t, state, observed, start = request
             if isinstance(observed, tuple):
                 controller.observer.applied(*observed)
             elif observed == "forget":
                 controller.observer.forget()
             fallbacks = controller.stats.fallbacks
             started = time.process_time()
-            commands = controller.command(show_t, state, period_s)
+            commands = controller.command(show_t, state, period_s, start)
             cpu_s = time.process_time() - started
             stats = controller.stats
             conn.send(
@@ -451,16 +499,21 @@ def _warm_up(compiled: CompiledShow, controller: MPCController) -> None:
     trial.command(t0, compiled.vehicle.hover_state(p, v), controller.options.step_s)
 
 
+def _state_along(plan: DronePlan, t_s: float) -> np.ndarray:
+    """The solution's state (9,) at t_s within its horizon, linear between the steps."""
+    s = (t_s - plan.t_s) / plan.step_s
+    k = int(np.clip(math.floor(s), 0, len(plan.commands) - 1))
+    frac = float(np.clip(s - k, 0.0, 1.0))
+    return plan.states[k] + frac * (plan.states[k + 1] - plan.states[k])
+
+
 def _along(plan: DronePlan, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Position and velocity (linear between the steps) at t_s (within the horizon) and the
     acceleration of the step under way, (v_{k+1} - v_k) / step: what the drone is predicted
     to do, disturbance included (the autopilot's integrator cancels the wind itself; the
     MPC's command, which cancels the estimated one too, sent as the feed-forward would cancel
     it twice)."""
-    steps = len(plan.commands)
-    s = (t_s - plan.t_s) / plan.step_s
-    k = int(np.clip(math.floor(s), 0, steps - 1))
-    frac = float(np.clip(s - k, 0.0, 1.0))
-    x = plan.states[k] + frac * (plan.states[k + 1] - plan.states[k])
+    x = _state_along(plan, t_s)
+    k = int(np.clip(math.floor((t_s - plan.t_s) / plan.step_s), 0, len(plan.commands) - 1))
     accel = (plan.states[k + 1, 3:6] - plan.states[k, 3:6]) / plan.step_s
     return x[0:3], x[3:6], accel
