@@ -89,11 +89,6 @@ class MPCOptions:
     command_weight: float = 0.002
     slack_weight: float = 1e4
     observer_gain: float = 0.3
-    # A re-plan from a start other than the measured state (`command`'s `start`): the share of
-    # the present error (measured - start positions) the cost counts on persisting over the
-    # horizon, so that the solution leads the autopilot by that share of its lag (0: the
-    # solution tracks the plan; 1: offset-free, the drone itself on the plan).
-    error_feedback: float = 0.0
     max_qp_drones: int = 24  # drones of one QP: small clusters packed, large ones split
     limit_share: float = 0.98  # of the fleet's speed limits, as the cones' bounds
     active_share: float = 0.6  # limit rows where the linearization point is past this share
@@ -289,7 +284,6 @@ class MPCController:
             safety_distance_m + o.safety_margin_m + limits.max_accel_mps2 * o.step_s**2 / 4
         )
         self._candidates = np.zeros((0, 2), dtype=int)  # this instant's pairs within reach
-        self._offset = np.zeros((n, 3))  # this instant's measured - start positions (m)
 
     # --- the loop's interface ---------------------------------------------------------------
 
@@ -307,12 +301,10 @@ class MPCController:
         has each drone now): the autopilot tracks that solution with its own loops, and a
         re-plan that started from the measured state would move its target onto the drone,
         throwing away the autopilot's position error and integrator. The measured states
-        still decide the rest: the observer, who needs re-planning, the other drones'
-        predictions, and the separation and zone rows, which hold the drones' positions
-        predicted as the plan plus their present error (measured - start)."""
+        still decide the rest: the observer, who needs re-planning (tracking error, predicted
+        conflicts) and the predictions of drones outside this instant's QPs."""
         started, started_cpu = time.perf_counter(), time.process_time()
         start = states if start is None else start
-        self._offset = states[:, 0:3] - start[:, 0:3]
         disturbance = self.observer.update(states)
         horizon = self._reference(t_s)
         now = (horizon[0][:, 0], horizon[1][:, 0], horizon[2][:, 0])
@@ -605,7 +597,7 @@ class MPCController:
             rows.cost(hessian, gradient)
             self._limit_rows(rows, lin, near, horizon[1][cluster, 1:])
             self._separation_rows(rows, cluster, lin, predicted)
-            self._zone_and_fence_rows(rows, cluster, lin)
+            self._zone_and_fence_rows(rows, lin)
             problem = rows.problem(o.slack_weight)
             x0 = np.concatenate([lin.w_bar.ravel(), np.zeros(rows.slacks)])
             solution = solve(
@@ -679,8 +671,7 @@ class MPCController:
         m, width = len(cluster), lin.width
         gp = lin.g[:, 1:, 0:3].reshape(m, -1, width)
         gv = lin.g[:, 1:, 3:6].reshape(m, -1, width)
-        lag = o.error_feedback * self._offset[cluster][:, None]  # (m, 1, 3)
-        rp = (lin.x_bar[:, 1:, 0:3] + lag - p_ref[:, 1:]).reshape(m, -1, 1)
+        rp = (lin.x_bar[:, 1:, 0:3] - p_ref[:, 1:]).reshape(m, -1, 1)
         rv = (lin.x_bar[:, 1:, 3:6] - v_ref[:, 1:]).reshape(m, -1, 1)
         # about the command that flies the plan's acceleration in the estimated disturbance
         # (a wind's compensation is no effort to save)
@@ -800,8 +791,7 @@ class MPCController:
         index = np.full(len(predicted), -1)
         index[cluster] = np.arange(len(cluster))
         positions = predicted.copy()
-        offset = self._offset[cluster][:, None]  # (m, 1, 3) the drones' present error
-        positions[cluster] = lin.x_bar[:, :, 0:3] + offset
+        positions[cluster] = lin.x_bar[:, :, 0:3]
         # the candidates: this instant's pairs within reach (of the predictions, widened by
         # the trust radius), those with a drone of this cluster first
         a, b = self._candidates[:, 0], self._candidates[:, 1]
@@ -832,7 +822,7 @@ class MPCController:
         rhs[inside] += np.einsum("pw,pw->p", gj[inside], lin.w_bar[cj[inside]])
         rows.at_most_pairs(ci, -gi, cj, gj, rhs, rows.slacks_for("separation", ci))
 
-    def _zone_and_fence_rows(self, rows: _Rows, cluster, lin: _Linearization) -> None:
+    def _zone_and_fence_rows(self, rows: _Rows, lin: _Linearization) -> None:
         """No-fly zones as n·(p_xy - c) + s >= r + dip (n from the warm start) and the fence's
         edges and ceiling, each only where the warm start comes within reach of it."""
         o = self.options
@@ -840,8 +830,7 @@ class MPCController:
         # a drone's path leaves its chord by at most a_max h²/8 between two steps
         dip = self.limits.max_accel_mps2 * o.step_s**2 / 8
         w_bar = lin.w_bar
-        # (m, H, 3) steps 1..H, where the drones will be: the path plus their present error
-        p = lin.x_bar[:, 1:, 0:3] + self._offset[cluster][:, None]
+        p = lin.x_bar[:, 1:, 0:3]  # (m, H, 3) steps 1..H
         g_xy = lin.g[:, 1:, 0:2]  # (m, H, 2, W)
         for zone in self.zones:
             gap = p[..., :2] - zone.center_xy_m

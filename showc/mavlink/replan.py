@@ -25,12 +25,14 @@ was thrown away at every re-plan, and the MPC's commands, which the drone does n
 flies the autopilot's loops around the target), fed an observer that ran away (measured on
 ArduCopter SITL under 14 m/s of wind: 2.4-4.7 m off the plan where plain `fly` was 0.6-0.9 m;
 in-process on the fake vehicles' airframe in 8 m/s: 16 m against 0.63 m, tests/
-test_replan_nominal.py). The measured state decides the rest (`MPCController.command`): who
-needs re-planning, the separation and zone rows (each drone where its nominal path plus its
-present error puts it; `SAFETY_MARGIN_M` above the safety distance, for the error's changes
-between re-plans), and the cost, which counts on `ERROR_FEEDBACK` of the present error
-persisting (offset-free at 1: the solution leads the autopilot by its lag, so that the drone
-itself flies the plan). The solutions are planned in calm air (`OBSERVER_GAIN`). A late
+test_replan_nominal.py). The measured state decides who needs re-planning (tracking error,
+predicted conflicts); the separation and zone rows hold the solutions (the targets) `SAFETY_MARGIN_M` above the safety
+distance, so that the autopilot's tracking error has room. Feeding the measured error back
+into the solutions (their cost counting on it persisting, or the rows predicting each drone
+as its target plus its present error) made ArduCopter SITL worse, not better (measured under
+14 m/s: 1.2-3.6 m worst deviation, against 0.9 m without): the autopilot lags its target by
+most of a second, so a target moved for an error the drone has not yet answered is moved
+again at the next re-plan. The solutions are planned in calm air (`OBSERVER_GAIN`). A late
 re-plan leaves the drone on the previous solution, which reaches a whole horizon ahead.
 
 The re-planning runs in a thread of its own, so setpoints keep streaming at their rate while a
@@ -76,7 +78,6 @@ SOLVER_PERIODS = 3.0  # the MPC's solver time limit, in control periods
 # 1.3 m/s²), an estimate that means nothing here and moves the commands the thrust and tilt
 # limits are checked on. So the solutions are planned in calm air: the observer's gain is 0.
 OBSERVER_GAIN = 0.0
-ERROR_FEEDBACK = 1.0  # MPCOptions.error_feedback in flight
 SAFETY_MARGIN_M = 0.15  # MPCOptions.safety_margin_m in flight
 
 
@@ -162,7 +163,6 @@ def controller_for(compiled: CompiledShow, period_s: float, horizon_s: float) ->
             step_s=period_s,
             solver_time_limit_s=SOLVER_PERIODS * period_s,
             observer_gain=OBSERVER_GAIN,
-            error_feedback=ERROR_FEEDBACK,
             safety_margin_m=SAFETY_MARGIN_M,
         ),
     )
