@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_mpc import _fly as fly
 
 from showc import mpc, vehicle, wind
-from showc import simulate as sim
 from showc.compiled.show import read_compiled
 
 # the SITL tests' four drones (a square, then a circle), 2 m/s² allowed
@@ -42,14 +42,7 @@ def test_mpc_compensates_a_wind_beyond_the_acceleration_limit(compiled) -> None:
         compiled.zones,
         compiled.fence,
     )
-    flight = sim.fly_closed_loop(
-        compiled.trajectory,
-        PARAMS,
-        wind.WindField(WIND, compiled.n_drones, compiled.heading_deg),
-        controller,
-        sim.SimulationOptions(control_period_s=0.1),
-    )
-    figures = sim.flight_figures(flight, compiled.trajectory, compiled.zones, compiled.fence)
+    flight, figures = fly(compiled, WIND, controller)
     # the wind learned as the drag it causes, and compensated (main capped the command at
     # 2 m/s² and the drones were blown 26 m downwind)
     np.testing.assert_allclose(controller.observer.estimate_mps2[:, 0], -drag, rtol=0.03)

@@ -280,7 +280,7 @@ class LiveReplanner:
         for d in range(len(start)):
             intent = None if intents is None else intents[d]
             if isinstance(intent, DronePlan):
-                if show_t <= intent.t_s + len(intent.commands) * intent.step_s:
+                if _covers(intent, show_t):
                     start[d] = _state_along(intent, show_t)
                     continue
                 intent = None  # past its horizon: streamed the plan's setpoint
@@ -350,7 +350,7 @@ class LiveReplanner:
             if intent is None:
                 continue
             if isinstance(intent, DronePlan):
-                if show_t > intent.t_s + len(intent.commands) * intent.step_s:
+                if not _covers(intent, show_t):
                     continue  # past its horizon (re-plans came late): the plan's setpoint
                 p[d], v[d], a[d] = _along(intent, show_t)
             else:
@@ -497,6 +497,11 @@ def _warm_up(compiled: CompiledShow, controller: MPCController) -> None:
     t0 = float(compiled.trajectory.times_s[0])
     p, v = compiled.trajectory.state_at(t0)
     trial.command(t0, compiled.vehicle.hover_state(p, v), controller.options.step_s)
+
+
+def _covers(plan: DronePlan, t_s: float) -> bool:
+    """Whether t_s lies within the solution's horizon (the streamed solution still holds)."""
+    return t_s <= plan.t_s + len(plan.commands) * plan.step_s
 
 
 def _state_along(plan: DronePlan, t_s: float) -> np.ndarray:
