@@ -17,15 +17,16 @@ from the previous solution shifted by one period):
 3. Per QP, one condensed convex subproblem over move-blocked commands: the multicopter model
    of `showc.vehicle` flown from the measured states with the warm-start commands (a drone
    new to MPC: the tracking law's) and linearized about that path (successive linearization,
-   x(k+1) = A_k x(k) + B_k u(k) + c_k; one Jacobian per command block, for every drone of the
-   instant at once) with the disturbance estimate d̂ of each drone as its additive term; the
+   x(k+1) = A_k x(k) + B_k u(k) + c_k; one Jacobian per `linearization_steps` steps of a
+   command block, for every drone of the instant at once) with the disturbance estimate d̂ of each drone as its additive term; the
    command kept inside the vehicle's thrust-magnitude, tilt and minimum-thrust limits
    (second-order cones) and the fleet's horizontal acceleration limit kept on the
    acceleration flown, command + d̂ - drag (a cone: wind compensation beyond the limit is
    allowed, a manoeuvre is not); horizontal speed (cone) and climb/descent limits; separation from the other drones' predictions as the
    offline planner's inner half-spaces n·(p_i - p_j) >= d + margin with n from the warm start;
-   no-fly zones and the fence likewise; a position trust region around the warm start; limit
-   and trust-region rows only where the warm start or a first solution comes near them; L1
+   no-fly zones and the fence likewise; a position trust region around the warm start; limit,
+   trust-region and separation rows only where the warm start or a first solution comes near
+   them (every candidate pair-step without a row is checked in the solution); L1
    slacks on separation and zone rows so an infeasible start still gives a solution (and the
    slack says by how much). Cost: position and velocity tracking of the compiled plan, command
    effort about the command that flies the plan's acceleration in the estimated disturbance.
@@ -70,18 +71,26 @@ class MPCOptions:
     step_s: float = 0.1  # prediction step
     # Move blocking: the first `single_steps` commands are free, later ones are held over
     # blocks of `block_steps`, then `block_steps + block_growth_steps`, ... prediction steps
-    # (fewer variables far ahead, where less is known). The defaults give 6 blocks over 20
-    # steps (1, 1, 3, 5, 7, 3): on the paper's 16 drones a QP of 18 variables a drone
-    # instead of 30 with (5, 3, 0), the plan still reproduced within 6 mm in calm air.
-    single_steps: int = 2
+    # (fewer variables far ahead, where less is known). The defaults give 4 blocks over 20
+    # steps (1, 3, 7, 9): 12 variables a drone. The separation rows couple neighbours'
+    # variables, so the QP's factorization grows faster than its size: on the paper's 16
+    # drones under turbulence the Clarabel time fell by a third against 6 blocks
+    # (1, 1, 3, 5, 7, 3); the plan is still reproduced within 9 mm in calm air (6 mm).
+    single_steps: int = 1
     block_steps: int = 3
-    block_growth_steps: int = 2  # each later block this many steps longer than the one before
+    block_growth_steps: int = 4  # each later block this many steps longer than the one before
+    linearization_steps: int = 3  # a Jacobian of the model held over at most this many steps
     select_margin_m: float = 0.5  # predicted distance below safety + this: re-plan both,
     select_tolerance_m: float = 0.005  # if it is also this much below the planned distance
     tracking_threshold_m: float = 0.05  # tracking error above this: re-plan
     stay_s: float = 1.0  # a drone stays in MPC this long after it last needed it
     replan_all: bool = False  # every drone in MPC (one cluster per connected component)
-    row_margin_m: float = 1.5  # separation/zone rows for predicted distances below d + this
+    row_margin_m: float = 1.5  # zone/fence rows where the warm start comes within this
+    # separation rows for pair-steps whose warm start is closer than the required distance
+    # + this; every other candidate pair-step is checked in the solution, and a second pass
+    # adds rows where it comes this close (rows couple two drones' variables: they are what
+    # the QP's factorization pays for)
+    separation_row_margin_m: float = 0.5
     safety_margin_m: float = 0.0  # kept above the safety distance at the prediction steps
     trust_radius_m: float = 2.0
     position_weight: float = 1.0
@@ -271,6 +280,15 @@ class MPCController:
         self._block_first = np.argmax(self._expand != 0, axis=0)[::3] // 3  # first step a block
         block_of_step = np.argmax(self._units[:, 0] != 0, axis=1) // 3
         self._block_of_step = block_of_step  # (H,)
+        # the steps whose Jacobians are taken (each held until the next): every block's first
+        # step, and every `linearization_steps` steps within a long block
+        first_of_block = np.zeros(o.steps, dtype=bool)
+        first_of_block[self._block_first] = True
+        since = np.arange(o.steps) - self._block_first[block_of_step]
+        self._jacobian_of_step = (
+            np.cumsum(first_of_block | (since % max(1, o.linearization_steps) == 0)) - 1
+        )  # (H,) which taken Jacobian step k uses
+        self._jacobian_steps = np.flatnonzero(np.diff(np.append(-1, self._jacobian_of_step)))
         gains = o.gains
         self._track_kp = np.array([gains.position_xy_per_s] * 2 + [gains.position_z_per_s])
         self._track_kv = np.array([gains.velocity_xy_per_s] * 2 + [gains.velocity_z_per_s])
@@ -557,26 +575,27 @@ class MPCController:
                 self.params, x_bar[:, k], u_bar[:, k], h, None, d_hat, saturated=False
             )
         w_bar = u_bar[:, self._block_first].reshape(m, width)
-        # The Jacobians at the first step of every command block, held over the block: the
-        # model's one nonlinearity is its drag (k_d |v| ~ 0.1/s), whose Jacobian changes little
-        # within a block, and one linearization per block costs a fourth of one per step.
-        starts = self._block_first
-        blocks = len(starts)
-        a_b, b_b, _ = vm.linearize(
+        # The Jacobians at the first step of every block, and every `linearization_steps`
+        # within a long one, each held until the next: the model's one nonlinearity is its
+        # drag (k_d |v| ~ 0.1/s), whose Jacobian changes little over a few steps, but a block
+        # holds its command for up to ten (tests/test_mpc_parts.py: with one Jacobian a block
+        # 3.6 % of a perturbation's move is missed, with one every 3 steps 0.9 %).
+        taken = self._jacobian_steps
+        a_j, b_j, _ = vm.linearize(
             self.params,
-            x_bar[:, starts].reshape(-1, vm.STATE_SIZE),
-            u_bar[:, starts].reshape(-1, 3),
+            x_bar[:, taken].reshape(-1, vm.STATE_SIZE),
+            u_bar[:, taken].reshape(-1, 3),
             h,
             None,
-            np.repeat(d_hat, blocks, axis=0),
+            np.repeat(d_hat, len(taken), axis=0),
             saturated=False,
         )
-        a_b = a_b.reshape(m, blocks, vm.STATE_SIZE, vm.STATE_SIZE)
-        b_b = b_b.reshape(m, blocks, vm.STATE_SIZE, 3)
+        a_j = a_j.reshape(m, len(taken), vm.STATE_SIZE, vm.STATE_SIZE)
+        b_j = b_j.reshape(m, len(taken), vm.STATE_SIZE, 3)
         g = np.zeros((m, steps + 1, vm.STATE_SIZE, width))
         for k in range(steps):
-            b = self._block_of_step[k]
-            g[:, k + 1] = a_b[:, b] @ g[:, k] + b_b[:, b] @ self._units[k]
+            j = self._jacobian_of_step[k]
+            g[:, k + 1] = a_j[:, j] @ g[:, k] + b_j[:, j] @ self._units[k]
         return _Linearization(x_bar, u_bar, g, w_bar, self._expand, d_hat)
 
     def _solve_cluster(
@@ -591,12 +610,16 @@ class MPCController:
         o = self.options
         m, steps, width = len(cluster), o.steps, lin.width
         near = [self._near_limits(lin.x_bar, lin.u_bar, lin.x_bar, lin.d_hat)]
+        pairs = self._cluster_pairs(cluster, predicted)
+        required = self._required_m
+        row_below = required + o.separation_row_margin_m
+        paired = self._pair_distances(pairs, lin.x_bar, predicted) < row_below
         hessian, gradient = self._cost(lin, horizon, cluster)
         for attempt in range(2):
             rows = _Rows(m, width)
             rows.cost(hessian, gradient)
             self._limit_rows(rows, lin, near, horizon[1][cluster, 1:])
-            self._separation_rows(rows, cluster, lin, predicted)
+            self._separation_rows(rows, pairs, paired, lin, predicted)
             self._zone_and_fence_rows(rows, lin)
             problem = rows.problem(o.slack_weight)
             x0 = np.concatenate([lin.w_bar.ravel(), np.zeros(rows.slacks)])
@@ -620,11 +643,16 @@ class MPCController:
             passed = self._near_limits(x, u, lin.x_bar, lin.d_hat, o.limit_share)
             chosen = [np.logical_or.reduce([mask[i] for mask in near]) for i in range(8)]
             missed = [bool(np.any(passed[i] & ~chosen[i])) for i in range(8)]
+            # the same for separation: a candidate pair-step without a row that the solution
+            # brings closer than the required distance
+            distance = self._pair_distances(pairs, x, predicted)
+            missed.append(bool(np.any((distance < required) & ~paired)))
             if attempt == 0:
                 self.stats.missed_rows.append(missed)
             if not any(missed):
                 break
             near.append(self._near_limits(x, u, lin.x_bar, lin.d_hat))
+            paired |= distance < row_below
         if rows.slacks:
             self.stats.max_slack_m = max(
                 self.stats.max_slack_m, float(solution.x[rows.width :].max())
@@ -777,9 +805,31 @@ class MPCController:
                 np.column_stack([np.full(len(c), lim.max_accel_mps2), offset]),
             )
 
-    def _separation_rows(self, rows: _Rows, cluster, lin: _Linearization, predicted) -> None:
-        """n·(p_i - p_j) + s >= D at every step for pairs predicted closer than D + margin."""
-        o = self.options
+    def _cluster_pairs(self, cluster, predicted) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """This instant's candidate pairs (within reach of a row) with a drone of the cluster:
+        that drone i (P,), the other j (P,) and j's index in the cluster or -1 (P,)."""
+        index = np.full(len(predicted), -1)
+        index[cluster] = np.arange(len(cluster))
+        a, b = self._candidates[:, 0], self._candidates[:, 1]
+        in_a, in_b = index[a] >= 0, index[b] >= 0
+        ours = in_a | in_b
+        i = np.where(in_a, a, b)[ours]
+        j = np.where(in_a, b, a)[ours]
+        return index[i], j, index[j]
+
+    @staticmethod
+    def _pair_distances(pairs, x: np.ndarray, predicted: np.ndarray) -> np.ndarray:
+        """(P, H) distances at steps 1..H of `pairs` (of `_cluster_pairs`), the cluster's
+        drones at states x (m, H+1, 9), the others at their predictions (n, H+1, 3)."""
+        ci, j, cj = pairs
+        other = predicted[j, 1:].copy()
+        inside = cj >= 0
+        other[inside] = x[cj[inside], 1:, 0:3]
+        gap = x[ci, 1:, 0:3] - other
+        return np.sqrt(np.einsum("pka,pka->pk", gap, gap))
+
+    def _separation_rows(self, rows: _Rows, pairs, paired: np.ndarray, lin, predicted) -> None:
+        """n·(p_i - p_j) + s >= D at the pair-steps `paired` (P, H) of `pairs`."""
         # Between two prediction steps a pair's relative path dips at most |Δa| h²/8 below
         # its chord's ends (the offline planner's inner approximation); |Δa| <= 2 a_max, each
         # drone's horizontal acceleration (its command with the disturbance estimate, less
@@ -788,27 +838,18 @@ class MPCController:
         # lag), so the acceleration stays between two values that are both within it (from
         # step 1 on; the measured start is what it is).
         required = self._required_m
-        index = np.full(len(predicted), -1)
-        index[cluster] = np.arange(len(cluster))
-        positions = predicted.copy()
-        positions[cluster] = lin.x_bar[:, :, 0:3]
-        # the candidates: this instant's pairs within reach (of the predictions, widened by
-        # the trust radius), those with a drone of this cluster first
-        a, b = self._candidates[:, 0], self._candidates[:, 1]
-        in_a, in_b = index[a] >= 0, index[b] >= 0
-        ours = in_a | in_b
-        i = np.where(in_a, a, b)[ours]
-        j = np.where(in_a, b, a)[ours]
-        gap = positions[i, 1:] - positions[j, 1:]  # (P, H, 3) at steps 1..H
-        distance = np.sqrt(np.einsum("pka,pka->pk", gap, gap))
-        p, k = np.nonzero(distance < required + o.row_margin_m)
+        p, k = np.nonzero(paired)
         if len(p) == 0:
             return
-        gap, distance = gap[p, k], distance[p, k]
+        ci, j, cj = (part[p] for part in pairs)
+        other = predicted[j, 1 + k].copy()
+        inside = cj >= 0
+        other[inside] = lin.x_bar[cj[inside], 1 + k[inside], 0:3]
+        gap = lin.x_bar[ci, 1 + k, 0:3] - other
+        distance = np.sqrt(np.einsum("pa,pa->p", gap, gap))
         normal = np.where(
             distance[:, None] > 1e-9, gap / np.maximum(distance, 1e-9)[:, None], [1.0, 0, 0]
         )
-        ci, cj = index[i[p]], index[j[p]]
         # -n·p_i + n·p_j - s <= -D with p = p_bar + G (w - w_bar) for cluster drones
         gi = np.einsum("pa,paw->pw", normal, lin.g[ci, 1 + k, 0:3])
         rhs = (
@@ -816,7 +857,6 @@ class MPCController:
             + np.einsum("pa,pa->p", normal, gap)
             - np.einsum("pw,pw->p", gi, lin.w_bar[ci])
         )
-        inside = cj >= 0
         gj = np.zeros_like(gi)
         gj[inside] = np.einsum("pa,paw->pw", normal[inside], lin.g[cj[inside], 1 + k[inside], 0:3])
         rhs[inside] += np.einsum("pw,pw->p", gj[inside], lin.w_bar[cj[inside]])

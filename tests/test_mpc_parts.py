@@ -1,5 +1,5 @@
 """The MPC's parts that its speed rests on: the plan sampled over the horizon in one pass,
-the growing move blocks, the sensitivities of one linearization per block, and the trust
+the growing move blocks, the sensitivities of the linearization at every step, and the trust
 region added only where a solution reaches it."""
 
 from __future__ import annotations
@@ -42,8 +42,8 @@ def test_move_blocks_grow() -> None:
 
 
 def test_sensitivities_match_the_model_flown(paper) -> None:
-    # G (one linearization per command block, held over it) against the nonlinear rollout:
-    # x(w + δ) - x(w) = G δ to within the drag Jacobian's change over a block.
+    # G (the model linearized at every step) against the nonlinear rollout:
+    # x(w + δ) - x(w) = G δ to within the drag Jacobian's change over a step.
     controller = _controller(paper)
     rng = np.random.default_rng(3)
     n = paper.n_drones
