@@ -199,6 +199,32 @@ def linearize(
     return a, b, c
 
 
+def wind_from_hover_thrust(params: VehicleParams, thrust_xy_mps2: np.ndarray) -> np.ndarray:
+    """The wind (n, 2) m/s that drones hovering at rest hold against with horizontal specific
+    thrusts (n, 2) m/s²: at rest the drag k_d |w| w is all they cancel, so the wind blows
+    against the thrust at sqrt(|thrust| / k_d). Any horizontal frame; the thrust's frame."""
+    thrust = np.atleast_2d(np.asarray(thrust_xy_mps2, dtype=float))
+    magnitude = np.linalg.norm(thrust, axis=1, keepdims=True)
+    k_d = max(params.drag_per_mass_per_m, 1e-9)
+    speed = np.sqrt(magnitude / k_d)
+    return -thrust / np.maximum(magnitude, 1e-12) * speed
+
+
+def drag_change(
+    params: VehicleParams, velocity_mps: np.ndarray, wind_mps: np.ndarray
+) -> np.ndarray:
+    """The acceleration (n, 3) that cancels the drag a velocity (n, 3) adds in a wind (n, 3)
+    to the drag at rest: k_d |v - w| (v - w) - k_d |w| (-w). An autopilot hovering in the
+    wind already cancels the drag at rest (its integrator); moving makes the drag grow
+    with the airspeed, in a 14 m/s wind by 2 k_d |w| ~ 0.4 /s of the ground speed along it."""
+    v = np.atleast_2d(np.asarray(velocity_mps, dtype=float))
+    w = np.broadcast_to(np.asarray(wind_mps, dtype=float), v.shape)
+    air = v - w
+    k_d = params.drag_per_mass_per_m
+    at_rest = np.linalg.norm(w, axis=1, keepdims=True) * w
+    return k_d * (np.linalg.norm(air, axis=1, keepdims=True) * air + at_rest)
+
+
 def rollout_linearized(
     params: VehicleParams,
     initial_states: np.ndarray,

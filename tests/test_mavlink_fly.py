@@ -62,10 +62,11 @@ def test_lost_link_makes_every_drone_hold(compiled: Path, autopilot: str) -> Non
         silenced = fleet.vehicles[4]
 
         def cut_link() -> None:
-            # once the show is running, drone_005 goes silent (its reboot window never ends)
-            while silenced.guided_target is None or silenced.position_ned_m[2] > -9.0:
+            # once the show is running (its setpoints move), drone_005 goes silent (its reboot
+            # window never ends)
+            while (target := silenced.guided_target) is None or not np.any(target.velocity_mps):
                 time.sleep(0.05)
-            time.sleep(1.0)
+            time.sleep(0.5)
             silenced.rebooting_until = time.monotonic() + 1e6
 
         threading.Thread(target=cut_link, daemon=True).start()

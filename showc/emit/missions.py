@@ -316,6 +316,7 @@ class VehicleSettings:
             ("WPNAV_ACCEL_Z", round(self.accel_z_mps2 * 100), "cm/s/s, fleet max_accel_mps2"),
             ("WPNAV_JERK", self.jerk_mps3, "m/s/s/s: short S-curve ramps"),
             ("WPNAV_RADIUS", round(self.radius_m * 100), "cm: corners cut at most this much"),
+            ("PSC_JERK_XY", PSC_JERK_XY_MPS3, "m/s/s/s: targets follow the plan's steps"),
             ("LAND_SPEED", round(self.land_speed_mps * 100), "cm/s, the verified descent"),
             ("LAND_SPEED_HIGH", round(self.land_speed_mps * 100), "cm/s, the same speed"),
         ]
@@ -326,6 +327,11 @@ ATC_ACC_R_MAX_CDEG = 110000.0  # ArduCopter's default roll acceleration limit, c
 GRAVITY_MPS2 = 9.80665
 PSC_JERK_D_MPS3 = 5.0  # ArduCopter's default vertical jerk limit (takeoff, landing)
 WPNAV_JERK_MPS3 = 20.0  # the largest WPNAV_JERK: S-curve ramps of about 0.2-0.3 s
+# The largest PSC_JERK_XY. ArduCopter shapes every position target (GUIDED setpoints, AUTO's
+# S-curves) to this jerk before its loops see it; the plan changes its acceleration in steps,
+# and at the default 5 m/s^3 the paper show's drones overshot their last points by up to
+# 0.6 m on SITL in calm air (0.1 m at 20).
+PSC_JERK_XY_MPS3 = 20.0
 MAX_LAND_SPEED_MPS = 1.0
 
 
@@ -351,8 +357,9 @@ def vehicle_settings(show: Show, tolerance_m: float = DEFAULT_TOLERANCE_M) -> Ve
 def parm_text(settings: VehicleSettings, show_name: str) -> str:
     """OUT/ardupilot.parm: ArduPilot's defaults-file format, `NAME VALUE` per line."""
     lines = [
-        f"# showc: ArduCopter parameters the missions of '{show_name}' are timed for",
-        "# (set on every vehicle before flying the missions in AUTO)",
+        f"# showc: ArduCopter parameters '{show_name}' is timed and tracked with",
+        "# (the missions in AUTO, the setpoints of `showc fly` in GUIDED; `showc upload` sets",
+        "# them on every vehicle)",
     ]
     for name, value, comment in settings.parameters():
         lines.append(f"{name} {_format_value(value)}  # {comment}")

@@ -48,12 +48,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from showc import geo
+from showc import vehicle as vm
 from showc.compiled.mission import read_setpoints
 from showc.compiled.show import CompiledShow
 from showc.errors import FlightAbortedError, LinkError
 from showc.mavlink import mavlink
 from showc.mavlink.protocol import COPTER_MODE_NAMES
 from showc.mavlink.replan import LiveReplanner, ReplanFigures
+from showc.mavlink.tilt import hover_thrust_ne
 from showc.mavlink.upload import Endpoint
 from showc.mavlink.vehicle import (
     HoldResult,
@@ -88,6 +90,17 @@ class FlyOptions:
     ready_timeout_s: float = 120.0  # home, EKF, GPS, pre-arm and telemetry streams
     arm_timeout_s: float = 30.0
     ready_tolerance_m: float = 0.5  # how close to its first setpoint each drone must get
+    # then, before t = 0, every drone at rest on it: this close and this slow, all at once
+    # (a drone still climbing out of its takeoff carried 0.3 m into the show on SITL)
+    settle_tolerance_m: float = 0.15
+    settle_speed_mps: float = 0.15
+    settle_timeout_s: float = 10.0  # past it the show starts, the drones not settled named
+    # Each drone's wind, from its tilt while it hovers at rest before t = 0, and the drag its
+    # planned velocity adds to that at rest, as acceleration feed-forward: ArduCopter's
+    # integrator cancels the drag at rest only, and in a 14 m/s SITL wind the drones lagged
+    # the plan by 0.15 s x their speed along the wind (0.9 m at 3.3 m/s).
+    drag_feed_forward: bool = True
+    wind_sample_s: float = 1.0  # the hover tilt averaged over this long
     approach_timeout_s: float = 60.0  # takeoff altitude, then the first setpoint
     link_timeout_s: float = 3.0  # not heard for this long: lost (ArduPilot GCS failsafe: 5 s)
     hold_timeout_s: float = 5.0  # to confirm a hold
@@ -204,6 +217,7 @@ class _Flight:
         self.ended: float | None = None  # monotonic end of the recorded span
         self.ticks = 0
         self.notes: list[str] = []
+        self.winds_ned_mps: np.ndarray | None = None  # (n, 3) from the hover tilt before t = 0
         self.replanner = (
             LiveReplanner(compiled, vehicles, homes, options.control_period_s, options.horizon_s)
             if options.replan
@@ -294,7 +308,72 @@ class _Flight:
             "reach their first setpoint",
             send=send_start,
         )
+        unsettled = self._settle([start[0] for start in starts], send_start)
+        if self.options.drag_feed_forward:
+            self._estimate_winds(send_start)
+        if unsettled:
+            note = (
+                f"not at rest on the first setpoint after {self.options.settle_timeout_s:.0f} s "
+                f"(within {self.options.settle_tolerance_m:g} m and "
+                f"{self.options.settle_speed_mps:g} m/s), the show started anyway: "
+                + ", ".join(unsettled)
+            )
+            self.notes.append(note)
+            self.log(note)
         self.log(f"every drone on its setpoint for t = {self.t_first:.1f} s; the show starts")
+
+    def _estimate_winds(self, send: Callable[[], None]) -> None:
+        """Each drone's wind (NED, m/s) from its mean hover tilt over `wind_sample_s`."""
+        thrusts: list[list[np.ndarray]] = [[] for _ in self.vehicles]
+        deadline = time.monotonic() + self.options.wind_sample_s
+        while time.monotonic() < deadline:
+            for i, v in enumerate(self.vehicles):
+                thrusts[i].append(hover_thrust_ne(v.attitude))
+            send()
+            time.sleep(0.05)
+        mean = np.array([np.mean(t, axis=0) for t in thrusts])  # (n, 2) north, east
+        winds = vm.wind_from_hover_thrust(self.compiled.vehicle, mean)
+        self.winds_ned_mps = np.column_stack([winds, np.zeros(len(winds))])
+        fleet = winds.mean(axis=0)
+        speed = float(np.linalg.norm(fleet))
+        if speed > 0.5:
+            bearing = float(np.degrees(np.arctan2(-fleet[1], -fleet[0]))) % 360.0
+            self.log(
+                f"wind from the drones' hover tilt: {speed:.1f} m/s from {bearing:.0f}°; "
+                "its drag change with the planned velocity goes into the feed-forward"
+            )
+
+    def _feed_forward(
+        self, drone: int, velocity_ned_mps: np.ndarray, accel_ned_mps2: np.ndarray
+    ) -> np.ndarray:
+        """The acceleration setpoint: the planned one plus the drag change its velocity makes
+        in the drone's wind (`showc.vehicle.drag_change`; calm: the drag itself)."""
+        if self.winds_ned_mps is None:
+            return accel_ned_mps2
+        change = vm.drag_change(self.compiled.vehicle, velocity_ned_mps, self.winds_ned_mps[drone])
+        return accel_ned_mps2 + change[0]
+
+    def _settle(self, starts_ned_m: list[np.ndarray], send: Callable[[], None]) -> list[str]:
+        """Hold the first setpoints until every drone is at rest on its own (all at once),
+        at most `settle_timeout_s`; the drones not at rest at the last check (none: settled)."""
+        options = self.options
+
+        def at_rest(i: int, v: Vehicle) -> bool:
+            return (
+                float(np.linalg.norm(v.ned_m - starts_ned_m[i])) <= options.settle_tolerance_m
+                and float(np.linalg.norm(v.velocity_mps)) <= options.settle_speed_mps
+            )
+
+        deadline = time.monotonic() + options.settle_timeout_s
+        while True:
+            restless = [v.name for i, v in enumerate(self.vehicles) if not at_rest(i, v)]
+            if not restless or time.monotonic() >= deadline:
+                return restless
+            lost = self._lost()
+            if lost:
+                raise _Abort(f"lost link with {', '.join(lost)} before the show started")
+            send()
+            time.sleep(0.05)
 
     def _lost(self) -> list[str]:
         now = time.monotonic()
@@ -348,8 +427,10 @@ class _Flight:
             if not (
                 self.replanner is not None and t >= 0.0 and self._replanned_setpoints(show_t, stamp)
             ):
-                for v, table in zip(self.vehicles, self.tables, strict=True):
-                    v.setpoint(*state_at(table, show_t), TYPE_MASK_PVA_YAW, stamp_ms=stamp)
+                for i, (v, table) in enumerate(zip(self.vehicles, self.tables, strict=True)):
+                    position, velocity, accel, yaw = state_at(table, show_t)
+                    accel = self._feed_forward(i, velocity, accel)
+                    v.setpoint(position, velocity, accel, yaw, TYPE_MASK_PVA_YAW, stamp_ms=stamp)
             if 0.0 <= t <= self.duration:
                 self.ticks += 1
             if t > self.duration + END_S:
@@ -371,12 +452,14 @@ class _Flight:
         for i, (v, table) in enumerate(zip(self.vehicles, self.tables, strict=True)):
             planned = state_at(table, show_t)
             if not mine[i]:
-                v.setpoint(*planned, TYPE_MASK_PVA_YAW, stamp_ms=stamp)
+                position, velocity, accel, yaw = planned
+                accel = self._feed_forward(i, velocity, accel)
+                v.setpoint(position, velocity, accel, yaw, TYPE_MASK_PVA_YAW, stamp_ms=stamp)
                 continue
             v.setpoint(
                 positions[i],
                 velocities[i],
-                accelerations[i],
+                self._feed_forward(i, velocities[i], accelerations[i]),
                 planned[3],
                 TYPE_MASK_PVA_YAW,
                 stamp_ms=stamp,

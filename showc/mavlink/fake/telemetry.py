@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 from showc import geo
 from showc.mavlink import mavlink
 from showc.mavlink.fake.params import STREAM_GROUPS, STREAM_PREFIX
+from showc.mavlink.tilt import attitude_for_thrust
 
 if TYPE_CHECKING:
     from showc.mavlink.fake.vehicle import FakeVehicle
@@ -211,10 +212,17 @@ class Telemetry:
         )
 
     def attitude(self, now: float) -> None:
+        """Level, or in wind the tilt of the airframe's thrust (ArduCopter leans into the
+        wind it holds against)."""
         v = self.vehicle
+        roll = pitch = 0.0
+        airframe = v.flight.airframe
+        if airframe is not None and not v.flight.on_ground:
+            thrust_ned = geo.enu_to_ned(airframe.thrust_enu_mps2)
+            roll, pitch = attitude_for_thrust(thrust_ned, v.flight.yaw_rad)
         v.send(
             mavlink.MAVLink_attitude_message(
-                v.time_boot_ms(now), 0.0, 0.0, v.flight.yaw_rad, 0.0, 0.0, 0.0
+                v.time_boot_ms(now), roll, pitch, v.flight.yaw_rad, 0.0, 0.0, 0.0
             )
         )
 
