@@ -32,6 +32,7 @@ import os
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from showc.compile import compile_show
@@ -56,16 +57,29 @@ def load() -> str:
 
 
 def fly_once(
-    compiled, sitl: Path, case: str, replan: bool, folder: Path, nice: int = 0
+    compiled,
+    sitl: Path,
+    case: str,
+    replan: bool,
+    folder: Path,
+    nice: int = 0,
+    extra_params: dict[str, float] | None = None,
+    options: FlyOptions | None = None,
 ) -> FlightResult:
     speed, direction, turbulence = CASES[case]
     params = {"SIM_WIND_SPD": speed, "SIM_WIND_DIR": direction, "SIM_WIND_TURB": turbulence}
+    params |= extra_params or {}
     defaults = [sitl.parent / "copter.parm", *show_parameters(compiled)]
     with SitlFleet(sitl, defaults, homes_geodetic(compiled), folder, params=params) as fleet:
         fleet.wait_ready(240.0, log=lambda m: None)
         for process in fleet.processes:  # the simulators yield the cores to the ground station
             os.setpriority(os.PRIO_PROCESS, process.pid, nice)
-        options = FlyOptions(replan=replan, ready_timeout_s=240.0, approach_timeout_s=120.0)
+        options = replace(
+            options or FlyOptions(),
+            replan=replan,
+            ready_timeout_s=240.0,
+            approach_timeout_s=120.0,
+        )
         try:
             return fly_show(compiled, fleet.endpoints, options=options, log=print)
         except FlightAbortedError as aborted:

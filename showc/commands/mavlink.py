@@ -422,6 +422,14 @@ def fly(
         float, typer.Option(min=0.02, max=1.0, help="--replan: control period, s")
     ] = 0.1,
     horizon: Annotated[float, typer.Option(min=0.2, max=10.0, help="--replan: horizon, s")] = 2.0,
+    drag_feed_forward: Annotated[
+        bool,
+        typer.Option(
+            help="read each drone's wind from its hover tilt before the show and add the drag "
+            "its planned velocity makes in it to the acceleration feed-forward (uses the "
+            "show's fleet.vehicle drag and mass)"
+        ),
+    ] = True,
 ) -> None:
     """Fly the show by streaming position + velocity + acceleration setpoints in GUIDED.
 
@@ -444,6 +452,7 @@ def fly(
         replan=replan,
         control_period_s=control_period,
         horizon_s=horizon,
+        drag_feed_forward=drag_feed_forward,
     )
     try:
         result = fly_show(
