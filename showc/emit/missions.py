@@ -292,6 +292,7 @@ class VehicleSettings:
     jerk_mps3: float
     radius_m: float
     land_speed_mps: float
+    max_tilt_deg: float = 30.0  # the fleet.vehicle tilt: ANGLE_MAX
 
     @property
     def snap_mps4(self) -> float:
@@ -317,6 +318,7 @@ class VehicleSettings:
             ("WPNAV_JERK", self.jerk_mps3, "m/s/s/s: short S-curve ramps"),
             ("WPNAV_RADIUS", round(self.radius_m * 100), "cm: corners cut at most this much"),
             ("PSC_JERK_XY", PSC_JERK_XY_MPS3, "m/s/s/s: targets follow the plan's steps"),
+            ("ANGLE_MAX", round(self.max_tilt_deg * 100), "cdeg, fleet.vehicle max_tilt_deg"),
             ("LAND_SPEED", round(self.land_speed_mps * 100), "cm/s, the verified descent"),
             ("LAND_SPEED_HIGH", round(self.land_speed_mps * 100), "cm/s, the same speed"),
         ]
@@ -351,6 +353,9 @@ def vehicle_settings(show: Show, tolerance_m: float = DEFAULT_TOLERANCE_M) -> Ve
         jerk_mps3=WPNAV_JERK_MPS3,
         radius_m=_clamp(tolerance_m, 0.05, 10.0),
         land_speed_mps=_clamp(min(limits.max_speed_down_mps, MAX_LAND_SPEED_MPS), 0.3, 2.0),
+        # the lean the plan's vehicle model and the MPC assume; ArduCopter's default of 30°
+        # saturated a drone flying the paper show upwind in SITL's 14 m/s wind for 1.9 s
+        max_tilt_deg=_clamp(show.script.fleet.vehicle.max_tilt_deg, 10.0, 80.0),
     )
 
 

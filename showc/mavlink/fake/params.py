@@ -43,6 +43,7 @@ def default_parameters(profile: Profile, system_id: int, limits: Limits) -> dict
         "WPNAV_ACCEL_Z": limits.max_accel_mps2 * 100,
         "WPNAV_JERK": 1.0,  # m/s^3, ArduCopter's default (SITL)
         "PSC_JERK_XY": 5.0,  # m/s^3, ArduCopter's default (SITL)
+        "ANGLE_MAX": 3000.0,  # cdeg, ArduCopter's default (SITL)
         "WPNAV_RADIUS": 200.0,
         "LAND_SPEED": 50.0,
         "LAND_SPEED_HIGH": 0.0,  # 0: WPNAV_SPEED_DN (or the mission's descent speed)
