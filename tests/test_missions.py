@@ -430,6 +430,9 @@ def test_no_landing_show_lands_in_place_verified(compiled_paper: Path) -> None:
         assert np.hypot(*(spot[:2] - compiled.homes_m[drone, :2])) > 3.0
     parm = (compiled_paper / "ardupilot.parm").read_text()
     assert "LAND_SPEED 100" in parm and "WPNAV_ACCEL 500" in parm
+    # GUIDED and AUTO targets shaped at the largest jerk; the lean the vehicle model assumes
+    # (fleet.vehicle.max_tilt_deg, 35° by default), not ArduCopter's 30°
+    assert "PSC_JERK_XY 20" in parm and "ANGLE_MAX 3500" in parm
 
 
 def test_a_final_formation_that_cannot_land_in_place_is_refused(write_script) -> None:
