@@ -18,7 +18,8 @@ from the previous solution shifted by one period):
    of `showc.vehicle` flown from the measured states with the warm-start commands (a drone
    new to MPC: the tracking law's) and linearized about that path (successive linearization,
    x(k+1) = A_k x(k) + B_k u(k) + c_k; one Jacobian per `linearization_steps` steps of a
-   command block, for every drone of the instant at once) with the disturbance estimate d̂ of each drone as its additive term; the
+   command block, for every drone of the instant at once) with the disturbance estimate d̂
+   of each drone as its additive term; the
    command kept inside the vehicle's thrust-magnitude, tilt and minimum-thrust limits
    (second-order cones) and the fleet's horizontal acceleration limit kept on the
    acceleration flown, command + d̂ - drag (a cone: wind compensation beyond the limit is
@@ -613,13 +614,14 @@ class MPCController:
         pairs = self._cluster_pairs(cluster, predicted)
         required = self._required_m
         row_below = required + o.separation_row_margin_m
-        paired = self._pair_distances(pairs, lin.x_bar, predicted) < row_below
+        gaps_bar = self._pair_gaps(pairs, lin.x_bar, predicted)  # the rows' linearization
+        paired = np.linalg.norm(gaps_bar, axis=-1) < row_below
         hessian, gradient = self._cost(lin, horizon, cluster)
         for attempt in range(2):
             rows = _Rows(m, width)
             rows.cost(hessian, gradient)
             self._limit_rows(rows, lin, near, horizon[1][cluster, 1:])
-            self._separation_rows(rows, pairs, paired, lin, predicted)
+            self._separation_rows(rows, pairs, paired, gaps_bar, lin)
             self._zone_and_fence_rows(rows, lin)
             problem = rows.problem(o.slack_weight)
             x0 = np.concatenate([lin.w_bar.ravel(), np.zeros(rows.slacks)])
@@ -645,7 +647,7 @@ class MPCController:
             missed = [bool(np.any(passed[i] & ~chosen[i])) for i in range(8)]
             # the same for separation: a candidate pair-step without a row that the solution
             # brings closer than the required distance
-            distance = self._pair_distances(pairs, x, predicted)
+            distance = np.linalg.norm(self._pair_gaps(pairs, x, predicted), axis=-1)
             missed.append(bool(np.any((distance < required) & ~paired)))
             if attempt == 0:
                 self.stats.missed_rows.append(missed)
@@ -818,18 +820,20 @@ class MPCController:
         return index[i], j, index[j]
 
     @staticmethod
-    def _pair_distances(pairs, x: np.ndarray, predicted: np.ndarray) -> np.ndarray:
-        """(P, H) distances at steps 1..H of `pairs` (of `_cluster_pairs`), the cluster's
+    def _pair_gaps(pairs, x: np.ndarray, predicted: np.ndarray) -> np.ndarray:
+        """(P, H, 3) p_i - p_j at steps 1..H of `pairs` (of `_cluster_pairs`), the cluster's
         drones at states x (m, H+1, 9), the others at their predictions (n, H+1, 3)."""
         ci, j, cj = pairs
         other = predicted[j, 1:].copy()
         inside = cj >= 0
         other[inside] = x[cj[inside], 1:, 0:3]
-        gap = x[ci, 1:, 0:3] - other
-        return np.sqrt(np.einsum("pka,pka->pk", gap, gap))
+        return x[ci, 1:, 0:3] - other
 
-    def _separation_rows(self, rows: _Rows, pairs, paired: np.ndarray, lin, predicted) -> None:
-        """n·(p_i - p_j) + s >= D at the pair-steps `paired` (P, H) of `pairs`."""
+    def _separation_rows(
+        self, rows: _Rows, pairs, paired: np.ndarray, gaps_bar: np.ndarray, lin
+    ) -> None:
+        """n·(p_i - p_j) + s >= D at the pair-steps `paired` (P, H) of `pairs`, n from their
+        gaps at the linearization point `gaps_bar` (P, H, 3) (of `_pair_gaps`)."""
         # Between two prediction steps a pair's relative path dips at most |Δa| h²/8 below
         # its chord's ends (the offline planner's inner approximation); |Δa| <= 2 a_max, each
         # drone's horizontal acceleration (its command with the disturbance estimate, less
@@ -841,12 +845,10 @@ class MPCController:
         p, k = np.nonzero(paired)
         if len(p) == 0:
             return
-        ci, j, cj = (part[p] for part in pairs)
-        other = predicted[j, 1 + k].copy()
+        ci, _, cj = (part[p] for part in pairs)
         inside = cj >= 0
-        other[inside] = lin.x_bar[cj[inside], 1 + k[inside], 0:3]
-        gap = lin.x_bar[ci, 1 + k, 0:3] - other
-        distance = np.sqrt(np.einsum("pa,pa->p", gap, gap))
+        gap = gaps_bar[p, k]
+        distance = np.linalg.norm(gap, axis=-1)
         normal = np.where(
             distance[:, None] > 1e-9, gap / np.maximum(distance, 1e-9)[:, None], [1.0, 0, 0]
         )

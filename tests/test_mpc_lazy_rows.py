@@ -21,7 +21,8 @@ def test_a_pair_the_first_pass_left_without_rows_is_held_by_the_second(paper, mo
     def recording(self, cluster, lin, predicted, horizon):
         x, u = original(self, cluster, lin, predicted, horizon)
         pairs = self._cluster_pairs(cluster, predicted)
-        closest.append(float(self._pair_distances(pairs, x, predicted).min(initial=np.inf)))
+        gaps = self._pair_gaps(pairs, x, predicted)
+        closest.append(float(np.linalg.norm(gaps, axis=-1).min(initial=np.inf)))
         return x, u
 
     monkeypatch.setattr(mpc.MPCController, "_solve_cluster", recording)

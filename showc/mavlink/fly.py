@@ -343,6 +343,14 @@ class _Flight:
                 "its drag change with the planned velocity goes into the feed-forward"
             )
 
+    def _send_planned(self, drone: int, show_t: float, stamp_ms: int) -> None:
+        """Stream the compiled plan's setpoint at show_t, with the drag feed-forward."""
+        position, velocity, accel, yaw = state_at(self.tables[drone], show_t)
+        accel = self._feed_forward(drone, velocity, accel)
+        self.vehicles[drone].setpoint(
+            position, velocity, accel, yaw, TYPE_MASK_PVA_YAW, stamp_ms=stamp_ms
+        )
+
     def _feed_forward(
         self, drone: int, velocity_ned_mps: np.ndarray, accel_ned_mps2: np.ndarray
     ) -> np.ndarray:
@@ -427,10 +435,8 @@ class _Flight:
             if not (
                 self.replanner is not None and t >= 0.0 and self._replanned_setpoints(show_t, stamp)
             ):
-                for i, (v, table) in enumerate(zip(self.vehicles, self.tables, strict=True)):
-                    position, velocity, accel, yaw = state_at(table, show_t)
-                    accel = self._feed_forward(i, velocity, accel)
-                    v.setpoint(position, velocity, accel, yaw, TYPE_MASK_PVA_YAW, stamp_ms=stamp)
+                for i in range(len(self.vehicles)):
+                    self._send_planned(i, show_t, stamp)
             if 0.0 <= t <= self.duration:
                 self.ticks += 1
             if t > self.duration + END_S:
@@ -450,17 +456,14 @@ class _Flight:
             return False
         positions, velocities, accelerations, mine = predicted
         for i, (v, table) in enumerate(zip(self.vehicles, self.tables, strict=True)):
-            planned = state_at(table, show_t)
             if not mine[i]:
-                position, velocity, accel, yaw = planned
-                accel = self._feed_forward(i, velocity, accel)
-                v.setpoint(position, velocity, accel, yaw, TYPE_MASK_PVA_YAW, stamp_ms=stamp)
+                self._send_planned(i, show_t, stamp)
                 continue
             v.setpoint(
                 positions[i],
                 velocities[i],
                 self._feed_forward(i, velocities[i], accelerations[i]),
-                planned[3],
+                state_at(table, show_t)[3],
                 TYPE_MASK_PVA_YAW,
                 stamp_ms=stamp,
             )

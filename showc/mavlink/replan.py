@@ -26,8 +26,8 @@ flies the autopilot's loops around the target), fed an observer that ran away (m
 ArduCopter SITL under 14 m/s of wind: 2.4-4.7 m off the plan where plain `fly` was 0.6-0.9 m;
 in-process on the fake vehicles' airframe in 8 m/s: 16 m against 0.63 m, tests/
 test_replan_nominal.py). The measured state decides who needs re-planning (tracking error,
-predicted conflicts); the separation and zone rows hold the solutions (the targets) `SAFETY_MARGIN_M` above the safety
-distance, so that the autopilot's tracking error has room. Feeding the measured error back
+predicted conflicts); the separation and zone rows hold the solutions (the targets)
+`SAFETY_MARGIN_M` above the safety distance, so that the autopilot's tracking error has room. Feeding the measured error back
 into the solutions (their cost counting on it persisting, or the rows predicting each drone
 as its target plus its present error) made ArduCopter SITL worse, not better (measured under
 14 m/s: 1.2-3.6 m worst deviation, against 0.9 m without): the autopilot lags its target by
