@@ -11,11 +11,18 @@ whose duration is the S-curve's (`Kinematics.ramp_s`). Times of arrival and the 
 every phase are the S-curve's; positions inside a phase differ from it by a few centimetres.
 With an infinite jerk (the default) the model is the plain point mass at `accel_mps2`.
 
+With `Kinematics.legs_from_rest` (ArduCopter's legs, measured on SITL) every leg is also
+planned from rest to rest: a leg shorter than the distance to reach its speed and stop again
+is flown at the top speed that fits (`rest_to_rest_peak_mps`), through pass-through waypoints
+too, and a leg entered through one keeps the speed before it unless it has room to change
+(`pass_through_cruise_mps`).
+
 Units: metres, seconds; speeds along the leg.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -28,16 +35,25 @@ MIN_LEG_SPEED_MPS = 0.1
 # before the descent (ArduCopter SITL, bench/sitl_arrivals.py on sitl_tests/four_drones*.yaml;
 # the S-curve alone gives 0.08 s and 0 s). A leg that really moves has no such delay.
 SETTLE_S = 0.5
+# ArduCopter 4.7 starts a leg from rest after a waypoint's hold about this late against its
+# S-curve: the vehicle lags the accelerating target and the S-curve's clock is slowed to
+# match (AC_WPNav's track scaler). On SITL the 12 legs after holds of shows/full_show_64.yaml
+# (drones 2, 19, 29, 30) completed 0.12-0.36 s after the model without it, mean 0.22 s
+# (bench/sitl_arrivals.py, WPNAV_RADIUS 50).
+START_LAG_S = 0.22
 _BISECTIONS = 60
 
 
 @dataclass(frozen=True)
 class Kinematics:
-    """Limits of a speed change along a leg."""
+    """Limits of a speed change along a leg. With `legs_from_rest`, every leg is planned as
+    ArduCopter's SCurve plans it, from rest to rest, whatever speed the vehicle carries into it
+    (see `rest_to_rest_peak_mps`)."""
 
     accel_mps2: float
     jerk_mps3: float = math.inf
     snap_mps4: float = math.inf
+    legs_from_rest: bool = False
 
     def ramp_s(self, dv_mps: float) -> float:
         """Duration (s) of an S-curve speed change by |dv_mps|, starting and ending at zero
@@ -76,6 +92,31 @@ class Phase:
         return 0.5 * (self.v_start_mps + self.v_end_mps) * self.duration_s
 
 
+@functools.lru_cache(maxsize=65536)
+def rest_to_rest_peak_mps(length_m: float, kin: Kinematics) -> float:
+    """The top speed of a speed change from rest and back to rest that just fills a leg of
+    `length_m`: the fastest ArduCopter flies the leg, pass-through waypoints or not.
+
+    ArduCopter's SCurve plans each leg on its own, accelerating from rest over at most half
+    its length and braking to rest over the other half; at a pass-through waypoint the next
+    leg's acceleration runs while this one brakes, so the speed through the corner is the
+    legs' top speed, never more. A leg shorter than the distance to reach the cruise speed
+    and stop again is flown slower than it: on SITL a chain of 1 m descending legs set to
+    2 m/s was flown about 0.35 s late per leg, the time this speed gives."""
+    if length_m <= 0.0:
+        return 0.0
+    lo, hi = 0.0, 1.0
+    while 2.0 * _change(kin, 0.0, hi).length_m < length_m:
+        hi *= 2.0
+    for _ in range(_BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        if 2.0 * _change(kin, 0.0, mid).length_m > length_m:
+            hi = mid
+        else:
+            lo = mid
+    return lo
+
+
 def _kinematics(accel: float | Kinematics) -> Kinematics:
     return accel if isinstance(accel, Kinematics) else Kinematics(float(accel))
 
@@ -103,32 +144,38 @@ def leg_phases(
     cruise_mps: float,
     stop_at_end: bool,
     accel: float | Kinematics,
+    end_mps: float | None = None,
 ) -> list[Phase]:
     """The phases of a straight leg flown from speed `v_in_mps` toward `cruise_mps` and, when
-    `stop_at_end`, brought to rest at its end. Their lengths add up to the leg's (except a
-    leg too short to stop in, which is braked along its whole length and overshot)."""
+    `stop_at_end`, brought to rest at its end, or else slowed to `end_mps` (when given and
+    below the cruise speed: the next leg is slower). Their lengths add up to the leg's
+    (except a leg too short to slow down in, which is braked along its whole length and
+    overshot)."""
     kin = _kinematics(accel)
     v0, v, length = max(v_in_mps, 0.0), max(cruise_mps, 1e-6), max(length_m, 0.0)
     if length <= 0.0:
         return []
-    if not stop_at_end:
+    if kin.legs_from_rest:
+        v = max(min(v, rest_to_rest_peak_mps(length, kin)), 1e-6)
+    end = 0.0 if stop_at_end else (None if end_mps is None else max(end_mps, 0.0))
+    if end is None or end >= v:
         change = _change(kin, v0, v)
         if change.length_m >= length:  # never reaches the cruise speed within the leg
             return [_change(kin, v0, _reach(kin, v0, v, length))]
         return [change, Phase((length - change.length_m) / v, v, v)]
-    brake = _change(kin, v0, 0.0)
-    if brake.length_m >= length:  # cannot stop in time: brake the whole leg (and overshoot)
-        return [_change(kin, v0, _reach(kin, v0, 0.0, length))]
+    brake = _change(kin, v0, end)
+    if brake.length_m >= length:  # cannot slow down in time: brake the whole leg (overshoot)
+        return [_change(kin, v0, _reach(kin, v0, end, length))]
 
     def both(peak: float) -> tuple[Phase, Phase]:
-        return _change(kin, v0, peak), _change(kin, peak, 0.0)
+        return _change(kin, v0, peak), _change(kin, peak, end)
 
     up, down = both(v)
     if up.length_m + down.length_m <= length:
         cruise = Phase((length - up.length_m - down.length_m) / v, v, v)
         return [p for p in (up, cruise, down) if p.duration_s > 0]
-    # the peak speed that just fits: between v0 (or 0) and the cruise speed
-    lo, hi = (min(v0, v), v) if v >= v0 else (v, v0)
+    # the peak speed that just fits: between v0 (or the end speed) and the cruise speed
+    lo, hi = (max(v0, end), v) if v >= v0 else (v, v0)
     for _ in range(_BISECTIONS):
         mid = 0.5 * (lo + hi)
         a, b = both(mid)
@@ -219,6 +266,10 @@ class MissionLegs:
     kinematics: tuple[Kinematics, ...]  # (m,) limits of each leg's speed changes
     seq: tuple[int, ...]  # (m,) the mission item (NAV command) each leg flies to
     settle_s: np.ndarray | None = None  # (m,) at rest before each leg flies; None: all 0
+    # (m,) along each leg at the speed limits in force before its own DO items: what a leg
+    # after a pass-through waypoint is planned at (`pass_through_cruise_mps`); None: the
+    # cruise speed of the leg before
+    planned_mps: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -245,6 +296,46 @@ class Motion:
         return p, v, k
 
 
+def corner_speed_mps(next_length_m: float, next_kinematics: Kinematics) -> float | None:
+    """The speed a leg may carry through a pass-through waypoint into the next leg when legs
+    are flown `legs_from_rest`: the next leg's own top speed (`rest_to_rest_peak_mps`), as
+    ArduCopter starts the next leg only once the speed at the turn is below it. The next
+    leg's DO_CHANGE_SPEED does not slow the turn: ArduCopter plans that leg at the speed in
+    force and changes it once the leg has begun. None: no such limit."""
+    if not next_kinematics.legs_from_rest:
+        return None
+    return rest_to_rest_peak_mps(next_length_m, next_kinematics)
+
+
+def pass_through_cruise_mps(
+    length_m: float, kin: Kinematics, set_mps: float, planned_mps: float
+) -> float:
+    """The cruise speed of a leg entered through a pass-through waypoint, flown
+    `legs_from_rest`. ArduCopter plans that leg before it begins, at the speed limits in force
+    then (`planned_mps` along it), and applies the leg's own DO_CHANGE_SPEED (`set_mps`) once
+    it has begun, within the constant-speed stretch of that plan (SCurve::set_speed_max): a
+    slower speed only where the stretch lasts twelve jerk times, a faster one at most the
+    stretch over twelve jerk times. On SITL a 1.65 m leg set to 1.0 m/s after a 2.9 m/s one
+    was flown 0.47 s faster than set, and an 8.5 m descent planned at 1.4 m/s and set to
+    2.0 m/s was flown at 1.8 m/s."""
+    if not kin.legs_from_rest:
+        return set_mps
+    peak = rest_to_rest_peak_mps(length_m, kin)
+    planned = min(planned_mps, peak)
+    if not math.isfinite(kin.snap_mps4) or planned <= 0.0 or set_mps == planned:
+        return min(set_mps, peak)
+    # the constant-speed stretch of the leg as planned, and SCurve's time for a speed change
+    stretch_m = max(length_m - 2.0 * _change(kin, 0.0, planned).length_m, 0.0)
+    jerk_time_s = min(
+        (abs(set_mps - planned) * math.pi / (4.0 * kin.snap_mps4)) ** (1.0 / 3.0),
+        kin.jerk_mps3 * math.pi / (2.0 * kin.snap_mps4),
+    )
+    if set_mps < planned:
+        return set_mps if stretch_m / planned > 12.0 * jerk_time_s else planned
+    reachable = stretch_m / (12.0 * jerk_time_s)
+    return min(set_mps, reachable, peak) if reachable > planned else planned
+
+
 def mission_motion(legs: MissionLegs) -> Motion:
     """The motion the leg model gives a mission (a hold is a piece at rest)."""
     t = float(legs.start_s)
@@ -253,11 +344,24 @@ def mission_motion(legs: MissionLegs) -> Motion:
     times: list[float] = [t]
     rows: list[tuple[np.ndarray, np.ndarray, np.ndarray, int]] = []
     arrivals = np.zeros(len(legs.targets_m))
+    lengths = np.linalg.norm(
+        np.diff(np.vstack([legs.start_m[None], legs.targets_m]), axis=0), axis=1
+    )
+    # legs ending in a pass-through waypoint of ArduCopter's kind
+    through = [
+        not (bool(legs.stop[k]) or legs.hold_s[k] > 0)
+        and k + 1 < len(legs.targets_m)
+        and legs.kinematics[k].legs_from_rest
+        for k in range(len(legs.targets_m))
+    ]
     for k, target in enumerate(legs.targets_m):
         delta = target - position
         length = float(np.linalg.norm(delta))
         unit = delta / length if length > 0 else np.zeros(3)
         stop = bool(legs.stop[k]) or legs.hold_s[k] > 0
+        end = (
+            corner_speed_mps(float(lengths[k + 1]), legs.kinematics[k + 1]) if through[k] else None
+        )
         settle = 0.0 if legs.settle_s is None else float(legs.settle_s[k])
         if settle > 0:
             rows.append((position, np.zeros(3), np.zeros(3), k))
@@ -265,7 +369,11 @@ def mission_motion(legs: MissionLegs) -> Motion:
             times.append(t)
             speed = 0.0
         at = position
-        for phase in leg_phases(length, speed, float(legs.cruise_mps[k]), stop, legs.kinematics[k]):
+        cruise = float(legs.cruise_mps[k])
+        if k > 0 and through[k - 1]:
+            planned = legs.cruise_mps[k - 1] if legs.planned_mps is None else legs.planned_mps[k]
+            cruise = pass_through_cruise_mps(length, legs.kinematics[k], cruise, float(planned))
+        for phase in leg_phases(length, speed, cruise, stop, legs.kinematics[k], end):
             if phase.duration_s <= 0:
                 continue
             accel = (phase.v_end_mps - phase.v_start_mps) / phase.duration_s

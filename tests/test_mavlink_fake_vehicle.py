@@ -13,7 +13,7 @@ from test_missions_fixtures import PAPER, compile_with_missions, endpoints_for
 from showc import geo
 from showc.compiled.mission import MissionItem, read_waypoints
 from showc.compiled.show import read_compiled
-from showc.legs import SETTLE_S
+from showc.legs import SETTLE_S, START_LAG_S
 from showc.mavlink import mavlink, mavutil
 from showc.mavlink.fake import FakeFleet, homes_for_show
 from showc.mavlink.fake.mission import ardupilot_stored, home_item
@@ -307,8 +307,9 @@ def test_auto_arrivals_follow_the_planned_times(tmp_path: Path) -> None:
     homes = homes_for_show(show.origin, show.heading_deg, show.homes_m)
     # generic: one MISSION_ITEM_REACHED per waypoint on arrival (ArduCopter reports an item
     # when it completes, after its hold, and only the last of a waypoint and its DO items),
-    # with ArduCopter's settle over a spot it is already at, which the model predicts
-    profile = replace(GENERIC, settle_s=SETTLE_S)
+    # with ArduCopter's settle over a spot it is already at, its legs planned from rest and
+    # their late start after a hold, which the model predicts
+    profile = replace(GENERIC, settle_s=SETTLE_S, legs_from_rest=True, start_lag_s=START_LAG_S)
     with FakeFleet(
         4, 0, homes=homes, limits=show.limits, speedup=speedup, autopilot=profile
     ) as fleet:
@@ -350,6 +351,23 @@ def test_auto_arrivals_follow_the_planned_times(tmp_path: Path) -> None:
         assert np.linalg.norm(landed[k]) < 0.05
 
 
+AUTO_SPEEDUP = 4.0
+
+
+def _reached_in_auto(conn, last_seq: int, timeout_s: float) -> dict[int, float]:
+    """Start the mission and collect MISSION_ITEM_REACHED (simulated seconds from the start,
+    at AUTO_SPEEDUP) until `last_seq` is reached or `timeout_s` of simulated time passed."""
+    conn.mav.command_long_send(1, 1, mavlink.MAV_CMD_MISSION_START, 0, 0, 0, 0, 0, 0, 0, 0)
+    started = time.monotonic()
+    reached: dict[int, float] = {}
+    while last_seq not in reached and time.monotonic() < started + timeout_s / AUTO_SPEEDUP:
+        msg = conn.recv_match(type="MISSION_ITEM_REACHED", blocking=True, timeout=0.05)
+        if msg is not None:
+            reached.setdefault(int(msg.seq), (time.monotonic() - started) * AUTO_SPEEDUP)
+    conn.close()
+    return reached
+
+
 def _climb_behind_a_second_do_item(profile) -> float:
     """Seconds from NAV_TAKEOFF's arrival to the waypoint 4 m straight above it, when the
     climb speed of 0.5 m/s is the second of the two DO items before that waypoint."""
@@ -370,17 +388,9 @@ def _climb_behind_a_second_do_item(profile) -> float:
             MissionItem(mavlink.MAV_CMD_NAV_LAND, rel, x=lat, y=lon),
         )
     )
-    speedup = 4.0
-    with FakeFleet(1, 0, homes=[home], speedup=speedup, autopilot=profile) as fleet:
+    with FakeFleet(1, 0, homes=[home], speedup=AUTO_SPEEDUP, autopilot=profile) as fleet:
         (conn,) = upload_and_arm(fleet, [mission])
-        conn.mav.command_long_send(1, 1, mavlink.MAV_CMD_MISSION_START, 0, 0, 0, 0, 0, 0, 0, 0)
-        started = time.monotonic()
-        reached: dict[int, float] = {}
-        while 5 not in reached and time.monotonic() < started + 30 / speedup:
-            msg = conn.recv_match(type="MISSION_ITEM_REACHED", blocking=True, timeout=0.05)
-            if msg is not None:
-                reached.setdefault(int(msg.seq), (time.monotonic() - started) * speedup)
-        conn.close()
+        reached = _reached_in_auto(conn, 5, 30.0)
     assert 2 in reached and 5 in reached, reached
     return reached[5] - reached[2]
 
@@ -394,3 +404,47 @@ def test_a_climb_speed_after_the_first_do_item_reaches_only_the_next_leg() -> No
     print(f"climb behind a second DO item: {late:.2f} s late-vertical, {at_once:.2f} s at once")
     assert late < 6.5, late
     assert at_once > 8.0, at_once
+
+
+def _through_a_chain_of_short_legs(profile):
+    """Seconds from the first to the seventh of eight waypoints 1 m apart (east), flown
+    through at a ground speed set to 2 m/s (WPNAV_JERK 20, as OUT/ardupilot.parm sets it),
+    and the vehicle's Kinematics of those legs."""
+    from showc.compiled.mission import Mission, deg_to_int
+
+    home = (47.3977, 8.5456, 488.0)
+    lat = deg_to_int(home[0])
+    lon0 = deg_to_int(home[1])
+    per_metre = 1e7 / (111_320.0 * np.cos(np.radians(home[0])))  # 1e-7 degree of longitude
+    rel = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT
+    items = [
+        MissionItem(mavlink.MAV_CMD_NAV_WAYPOINT, 0, x=lat, y=lon0, z=home[2], current=1),
+        MissionItem(mavlink.MAV_CMD_NAV_TAKEOFF, rel, x=lat, y=lon0, z=5.0),
+        MissionItem(mavlink.MAV_CMD_DO_CHANGE_SPEED, 2, 1, 2.0, -1),
+    ]
+    for k in range(1, 9):
+        east = lon0 + round(k * per_metre)
+        items.append(MissionItem(mavlink.MAV_CMD_NAV_WAYPOINT, rel, x=lat, y=east, z=5.0))
+    items.append(MissionItem(mavlink.MAV_CMD_NAV_LAND, rel, x=lat, y=lon0 + round(8 * per_metre)))
+    with FakeFleet(1, 0, homes=[home], speedup=AUTO_SPEEDUP, autopilot=profile) as fleet:
+        fleet.vehicles[0].params["WPNAV_JERK"] = 20.0
+        kinematics = fleet.vehicles[0].auto.leg_kinematics(np.array([0.0, 1.0, 0.0]))
+        (conn,) = upload_and_arm(fleet, [Mission(tuple(items))])
+        reached = _reached_in_auto(conn, 10, 40.0)
+    assert 3 in reached and 9 in reached, reached
+    return reached[9] - reached[3], kinematics
+
+
+def test_the_ardupilot_profile_flies_short_legs_from_rest_to_rest() -> None:
+    from showc.legs import rest_to_rest_peak_mps
+
+    # ArduCopter plans each leg from rest to rest (measured on SITL, see showc/legs.py): a
+    # 1 m leg is flown at its top speed, not at the 2 m/s the mission sets
+    from_rest, kinematics = _through_a_chain_of_short_legs(replace(GENERIC, legs_from_rest=True))
+    carried, _ = _through_a_chain_of_short_legs(GENERIC)
+    assert kinematics.legs_from_rest
+    peak = rest_to_rest_peak_mps(1.0, kinematics)
+    assert peak < 1.8
+    # six legs between the two waypoints; one fleet tick is 0.08 s here
+    assert from_rest == pytest.approx(6.0 / peak, abs=0.2)
+    assert carried == pytest.approx(6.0 / 2.0, abs=0.2)

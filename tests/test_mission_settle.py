@@ -13,7 +13,7 @@ from test_missions_fixtures import compile_with_missions
 from showc.compiled.mission import MAV_CMD_NAV_LAND
 from showc.compiled.show import read_compiled
 from showc.emit.missions import build_mission
-from showc.legs import SETTLE_S, mission_motion
+from showc.legs import SETTLE_S, START_LAG_S, mission_motion
 from showc.script_file import load_show
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -36,10 +36,12 @@ def test_the_first_point_above_the_takeoff_and_the_landing_settle(above_homes) -
         legs = built.legs
         assert legs is not None and legs.settle_s is not None
         settle = legs.settle_s
-        # takeoff, the first point (right above it), the circle's point, NAV_LAND
+        # takeoff, the first point (right above it), the circle's point, NAV_LAND; the leg to
+        # the circle's point starts from rest after the first point's hold
         assert settle[0] == 0.0
         assert settle[1] == SETTLE_S
-        assert np.all(settle[2:-1] == 0.0)
+        assert legs.hold_s[1] > 0
+        assert np.all(settle[2:-1] == START_LAG_S)
         assert built.mission.items[legs.seq[-1]].command == MAV_CMD_NAV_LAND
         assert settle[-1] == SETTLE_S
 

@@ -11,7 +11,7 @@ from showc import geo
 from showc.compiled import mission as cm
 from showc.emit import missions as ms
 from showc.errors import InputError
-from showc.legs import direction_speed_limit, leg_motion
+from showc.legs import START_LAG_S, direction_speed_limit, leg_motion
 from showc.trajectory import Segment, ShowTrajectory, integrate_zoh
 
 
@@ -136,11 +136,12 @@ def test_mission_layout_and_timing(show) -> None:
 def replay_arrivals(mission: cm.Mission, show) -> list[float]:
     """Arrival times at each NAV_WAYPOINT after the first, from the file's items only, as
     ArduCopter flies them: DO_CHANGE_SPEED is the horizontal speed limit (scaled along the
-    leg), each leg an S-curve with the limits of OUT/ardupilot.parm."""
+    leg), each leg an S-curve with the limits of OUT/ardupilot.parm, a leg after a hold
+    starting ArduCopter's START_LAG_S late."""
     settings = ms.vehicle_settings(show)
     origin = (show.latitude_deg, show.longitude_deg, show.altitude_amsl_m)
     home_alt = mission.home.z
-    clock, speed_in, ground, position = 0.0, 0.0, 1.0, None
+    clock, speed_in, ground, position, held = 0.0, 0.0, 1.0, None, False
     arrivals = []
     items = mission.items
     for k, it in enumerate(items):
@@ -153,10 +154,14 @@ def replay_arrivals(mission: cm.Mission, show) -> list[float]:
                 show.heading_deg,
             )
             if it.command == ms.MAV_CMD_NAV_TAKEOFF or position is None:
-                # No planned takeoff: the show clock starts at the first waypoint, after its hold.
-                clock = it.param1 if it.command == ms.MAV_CMD_NAV_WAYPOINT else 0.0
+                # The first waypoint is reached START_LAG_S before show time 0 (so that the leg
+                # after its hold starts on time); the show clock counts from there.
+                clock = it.param1 - START_LAG_S if it.command == ms.MAV_CMD_NAV_WAYPOINT else 0.0
                 position = None if it.command == ms.MAV_CMD_NAV_TAKEOFF else here
+                held = it.param1 > 0 and it.command == ms.MAV_CMD_NAV_WAYPOINT
                 continue
+            if held:
+                clock += START_LAG_S
             delta = here - position
             unit = delta / np.linalg.norm(delta)
             speed = direction_speed_limit(
@@ -170,6 +175,7 @@ def replay_arrivals(mission: cm.Mission, show) -> list[float]:
             clock += duration
             arrivals.append(clock)
             clock += it.param1
+            held = it.param1 > 0
             position = here
     return arrivals
 
@@ -338,8 +344,12 @@ def test_planned_paper_show_legs_stay_within_tolerance(tmp_path: Path) -> None:
         assert dense_distance_to_polyline(compiled.trajectory, drone, vertices) <= 0.2
         assert section["drones"][drone]["max_deviation_m"] <= 0.2
         # the short legs near the pylons (fit tightened to the plan's clearance) are too short
-        # for ArduCopter's S-curves to follow the plan's speeds: about a second late at worst
-        assert section["drones"][drone]["max_arrival_error_s"] < 1.5
+        # for ArduCopter's S-curves, planned from rest to rest, to follow the plan's speeds:
+        # drones 7 and 10 arrive about 2.5 s late, as they did on SITL (within 0.2 s of this
+        # prediction, bench/sitl_arrivals.py); missions without pass-through waypoints stay
+        # on time
+        entry = section["drones"][drone]
+        assert entry["max_arrival_error_s"] < (3.0 if entry["pass_through_waypoints"] else 0.2)
 
 
 def test_landing_on_any_home_lands_each_mission_on_its_assigned_spot(write_script) -> None:
@@ -536,8 +546,10 @@ def test_missions_are_quantised_to_what_ardupilot_stores(compiled_paper: Path) -
 #   unshare -rn sh -c 'ip link set lo up && .venv/bin/python bench/sitl_arrivals.py \
 #       sitl_tests/four_drones.yaml'
 # MISSION_ITEM_REACHED of the circle waypoint (seq 9, hold 3 s) after that of the first
-# formation point (seq 6, hold 3 s), in the simulator's clock, per drone (the model: 13.0 s):
-SITL_REACHED_SEQ7_AFTER_SEQ5_S = (12.68, 12.72, 12.70, 12.68)
+# formation point (seq 6, hold 3 s), in the simulator's clock, per drone (the model: 13.27-
+# 13.28 s, with the leg's START_LAG_S after the hold; the ground speed is the leg's first DO
+# item, the descent speed restored after it):
+SITL_REACHED_CIRCLE_AFTER_FIRST_S = (13.32, 13.30, 13.30, 13.28)
 
 
 def test_arrival_model_agrees_with_arducopter_sitl(tmp_path: Path) -> None:
@@ -546,13 +558,13 @@ def test_arrival_model_agrees_with_arducopter_sitl(tmp_path: Path) -> None:
     script = Path(__file__).resolve().parent.parent / "sitl_tests" / "four_drones.yaml"
     compile_show(script, tmp_path / "out")
     report = json.loads((tmp_path / "out" / "report.json").read_text())
-    for drone, measured in enumerate(SITL_REACHED_SEQ7_AFTER_SEQ5_S):
+    for drone, measured in enumerate(SITL_REACHED_CIRCLE_AFTER_FIRST_S):
         # the first formation point and the circle point: the mission's two NAV_WAYPOINTs
         first, circle = [
             a for a in report["missions"]["drones"][drone]["arrivals"] if a["command"] == 16
         ]
         predicted = circle["reached_s"] - first["reached_s"]
-        assert abs(predicted - measured) < 0.5
+        assert abs(predicted - measured) < 0.15
         # the point mass at the fleet's acceleration (the old model) was 13.0 s flat; SITL
         # flew the old missions (no parameters) 0.94 s late
     parm = (tmp_path / "out" / "ardupilot.parm").read_text()

@@ -16,12 +16,13 @@ as integers of 1e-7 degree, the unit MISSION_ITEM_INT carries, so a file and an 
 exactly the same numbers.
 
 Waypoints are chosen greedily (longest leg first) so that every straight leg stays within the
-tolerance of the exact zero-order-hold path, and leg speeds are solved against a point-mass
-model with the fleet's acceleration limit (`leg_motion`) so that the modelled arrival times
-follow the plan. Holds become whole-second waypoint hold times (ArduPilot keeps whole
-seconds, at most 65535); the next leg's speed absorbs the fraction. The fake vehicles fly AUTO
-with the same model; a real autopilot's speed
-controller differs, so the report's arrival errors are what to expect from that model.
+tolerance of the exact zero-order-hold path, and leg speeds are solved against the leg model
+of ArduCopter's S-curves (`showc.legs`) so that the modelled arrival times follow the plan
+where ArduCopter can fly them (a leg too short for its speed is predicted late, as flown).
+Holds become whole-second waypoint hold times (ArduPilot keeps whole seconds, at most 65535);
+the next leg's speed absorbs the fraction. The fake vehicles fly AUTO with the same model; the
+report's arrival errors are what to expect from it (measured against ArduCopter SITL in
+sitl_tests/README.md).
 """
 
 from __future__ import annotations
@@ -59,6 +60,7 @@ from showc.compiled.mission import (
 from showc.emit.compiled import accel_row_table, csv_bytes, fleet_part
 from showc.legs import (
     SETTLE_S,
+    START_LAG_S,
     Kinematics,
     MissionLegs,
     direction_accel_limit,
@@ -301,7 +303,7 @@ class VehicleSettings:
 
     def leg_kinematics(self, unit: np.ndarray) -> Kinematics:
         accel = direction_accel_limit(unit, self.accel_xy_mps2, self.accel_z_mps2)
-        return Kinematics(accel, self.jerk_mps3, self.snap_mps4)
+        return Kinematics(accel, self.jerk_mps3, self.snap_mps4, legs_from_rest=True)
 
     @property
     def vertical_kinematics(self) -> Kinematics:
@@ -316,7 +318,11 @@ class VehicleSettings:
             ("WPNAV_ACCEL", round(self.accel_xy_mps2 * 100), "cm/s/s, fleet max_accel_mps2"),
             ("WPNAV_ACCEL_Z", round(self.accel_z_mps2 * 100), "cm/s/s, fleet max_accel_mps2"),
             ("WPNAV_JERK", self.jerk_mps3, "m/s/s/s: short S-curve ramps"),
-            ("WPNAV_RADIUS", round(self.radius_m * 100), "cm: corners cut at most this much"),
+            (
+                "WPNAV_RADIUS",
+                round(self.radius_m * 100),
+                "cm: holds start within it; corners cut at most this much",
+            ),
             ("PSC_JERK_XY", PSC_JERK_XY_MPS3, "m/s/s/s: targets follow the plan's steps"),
             ("ANGLE_MAX", round(self.max_tilt_deg * 100), "cdeg, fleet.vehicle max_tilt_deg"),
             ("LAND_SPEED", round(self.land_speed_mps * 100), "cm/s, the verified descent"),
@@ -335,6 +341,11 @@ WPNAV_JERK_MPS3 = 20.0  # the largest WPNAV_JERK: S-curve ramps of about 0.2-0.3
 # 0.6 m on SITL in calm air (0.1 m at 20).
 PSC_JERK_XY_MPS3 = 20.0
 MAX_LAND_SPEED_MPS = 1.0
+# WPNAV_RADIUS no tighter than this: a waypoint's hold starts only once the drone is within
+# it, and on SITL a drone stopping after a 31 m climbing leg at 2.4 m/s overshot by 0.3 m and
+# came back within 20 cm 1.3 s later, holding that much longer than planned (at 50 cm, on
+# time). It also bounds how much a pass-through corner may be cut.
+MIN_RADIUS_M = 0.5
 
 
 def _clamp(value: float, low: float, high: float) -> float:
@@ -351,7 +362,7 @@ def vehicle_settings(show: Show, tolerance_m: float = DEFAULT_TOLERANCE_M) -> Ve
         accel_xy_mps2=_clamp(limits.max_accel_mps2, 0.5, 5.0),
         accel_z_mps2=_clamp(limits.max_accel_mps2, 0.5, 5.0),
         jerk_mps3=WPNAV_JERK_MPS3,
-        radius_m=_clamp(tolerance_m, 0.05, 10.0),
+        radius_m=_clamp(max(tolerance_m, MIN_RADIUS_M), 0.05, 10.0),
         land_speed_mps=_clamp(min(limits.max_speed_down_mps, MAX_LAND_SPEED_MPS), 0.3, 2.0),
         # the lean the plan's vehicle model and the MPC assume; ArduCopter's default of 30°
         # saturated a drone flying the paper show upwind in SITL's 14 m/s wind for 1.9 s
@@ -421,7 +432,9 @@ def start_plan(show: Show, trajectory: ShowTrajectory, settings: VehicleSettings
         if opening is not None and opening.kind == "hold" and opening.start == 0
         else 0.0
     )
+    # ... and ArduCopter's START_LAG_S after that hold, which the arrival there makes room for
     lead_s = climb_s + transfer_s + (0.0 if waypoint_hold_s(planned_hold) else START_HOLD_S)
+    lead_s += START_LAG_S
     return StartPlan(climb_s, math.ceil(lead_s * 10.0) / 10.0)
 
 
@@ -591,7 +604,9 @@ def _build_mission(
     if takeoff is None or initial_hold:
         # the first formation point: straight from above home, arriving at show time 0 (or
         # START_HOLD_S before it, to stop there, when the plan holds there for less)
-        first_due = float(times[first]) - (0.0 if initial_hold else START_HOLD_S)
+        # ... and held so that the hold ends ArduCopter's START_LAG_S before the plan leaves,
+        # so that the first leg starts on time
+        first_due = float(times[first]) - (0.0 if initial_hold else START_HOLD_S) - START_LAG_S
         delta = samples[first] - position
         length = float(np.linalg.norm(delta))
         unit = delta / length if length > 0 else np.array([1.0, 0.0, 0.0])
@@ -606,7 +621,7 @@ def _build_mission(
         # (whole seconds, at least one: a stop); the next leg's speed makes up the fraction
         arrival = clock + first_settle + leg_motion(length, 0.0, speed, True, kin)[0]
         departure = float(times[first]) + initial_hold
-        first_hold = float(min(max(round(departure - arrival), 1), MAX_HOLD_S))
+        first_hold = float(min(max(round(departure - START_LAG_S - arrival), 1), MAX_HOLD_S))
         items.append(
             positioned(
                 MAV_CMD_NAV_WAYPOINT,
@@ -636,14 +651,16 @@ def _build_mission(
             )
             kin = settings.leg_kinematics(unit)
             planned = float(times[end])
-            speed = solve_leg_speed(length, planned - clock, speed_in, stop, kin, limit)
+            # a leg that starts from rest after a hold starts ArduCopter's START_LAG_S late
+            lag = START_LAG_S if navs[-1][3] > 0 else 0.0
+            speed = solve_leg_speed(length, planned - clock - lag, speed_in, stop, kin, limit)
             speed = _ground_speed_item(items, unit, speed, settings)
             duration, speed_in = leg_motion(length, speed_in, speed, stop, kin)
-            arrival = clock + duration
+            arrival = clock + lag + duration
             hold = 0.0
             if stop and hold_after >= HOLD_STOP_S:
                 # wait for the plan's departure: the hold re-syncs the mission with the plan
-                wait = round(float(times[b]) + hold_after - arrival)
+                wait = round(float(times[b]) + hold_after - START_LAG_S - arrival)
                 hold = float(min(max(wait, 1), MAX_HOLD_S))
             clock = arrival + hold
             items.append(
@@ -655,7 +672,7 @@ def _build_mission(
                     hold,
                 )
             )
-            navs.append((len(items) - 1, speed, stop, hold, kin, planned, 0.0))
+            navs.append((len(items) - 1, speed, stop, hold, kin, planned, lag))
             deviation = max(deviation, path.deviation(start_leg, end) + arc_m)
             position = target
     # NAV_LAND: straight down at the landing speed, onto the planned spot of a planned
@@ -716,10 +733,11 @@ def _ground_speed_item(
     (`direction_speed_limit`). A leg whose ground speed would be too slow to set (steep or
     vertical legs) is timed by its vertical limit instead, which the next leg restores.
 
-    The vertical limit the leg needs comes first: ArduCopter runs the first DO item before a
+    The limit that times the leg comes first: ArduCopter runs the first DO item before a
     waypoint as it starts the leg and the others just after, and a climb speed changed once
     a leg has started was not flown on SITL (a steep climb behind its climb speed as second
-    item arrived 6 s early, bench/sitl_arrivals.py), while a ground speed change was."""
+    item arrived 6 s early, bench/sitl_arrivals.py), while a ground speed second was flown
+    only after the leg had sped up toward the one before."""
     horizontal = float(np.hypot(unit[0], unit[1]))
     kind = SPEED_TYPE_CLIMB if unit[2] > 0 else SPEED_TYPE_DESCENT
     if horizontal < VERTICAL_LEG or speed_mps * horizontal < MIN_DO_SPEED:
@@ -730,13 +748,18 @@ def _ground_speed_item(
         up, down = settings.speed_up_mps, settings.speed_down_mps
         up, down = (stored, down) if unit[2] > 0 else (up, stored)
         return direction_speed_limit(unit, items[-1].param2, up, down)
-    # the vertical limits back at the fleet's where a steep leg before changed them, the
-    # one in this leg's direction first
-    restores = [
+    # the vertical limits back at the fleet's where a steep leg before changed them: before
+    # the ground speed only the one that would otherwise slow this leg, the others after it
+    # (they are for the legs to come): of two DO items ArduCopter applies the second only
+    # once the leg has begun, and a ground speed second let a leg from rest accelerate
+    # toward the ground speed before it, 0.86 m/s against 0.47, and arrive 0.5 s early (SITL)
+    ground = speed_mps * horizontal
+    first: list[MissionItem] = []
+    after: list[MissionItem] = []
+    for speed_type, fleet in (
         (SPEED_TYPE_CLIMB, settings.speed_up_mps),
         (SPEED_TYPE_DESCENT, settings.speed_down_mps),
-    ]
-    for speed_type, fleet in restores if unit[2] > 0 else restores[::-1]:
+    ):
         last = next(
             (
                 it
@@ -745,10 +768,16 @@ def _ground_speed_item(
             ),
             None,
         )
-        if last is not None and abs(last.param2 - float(np.float32(fleet))) > 1e-6:
-            items.append(change_speed(speed_type, fleet))
-    items.append(change_speed(SPEED_TYPE_GROUND, speed_mps * horizontal))
+        if last is None or abs(last.param2 - float(np.float32(fleet))) <= 1e-6:
+            continue
+        this_way = (speed_type == SPEED_TYPE_CLIMB) == (unit[2] > 0) and abs(unit[2]) > 1e-9
+        stale = last.param2 / abs(float(unit[2])) if this_way else math.inf
+        binds = stale < ground / max(horizontal, 1e-12)
+        (first if binds else after).append(change_speed(speed_type, fleet))
+    items.extend(first)
+    items.append(change_speed(SPEED_TYPE_GROUND, ground))
     stored = items[-1].param2
+    items.extend(after)
     return direction_speed_limit(unit, stored, settings.speed_up_mps, settings.speed_down_mps)
 
 
@@ -787,7 +816,36 @@ def mission_legs(
         kinematics=tuple(n[4] for n in navs),
         seq=tuple(n[0] for n in navs),
         settle_s=np.array([n[6] for n in navs]),
+        planned_mps=_planned_speeds(mission, [n[0] for n in navs], home_m, targets, show),
     )
+
+
+def _planned_speeds(
+    mission: Mission, seqs: list[int], start_m: np.ndarray, targets_m: np.ndarray, show: Show
+) -> np.ndarray:
+    """Along each leg (m,), the speed the limits in force before its own DO_CHANGE_SPEED items
+    give: AUTO starts at WPNAV_SPEED, _UP and _DN (OUT/ardupilot.parm), and each DO item
+    changes one of them for the legs after it."""
+    settings = vehicle_settings(show)
+    limits = {
+        SPEED_TYPE_GROUND: settings.speed_xy_mps,
+        SPEED_TYPE_CLIMB: settings.speed_up_mps,
+        SPEED_TYPE_DESCENT: settings.speed_down_mps,
+    }
+    planned = np.zeros(len(seqs))
+    previous, first = start_m, 1
+    for k, (seq, target) in enumerate(zip(seqs, targets_m, strict=True)):
+        before = dict(limits)
+        for it in mission.items[first:seq]:
+            if it.command == MAV_CMD_DO_CHANGE_SPEED and it.param2 > 0 and it.param1 in limits:
+                limits[it.param1] = it.param2
+        delta = target - previous
+        unit = delta / max(float(np.linalg.norm(delta)), 1e-12)
+        planned[k] = direction_speed_limit(
+            unit, before[SPEED_TYPE_GROUND], before[SPEED_TYPE_CLIMB], before[SPEED_TYPE_DESCENT]
+        )
+        previous, first = target, seq + 1
+    return planned
 
 
 def _pass_through(legs: MissionLegs | None) -> int:
@@ -898,20 +956,24 @@ def missions_section(
         "ArduCopter reports a waypoint reached when its hold is over (reached_s)"
     )
     notes.append(
-        "measured on ArduCopter 4.7 SITL (bench/sitl_arrivals.py): legs between stops arrive "
-        "within about 0.5 s of reached_s, but ArduCopter flies a chain of pass-through "
-        "waypoints (pass_through_waypoints) later than the model, by up to about 0.4 s per "
-        "waypoint: the more a mission has, the less its AUTO timing (and the separation checked "
-        "under it) can be trusted; `showc fly` streams the verified plan instead"
+        "the model plans every leg from rest to rest, as ArduCopter does, so a leg too short "
+        "to reach its set speed (chains of pass_through_waypoints) is predicted as late as "
+        "ArduCopter flies it: max_arrival_error_s is what AUTO will do, not a model error; "
+        "measured on ArduCopter 4.7 SITL (bench/sitl_arrivals.py), waypoints completed within "
+        "-0.25...+0.5 s of reached_s, except after long descents at the full descent speed "
+        "(up to +1.0 s); `showc fly` streams the verified plan instead"
     )
     return {
         "missions": {
             "tolerance_m": tolerance_m,
             "frame": "MAV_FRAME_GLOBAL_RELATIVE_ALT",
             "arrival_model": (
-                "ArduCopter S-curve legs: speed along each leg from DO_CHANGE_SPEED, "
-                f"acceleration {settings.accel_xy_mps2:g} m/s^2 (WPNAV_ACCEL), jerk "
-                f"{settings.jerk_mps3:g} m/s^3 (WPNAV_JERK), snap {settings.snap_mps4:.1f} m/s^4"
+                "ArduCopter S-curve legs, each planned from rest to rest: speed along each leg "
+                "from DO_CHANGE_SPEED (a leg after a pass-through waypoint at the speed before "
+                "it unless it has room to change), acceleration "
+                f"{settings.accel_xy_mps2:g} m/s^2 (WPNAV_ACCEL), jerk "
+                f"{settings.jerk_mps3:g} m/s^3 (WPNAV_JERK), snap {settings.snap_mps4:.1f} m/s^4, "
+                f"{START_LAG_S:g} s late start after a hold"
             ),
             "parameters": "ardupilot.parm",
             "start_s": -start.lead_s if not has_takeoff else 0.0,

@@ -25,7 +25,13 @@ from showc.compiled.mission import (
     SPEED_TYPE_DESCENT,
     MissionItem,
 )
-from showc.legs import Kinematics, direction_accel_limit, direction_speed_limit
+from showc.legs import (
+    Kinematics,
+    corner_speed_mps,
+    direction_accel_limit,
+    direction_speed_limit,
+    pass_through_cruise_mps,
+)
 from showc.mavlink import mavlink
 from showc.mavlink.fake.physics import LegMotion
 
@@ -43,6 +49,11 @@ def _unit(delta: np.ndarray) -> np.ndarray:
     return delta / length if length > 1e-9 else np.zeros(3)
 
 
+def _speed_key(item: MissionItem) -> str:
+    """The limit a DO_CHANGE_SPEED sets: ground, climb or descent."""
+    return {SPEED_TYPE_CLIMB: "climb", SPEED_TYPE_DESCENT: "descent"}.get(item.param1, "ground")
+
+
 class AutoMission:
     def __init__(self, vehicle: FakeVehicle) -> None:
         self.vehicle = vehicle
@@ -53,6 +64,10 @@ class AutoMission:
         self.hold_until: float | None = None  # simulated time a waypoint's hold ends
         self.settle_s = 0.0  # the current leg starts on its target: the profile's settle
         self.reached: int | None = None  # MISSION_ITEM_REACHED waiting to be sent
+        # the last leg ended in a pass-through waypoint: a profile planning legs from rest
+        # plans the next one at the speed limits in force before its DO items (showc.legs)
+        self.through = False
+        self.after_hold = False  # the next leg starts from rest after a waypoint's hold
         self.speeds = {  # m/s, set by DO_CHANGE_SPEED: horizontal, climb and descent limits
             "ground": params["WPNAV_SPEED"] / 100,
             "climb": params["WPNAV_SPEED_UP"] / 100,
@@ -72,17 +87,31 @@ class AutoMission:
         accel = direction_accel_limit(
             up, params["WPNAV_ACCEL"] / 100, params["WPNAV_ACCEL_Z"] / 100
         )
-        return Kinematics(accel, jerk, snap)
+        return Kinematics(accel, jerk, snap, self.vehicle.profile.legs_from_rest)
 
     def vertical_kinematics(self) -> Kinematics:
         """The position controller's vertical limits (takeoff, landing)."""
         return Kinematics(self.vehicle.params["WPNAV_ACCEL_Z"] / 100, VERTICAL_JERK_MPS3)
 
-    def leg_speed(self, unit_ned: np.ndarray) -> float:
+    def leg_speed(self, unit_ned: np.ndarray, speeds: dict[str, float] | None = None) -> float:
         """Along-leg speed from the horizontal, climb and descent limits (ArduCopter's rule)."""
         up = np.array([unit_ned[0], unit_ned[1], -unit_ned[2]])
-        s = self.speeds
+        s = self.speeds if speeds is None else speeds
         return direction_speed_limit(up, s["ground"], s["climb"], s["descent"])
+
+    def corner_speed(self, seq: int, target_ned: np.ndarray) -> float | None:
+        """The speed the leg to item `seq` may carry through it into the next waypoint's leg,
+        for a profile that plans legs from rest (`showc.legs.corner_speed_mps`)."""
+        v = self.vehicle
+        if not v.profile.legs_from_rest:
+            return None
+        following = next(
+            (it for it in v.missions[0][seq + 1 :] if it.command != MAV_CMD_DO_CHANGE_SPEED), None
+        )
+        if following is None or following.command != MAV_CMD_NAV_WAYPOINT:
+            return None
+        delta = self.item_target(following) - target_ned
+        return corner_speed_mps(float(np.linalg.norm(delta)), self.leg_kinematics(_unit(delta)))
 
     def start(self, now: float) -> None:
         """Entering AUTO: fly from the current item (at least item 1; 0 is home)."""
@@ -121,6 +150,8 @@ class AutoMission:
         late = min(sim_now - self.hold_until, dt)
         self.hold_until = None
         v = self.vehicle
+        item = v.missions[0][v.mission.current_seq]
+        self.after_hold = item.command == MAV_CMD_NAV_WAYPOINT and item.param1 > 0
         if v.missions[0][v.mission.current_seq].command == MAV_CMD_NAV_LAND:
             v.landing_phase = "descent"  # settled over the spot
             return late
@@ -144,15 +175,14 @@ class AutoMission:
         items, f = v.missions[0], v.flight
         if advance:
             v.mission.current_seq += 1
+        before = dict(self.speeds)  # the limits a leg after a pass-through is planned at
         late: dict[str, float] = {}  # vertical speeds that reach only the next leg
         walked = 0  # DO items run since the last NAV item
         while v.mission.current_seq < len(items):
             seq = v.mission.current_seq
             item = items[seq]
             if item.command == MAV_CMD_DO_CHANGE_SPEED:
-                key = {SPEED_TYPE_CLIMB: "climb", SPEED_TYPE_DESCENT: "descent"}.get(
-                    item.param1, "ground"
-                )
+                key = _speed_key(item)
                 if item.param2 > 0:
                     if walked and key != "ground" and v.profile.late_vertical_speeds:
                         late[key] = item.param2
@@ -179,8 +209,21 @@ class AutoMission:
                 unit = _unit(target - f.position_ned_m)
                 if stop:
                     self._settle_if_there(target)
-                f.start_leg(target, self.leg_speed(unit), stop, self.leg_kinematics(unit))
+                end = None if stop else self.corner_speed(seq, target)
+                kinematics = self.leg_kinematics(unit)
+                speed = self.leg_speed(unit)
+                cruise = speed
+                if self.through:
+                    length = float(np.linalg.norm(target - f.position_ned_m))
+                    planned = self.leg_speed(unit, before)
+                    cruise = pass_through_cruise_mps(length, kinematics, speed, planned)
+                delay = v.profile.start_lag_s if self.after_hold else 0.0
+                f.start_leg(target, cruise, stop, kinematics, end, delay)
+                self.through = end is not None
+                self.after_hold = False
             elif item.command == MAV_CMD_NAV_LAND:
+                self.through = False
+                self.after_hold = False
                 target = self.item_target(item) if (item.x or item.y) else f.position_ned_m.copy()
                 target[2] = f.position_ned_m[2]
                 self._settle_if_there(target)

@@ -93,14 +93,17 @@ class LegMotion:
         stop: bool,
         speed_mps: float,
         kinematics: Kinematics,
+        end_mps: float | None = None,
+        delay_s: float = 0.0,
     ) -> None:
         self.start_m = start_m  # (3,) NED
         self.target_m = target_m  # (3,) NED
         delta = target_m - start_m
         self.length_m = float(np.linalg.norm(delta))
         self.unit = delta / self.length_m if self.length_m > 1e-9 else np.zeros(3)
-        self.phases = leg_phases(self.length_m, speed_mps, cruise_mps, stop, kinematics)
-        self.duration_s = sum(p.duration_s for p in self.phases)
+        self.phases = leg_phases(self.length_m, speed_mps, cruise_mps, stop, kinematics, end_mps)
+        self.delay_s = delay_s  # at rest on the start before the leg flies
+        self.duration_s = delay_s + sum(p.duration_s for p in self.phases)
         self.end_speed_mps = self.phases[-1].v_end_mps if self.phases else 0.0
         if stop:
             self.end_speed_mps = 0.0
@@ -110,6 +113,9 @@ class LegMotion:
     def state(self, t_s: float) -> tuple[float, float]:
         """(distance along the leg, speed) t_s into it."""
         travelled = 0.0
+        t_s -= self.delay_s
+        if t_s <= 0.0:
+            return 0.0, 0.0
         for phase in self.phases:
             if t_s <= phase.duration_s:
                 accel = (phase.v_end_mps - phase.v_start_mps) / phase.duration_s
@@ -211,9 +217,13 @@ class PointMass:
         cruise_mps: float,
         stop: bool,
         kinematics: Kinematics | None = None,
+        end_mps: float | None = None,
+        delay_s: float = 0.0,
     ) -> None:
         """Fly straight to target_m (NED) at up to cruise_mps, within the speed limits;
-        speed changes limited by `kinematics` (default: the fleet's acceleration, no jerk)."""
+        speed changes limited by `kinematics` (default: the fleet's acceleration, no jerk);
+        a leg that does not stop slows to `end_mps` at its end when that is slower; the leg
+        waits `delay_s` at rest before it flies."""
         speed_in = float(np.linalg.norm(self.velocity_ned_mps))
         delta = target_m - self.position_ned_m
         length = float(np.linalg.norm(delta))
@@ -233,6 +243,8 @@ class PointMass:
             stop,
             speed_in,
             kinematics or Kinematics(self.limits.max_accel_mps2),
+            end_mps,
+            delay_s,
         )
 
     def step_leg(self, dt: float) -> LegMotion | None:

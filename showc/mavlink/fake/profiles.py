@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 from showc.errors import LinkError
-from showc.legs import SETTLE_S
+from showc.legs import SETTLE_S, START_LAG_S
 from showc.mavlink import mavlink
 from showc.mavlink.protocol import COPTER_MODES, ITEM_TIMEOUT_S, MAX_RETRIES
 
@@ -61,6 +61,11 @@ class Profile:
     # climb or descent speed among the later ones takes effect from the next leg (ArduCopter,
     # measured: sitl_tests/README.md, "DO_CHANGE_SPEED order")
     late_vertical_speeds: bool = False
+    # every AUTO leg planned from rest to rest, so a short leg is flown below its cruise speed
+    # even between pass-through waypoints (ArduCopter's SCurve: legs.rest_to_rest_peak_mps)
+    legs_from_rest: bool = False
+    # a leg from rest after a waypoint's hold starts this late (ArduCopter: legs.START_LAG_S)
+    start_lag_s: float = 0.0
 
 
 ARDUPILOT = Profile(
@@ -84,6 +89,8 @@ ARDUPILOT = Profile(
     boot=Boot(mission_store_s=3.0, home_s=20.0, position_s=45.0),
     settle_s=SETTLE_S,
     late_vertical_speeds=True,
+    legs_from_rest=True,
+    start_lag_s=START_LAG_S,
 )
 
 # PX4's custom mode of AUTO.LOITER ("Hold"): main mode 4 << 16 | sub mode 3 << 24
