@@ -31,10 +31,15 @@ import numpy as np
 MIN_LEG_SPEED_MPS = 0.1
 # ArduCopter 4.7 takes about this long to complete a leg that starts on its own target (within
 # WPNAV_RADIUS): the first waypoint right above the takeoff was reported reached 0.42-0.68 s
-# after NAV_TAKEOFF, and NAV_LAND's flight to the spot it is already above took 0.38-0.62 s
-# before the descent (ArduCopter SITL, bench/sitl_arrivals.py on sitl_tests/four_drones*.yaml;
-# the S-curve alone gives 0.08 s and 0 s). A leg that really moves has no such delay.
+# after NAV_TAKEOFF (ArduCopter SITL, bench/sitl_arrivals.py on sitl_tests/four_drones*.yaml;
+# the S-curve alone gives 0.08 s). A leg that really moves has no such delay.
 SETTLE_S = 0.5
+# NAV_LAND first flies to its spot at the current altitude; ArduCopter 4.7 began the descent
+# 0.25-1.2 s after the held stop above the spot ended: longest where the drone sat a few cm
+# above its waypoint after a fast descent, shortest after a calm approach (SITL,
+# bench/sitl_arrivals.py on full_show_64 and sitl_tests/four_drones*.yaml, touchdowns at the
+# landing speed without braking). The model takes the middle.
+LAND_SETTLE_S = 0.7
 # ArduCopter 4.7 starts a leg from rest after a waypoint's hold about this late against its
 # S-curve: the vehicle lags the accelerating target and the S-curve's clock is slowed to
 # match (AC_WPNav's track scaler). On SITL the 12 legs after holds of shows/full_show_64.yaml
@@ -315,9 +320,12 @@ def pass_through_cruise_mps(
     then (`planned_mps` along it), and applies the leg's own DO_CHANGE_SPEED (`set_mps`) once
     it has begun, within the constant-speed stretch of that plan (SCurve::set_speed_max): a
     slower speed only where the stretch lasts twelve jerk times, a faster one at most the
-    stretch over twelve jerk times. On SITL a 1.65 m leg set to 1.0 m/s after a 2.9 m/s one
-    was flown 0.47 s faster than set, and an 8.5 m descent planned at 1.4 m/s and set to
-    2.0 m/s was flown at 1.8 m/s."""
+    stretch over twelve jerk times. The jerk time is the S-curve's jerk ramp, jerk * pi /
+    (2 * snap), as ArduCopter 4.7 flew it: SCurve's source also has a shorter snap-limited
+    time for small changes, but on SITL an 8.51 m descent planned at 1.38 m/s and set to
+    2.03 m/s was flown at 1.82 m/s (the ramp's 0.33 s gives 1.81, the snap-limited 0.18 s the
+    full 2.03), while a 15.8 m one from 1.05 m/s reached its 2.05 m/s. A 1.65 m leg set to
+    1.0 m/s after a 2.9 m/s one was flown 0.47 s faster than set."""
     if not kin.legs_from_rest:
         return set_mps
     peak = rest_to_rest_peak_mps(length_m, kin)
@@ -326,10 +334,7 @@ def pass_through_cruise_mps(
         return min(set_mps, peak)
     # the constant-speed stretch of the leg as planned, and SCurve's time for a speed change
     stretch_m = max(length_m - 2.0 * _change(kin, 0.0, planned).length_m, 0.0)
-    jerk_time_s = min(
-        (abs(set_mps - planned) * math.pi / (4.0 * kin.snap_mps4)) ** (1.0 / 3.0),
-        kin.jerk_mps3 * math.pi / (2.0 * kin.snap_mps4),
-    )
+    jerk_time_s = kin.jerk_mps3 * math.pi / (2.0 * kin.snap_mps4)
     if set_mps < planned:
         return set_mps if stretch_m / planned > 12.0 * jerk_time_s else planned
     reachable = stretch_m / (12.0 * jerk_time_s)

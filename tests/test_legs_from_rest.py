@@ -107,3 +107,14 @@ def test_a_leg_after_a_pass_through_waypoint_changes_speed_only_where_it_has_roo
     assert pass_through_cruise_mps(200.0, ARDUCOPTER, set_mps=6.0, planned_mps=1.0) == 6.0
     # legs not planned from rest simply fly their set speed
     assert pass_through_cruise_mps(1.65, POINT_MASS_SCURVE, set_mps=1.0, planned_mps=2.9) == 1.0
+
+
+def test_a_faster_speed_after_a_pass_through_waypoint_is_capped_as_sitl_flew_it() -> None:
+    from showc.legs import pass_through_cruise_mps
+
+    # full_show_64's drone_019 on ArduCopter 4.7 SITL: an 8.51 m descent planned at 1.38 m/s
+    # and set to 2.03 m/s was flown at 1.82 m/s (a snap-limited jerk time would give 2.03)
+    capped = pass_through_cruise_mps(8.51, ARDUCOPTER, set_mps=2.03, planned_mps=1.376)
+    assert capped == pytest.approx(1.82, abs=0.03)
+    # drone_002's 15.8 m descent from 1.05 m/s reached its 2.05 m/s
+    assert pass_through_cruise_mps(15.77, ARDUCOPTER, set_mps=2.05, planned_mps=1.047) == 2.05

@@ -13,7 +13,7 @@ from test_missions_fixtures import PAPER, compile_with_missions, endpoints_for
 from showc import geo
 from showc.compiled.mission import MissionItem, read_waypoints
 from showc.compiled.show import read_compiled
-from showc.legs import SETTLE_S, START_LAG_S
+from showc.legs import LAND_SETTLE_S, SETTLE_S, START_LAG_S
 from showc.mavlink import mavlink, mavutil
 from showc.mavlink.fake import FakeFleet, homes_for_show
 from showc.mavlink.fake.mission import ardupilot_stored, home_item
@@ -309,7 +309,13 @@ def test_auto_arrivals_follow_the_planned_times(tmp_path: Path) -> None:
     # when it completes, after its hold, and only the last of a waypoint and its DO items),
     # with ArduCopter's settle over a spot it is already at, its legs planned from rest and
     # their late start after a hold, which the model predicts
-    profile = replace(GENERIC, settle_s=SETTLE_S, legs_from_rest=True, start_lag_s=START_LAG_S)
+    profile = replace(
+        GENERIC,
+        settle_s=SETTLE_S,
+        land_settle_s=LAND_SETTLE_S,
+        legs_from_rest=True,
+        start_lag_s=START_LAG_S,
+    )
     with FakeFleet(
         4, 0, homes=homes, limits=show.limits, speedup=speedup, autopilot=profile
     ) as fleet:

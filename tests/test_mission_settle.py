@@ -1,6 +1,7 @@
-"""ArduCopter's settle: a leg that starts on its own target (the first formation point right
-above the takeoff, NAV_LAND over its spot) takes `SETTLE_S` to complete on ArduCopter 4.7
-SITL, which the leg model alone gives as 0.08 s and 0 s. The missions are timed with it."""
+"""ArduCopter's settle: a leg that starts on its own target takes time to complete on
+ArduCopter 4.7 SITL, which the leg model alone gives as 0.08 s and 0 s: the first formation
+point right above the takeoff `SETTLE_S`, NAV_LAND's flight to the spot it is above
+`LAND_SETTLE_S`. The missions are timed with both."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ from test_missions_fixtures import compile_with_missions
 from showc.compiled.mission import MAV_CMD_NAV_LAND
 from showc.compiled.show import read_compiled
 from showc.emit.missions import build_mission
-from showc.legs import SETTLE_S, START_LAG_S, mission_motion
+from showc.legs import LAND_SETTLE_S, SETTLE_S, START_LAG_S, mission_motion
 from showc.script_file import load_show
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -43,7 +44,25 @@ def test_the_first_point_above_the_takeoff_and_the_landing_settle(above_homes) -
         assert legs.hold_s[1] > 0
         assert np.all(settle[2:-1] == START_LAG_S)
         assert built.mission.items[legs.seq[-1]].command == MAV_CMD_NAV_LAND
-        assert settle[-1] == SETTLE_S
+        assert settle[-1] == LAND_SETTLE_S
+
+
+def test_the_landing_touches_down_at_the_landing_speed_without_braking(above_homes) -> None:
+    # ArduCopter does not slow for the ground (SITL: "SIM Hit ground at 0.999 m/s"): the
+    # predicted descent keeps the landing speed to the touchdown, which is its arrival
+    for built in above_homes:
+        legs = built.legs
+        assert legs is not None
+        motion = mission_motion(legs)
+        touchdown = float(motion.arrivals_s[-1])
+        _p, v, _k = motion.state_at(np.array([touchdown - 0.05, touchdown + 0.05]))
+        land_speed = float(legs.cruise_mps[-1])
+        assert -v[0, 2] == pytest.approx(land_speed, rel=1e-6)
+        assert np.all(v[1] == 0.0)  # at rest on the ground after it
+        held = float(motion.arrivals_s[-2] + legs.hold_s[-2])
+        height = float(legs.targets_m[-2][2] - legs.targets_m[-1][2])
+        # the settle, the jerk-limited start of the descent and the descent itself
+        assert touchdown - held > LAND_SETTLE_S + height / land_speed
 
 
 def test_the_settle_is_in_the_predicted_times_and_the_first_point_is_still_on_time(
@@ -60,13 +79,13 @@ def test_the_settle_is_in_the_predicted_times_and_the_first_point_is_still_on_ti
         assert abs(first["predicted_s"] - first["planned_s"]) < 0.1
         # the motion rests SETTLE_S at the top of the climb before the first point counts
         assert motion.arrivals_s[1] - motion.arrivals_s[0] >= SETTLE_S
-        # NAV_LAND: SETTLE_S over the spot before the descent starts
+        # NAV_LAND: LAND_SETTLE_S over the spot before the descent starts
         climb_down = motion.arrivals_s[-1] - motion.arrivals_s[-2] - legs.hold_s[-2]
         without = mission_motion(
             type(legs)(**{**legs.__dict__, "settle_s": np.zeros(len(legs.seq))})
         )
         climb_down_without = without.arrivals_s[-1] - without.arrivals_s[-2] - legs.hold_s[-2]
-        assert climb_down - climb_down_without == pytest.approx(SETTLE_S, abs=1e-9)
+        assert climb_down - climb_down_without == pytest.approx(LAND_SETTLE_S, abs=1e-9)
 
 
 def test_a_first_leg_that_moves_has_no_settle(tmp_path: Path) -> None:

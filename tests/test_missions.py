@@ -127,7 +127,8 @@ def test_mission_layout_and_timing(show) -> None:
         holds = [
             it.param1 for it in items if it.command == ms.MAV_CMD_NAV_WAYPOINT and it.param1 > 0
         ]
-        assert holds == [pytest.approx(2.0)]
+        # the plan's 2 s hold, and LAND_HOLD_S at the last waypoint before NAV_LAND
+        assert holds == [pytest.approx(2.0), pytest.approx(ms.LAND_HOLD_S)]
         # Speed-solved legs: the modelled arrivals follow the plan.
         assert built.max_arrival_error_s < 0.05
         assert all(0 < s <= show.limits.max_speed_xy_mps for s in built.speeds_mps)

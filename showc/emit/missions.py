@@ -59,6 +59,7 @@ from showc.compiled.mission import (
 )
 from showc.emit.compiled import accel_row_table, csv_bytes, fleet_part
 from showc.legs import (
+    LAND_SETTLE_S,
     SETTLE_S,
     START_LAG_S,
     Kinematics,
@@ -438,6 +439,12 @@ def start_plan(show: Show, trajectory: ShowTrajectory, settings: VehicleSettings
     return StartPlan(climb_s, math.ceil(lead_s * 10.0) / 10.0)
 
 
+# The last waypoint before NAV_LAND is held this long. After an unheld stop ArduCopter 4.7
+# began NAV_LAND's descent 0.9-1.9 s after the stop completed (full_show_64 on SITL, the drone
+# still bouncing from the stop); after a 1 s hold, 0.25-1.2 s after it (LAND_SETTLE_S), and a
+# 2 s hold shortened that no further.
+LAND_HOLD_S = 1.0
+
 # A waypoint without a hold that another waypoint follows is flown through by ArduCopter, but
 # the plan starts at rest on its first formation point: without a planned hold there, the
 # missions arrive this long before show time 0 and hold (whole seconds, as ArduCopter keeps
@@ -662,6 +669,9 @@ def _build_mission(
                 # wait for the plan's departure: the hold re-syncs the mission with the plan
                 wait = round(float(times[b]) + hold_after - START_LAG_S - arrival)
                 hold = float(min(max(wait, 1), MAX_HOLD_S))
+            elif stop and final and end == b:
+                # the stop before NAV_LAND, held so that the descent starts from a settled hover
+                hold = LAND_HOLD_S
             clock = arrival + hold
             items.append(
                 positioned(
@@ -684,8 +694,10 @@ def _build_mission(
     items.append(change_speed(SPEED_TYPE_DESCENT, land))
     items.append(positioned(MAV_CMD_NAV_LAND, MAV_FRAME_GLOBAL_RELATIVE_ALT, land_geo, 0.0))
     touchdown = float(times[descent.stop]) if descent is not None else None
-    # NAV_LAND first flies to the spot it is above: ArduCopter's settle (SETTLE_S)
-    navs.append((len(items) - 1, land, True, 0.0, vertical, touchdown, SETTLE_S))
+    # NAV_LAND first flies to the spot it is above (LAND_SETTLE_S); it does not brake at the
+    # ground but touches down at the landing speed (SITL: "SIM Hit ground at 0.999 m/s"), so
+    # the leg does not stop
+    navs.append((len(items) - 1, land, False, 0.0, vertical, touchdown, LAND_SETTLE_S))
     mission = Mission(tuple(items))
     flown = mission_legs(mission, navs, t0, show)
     motion = mission_motion(flown)
@@ -849,10 +861,11 @@ def _planned_speeds(
 
 
 def _pass_through(legs: MissionLegs | None) -> int:
-    """NAV_WAYPOINTs of a mission flown through without stopping or holding."""
+    """NAV_WAYPOINTs of a mission flown through without stopping or holding (NAV_LAND, the
+    last leg, touches down without braking but passes through nothing)."""
     if legs is None:
         return 0
-    return int(np.count_nonzero(~legs.stop.astype(bool) & (legs.hold_s <= 0)))
+    return int(np.count_nonzero(~legs.stop[:-1].astype(bool) & (legs.hold_s[:-1] <= 0)))
 
 
 def setpoint_table(
@@ -960,8 +973,9 @@ def missions_section(
         "to reach its set speed (chains of pass_through_waypoints) is predicted as late as "
         "ArduCopter flies it: max_arrival_error_s is what AUTO will do, not a model error; "
         "measured on ArduCopter 4.7 SITL (bench/sitl_arrivals.py), waypoints completed within "
-        "-0.25...+0.5 s of reached_s, except after long descents at the full descent speed "
-        "(up to +1.0 s); `showc fly` streams the verified plan instead"
+        "-0.35...+0.55 s of reached_s and touchdowns came -0.6...+0.9 s from it (NAV_LAND's "
+        "descent starts 0.25-1.2 s after the last hold); `showc fly` streams the verified plan "
+        "instead"
     )
     return {
         "missions": {

@@ -226,7 +226,7 @@ class AutoMission:
                 self.after_hold = False
                 target = self.item_target(item) if (item.x or item.y) else f.position_ned_m.copy()
                 target[2] = f.position_ned_m[2]
-                self._settle_if_there(target)
+                self._settle_if_there(target, v.profile.land_settle_s)
                 unit = _unit(target - f.position_ned_m)
                 f.start_leg(target, self.leg_speed(unit), True, self.leg_kinematics(unit))
                 v.landing_phase = "approach"
@@ -242,12 +242,14 @@ class AutoMission:
         self._send_reached()
         f.stop_here()  # mission done: hover (LOITER-like)
 
-    def _settle_if_there(self, target_ned: np.ndarray) -> None:
-        """A stop within WPNAV_RADIUS of where the leg starts takes the profile's settle."""
+    def _settle_if_there(self, target_ned: np.ndarray, settle_s: float | None = None) -> None:
+        """A stop within WPNAV_RADIUS of where the leg starts takes the profile's settle
+        (`settle_s`, default the profile's waypoint settle)."""
         v = self.vehicle
         radius_m = v.params["WPNAV_RADIUS"] / 100
         distance = float(np.linalg.norm(target_ned - v.flight.position_ned_m))
-        self.settle_s = v.profile.settle_s if distance < radius_m else 0.0
+        settle = v.profile.settle_s if settle_s is None else settle_s
+        self.settle_s = settle if distance < radius_m else 0.0
 
     def complete(self, now: float) -> None:
         """The current NAV item is done (arrived, its hold over): on to the next."""

@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 from showc.errors import LinkError
-from showc.legs import SETTLE_S, START_LAG_S
+from showc.legs import LAND_SETTLE_S, SETTLE_S, START_LAG_S
 from showc.mavlink import mavlink
 from showc.mavlink.protocol import COPTER_MODES, ITEM_TIMEOUT_S, MAX_RETRIES
 
@@ -57,6 +57,8 @@ class Profile:
     # time to complete a stop within WPNAV_RADIUS of where the leg starts (the first waypoint
     # above the takeoff, NAV_LAND over its spot): ArduCopter's, as measured (legs.SETTLE_S)
     settle_s: float = 0.0
+    # NAV_LAND's flight to the spot it is above, before the descent (legs.LAND_SETTLE_S)
+    land_settle_s: float = 0.0
     # of several DO items before a NAV item, only the first runs before its leg starts; a
     # climb or descent speed among the later ones takes effect from the next leg (ArduCopter,
     # measured: sitl_tests/README.md, "DO_CHANGE_SPEED order")
@@ -88,6 +90,7 @@ ARDUPILOT = Profile(
     sysid_param="MAV_SYSID",
     boot=Boot(mission_store_s=3.0, home_s=20.0, position_s=45.0),
     settle_s=SETTLE_S,
+    land_settle_s=LAND_SETTLE_S,
     late_vertical_speeds=True,
     legs_from_rest=True,
     start_lag_s=START_LAG_S,

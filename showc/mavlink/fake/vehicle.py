@@ -365,7 +365,9 @@ class FakeVehicle:
             final = params["LAND_SPEED"] / 100
             above = height > low + 1e-3 and high > final
             down = np.array([f.position_ned_m[0], f.position_ned_m[1], -low if above else 0.0])
-            f.start_leg(down, high if above else final, not above, self.auto.vertical_kinematics())
+            # the last stretch does not brake: ArduCopter touches down at LAND_SPEED
+            # (SITL: "SIM Hit ground at 0.999 m/s")
+            f.start_leg(down, high if above else final, False, self.auto.vertical_kinematics())
         if f.step_leg(dt) is not None and f.on_ground:
             f.position_ned_m[2] = 0.0
             f.velocity_ned_mps = np.zeros(3)
