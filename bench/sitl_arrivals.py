@@ -41,6 +41,7 @@ if not SITL.exists():
     SITL = Path("/work/shared/sitl/arducopter")
 BASE_PORT = 5760
 ARRIVAL_WINDOW_S = 3.0  # a waypoint's arrival is sought this near its predicted time
+TOUCHDOWN_M = 0.05  # on the ground: this near the altitude the drone ends at
 
 
 def wait_heartbeat(conn, system: int, timeout_s: float) -> None:
@@ -243,6 +244,13 @@ def main() -> None:
                 gap = np.linalg.norm(tr[:, 1:] - target, axis=1)
                 gap = np.where(window, gap, np.inf)
                 arrived = float(tr[np.argmin(gap), 0]) if np.isfinite(gap).any() else math.nan
+                if a["command"] == mavlink.MAV_CMD_NAV_LAND and len(tr):
+                    # touchdown: the first moment on the ground (the closest approach to the
+                    # spot can come later, while the landed drone settles)
+                    aloft = np.flatnonzero(tr[:, 3] < tr[-1, 3] - 1.0)
+                    after = tr[aloft[-1] if len(aloft) else 0 :]
+                    ground = after[:, 3] >= tr[-1, 3] - TOUCHDOWN_M
+                    arrived = float(after[np.argmax(ground), 0]) if ground.any() else math.nan
                 rows[r] = (a, seen, arrived, float(gap.min()))
             first = rows[0]  # NAV_TAKEOFF: both clocks from its completion
             errors = []
@@ -251,7 +259,10 @@ def main() -> None:
                 reach = a["reached_s"] - first[0]["reached_s"]
                 flown = arrived - first[1]
                 if a is not first[0]:
-                    errors.append(flown - pred)
+                    # a held waypoint settles onto its point during the hold, so its closest
+                    # approach says nothing of its timing: its completion does
+                    held = a["reached_s"] - a["predicted_s"] > 0.05
+                    errors.append(seen - first[1] - reach if held else flown - pred)
                 print(
                     f"  seq {a['seq']:2d} cmd {a['command']:3d}: arrival predicted {pred:7.2f} s "
                     f"flown {flown:7.2f} s ({flown - pred:+.2f}, closest {gap:.2f} m); "
@@ -259,7 +270,7 @@ def main() -> None:
                     f"({seen - first[1] - reach:+.2f})"
                 )
             worst = max(errors, key=abs, default=math.nan)
-            print(f"  worst arrival error after the takeoff: {worst:+.2f} s")
+            print(f"  worst timing error after the takeoff (completion where held): {worst:+.2f} s")
             results.append(
                 {"drone": names[k], "reached": reached[k], "landed_miss_m": miss,
                  "track": track[k]}
