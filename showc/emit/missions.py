@@ -699,7 +699,7 @@ def _build_mission(
     # the leg does not stop
     navs.append((len(items) - 1, land, False, 0.0, vertical, touchdown, LAND_SETTLE_S))
     mission = Mission(tuple(items))
-    flown = mission_legs(mission, navs, t0, show)
+    flown = mission_legs(mission, navs, t0, show, settings)
     motion = mission_motion(flown)
     arrivals: list[dict[str, Any]] = []
     planned_arrivals: list[tuple[int, float]] = []
@@ -802,9 +802,11 @@ def mission_legs(
     navs: list[_Nav],
     start_s: float,
     show: Show,
+    settings: VehicleSettings,
 ) -> MissionLegs:
     """The legs the mission's stored numbers fly (positions from the quantised items, back in
-    the show frame): what the verifier checks and the arrival model times."""
+    the show frame): what the verifier checks and the arrival model times (`settings`: the
+    parameters the mission starts AUTO with)."""
     origin = (show.latitude_deg, show.longitude_deg, show.altitude_amsl_m)
     home = mission.home
     rows = []
@@ -828,17 +830,20 @@ def mission_legs(
         kinematics=tuple(n[4] for n in navs),
         seq=tuple(n[0] for n in navs),
         settle_s=np.array([n[6] for n in navs]),
-        planned_mps=_planned_speeds(mission, [n[0] for n in navs], home_m, targets, show),
+        planned_mps=_planned_speeds(mission, [n[0] for n in navs], home_m, targets, settings),
     )
 
 
 def _planned_speeds(
-    mission: Mission, seqs: list[int], start_m: np.ndarray, targets_m: np.ndarray, show: Show
+    mission: Mission,
+    seqs: list[int],
+    start_m: np.ndarray,
+    targets_m: np.ndarray,
+    settings: VehicleSettings,
 ) -> np.ndarray:
     """Along each leg (m,), the speed the limits in force before its own DO_CHANGE_SPEED items
     give: AUTO starts at WPNAV_SPEED, _UP and _DN (OUT/ardupilot.parm), and each DO item
     changes one of them for the legs after it."""
-    settings = vehicle_settings(show)
     limits = {
         SPEED_TYPE_GROUND: settings.speed_xy_mps,
         SPEED_TYPE_CLIMB: settings.speed_up_mps,

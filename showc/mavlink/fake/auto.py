@@ -152,7 +152,7 @@ class AutoMission:
         v = self.vehicle
         item = v.missions[0][v.mission.current_seq]
         self.after_hold = item.command == MAV_CMD_NAV_WAYPOINT and item.param1 > 0
-        if v.missions[0][v.mission.current_seq].command == MAV_CMD_NAV_LAND:
+        if item.command == MAV_CMD_NAV_LAND:
             v.landing_phase = "descent"  # settled over the spot
             return late
         self.complete(now)
