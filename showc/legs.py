@@ -191,6 +191,66 @@ def leg_phases(
     return [p for p in both(0.5 * (lo + hi)) if p.duration_s > 0]
 
 
+@dataclass(frozen=True)
+class PassThroughPlan:
+    """How ArduCopter flies a leg entered through a pass-through waypoint whose own
+    DO_CHANGE_SPEED changes its speed (`pass_through_phases`)."""
+
+    planned_mps: float  # along the leg, at the limits in force when it was planned
+    change_after_s: float  # from the switch onto the leg until the speed change starts
+
+
+def pass_through_plan(
+    length_m: float,
+    kin: Kinematics,
+    planned_mps: float,
+    previous_mps: float,
+    previous_kin: Kinematics,
+) -> PassThroughPlan:
+    """When the speed of a leg entered through a pass-through waypoint starts to change.
+
+    ArduCopter plans the leg from rest at `planned_mps` (its SCurve, capped by its
+    `rest_to_rest_peak_mps`) and starts it while the previous leg, flown at `previous_mps`,
+    still brakes: the two overlap for the shorter of the previous leg's braking and this leg's
+    acceleration, and the waypoint is reached (the leg's DO items run) halfway through that
+    overlap. SCurve::set_speed_max then changes the speed only after the leg's planned
+    acceleration has ended. On SITL a 15.8 m descent planned at 1.05 m/s and set to 2.05 m/s
+    kept about 1 m/s for 0.75 s after its waypoint before it sped up; timed as if it sped up
+    at once it arrived 0.40 s late."""
+    planned = min(planned_mps, rest_to_rest_peak_mps(length_m, kin))
+    accelerating_s = kin.ramp_s(planned)
+    braking_s = previous_kin.ramp_s(previous_mps)
+    overlap_s = min(accelerating_s, braking_s)
+    return PassThroughPlan(planned, max(accelerating_s - 0.5 * overlap_s, 0.0))
+
+
+def pass_through_phases(
+    length_m: float,
+    v_in_mps: float,
+    cruise_mps: float,
+    stop_at_end: bool,
+    kin: Kinematics,
+    end_mps: float | None,
+    plan: PassThroughPlan,
+) -> list[Phase]:
+    """The phases of a leg entered through a pass-through waypoint at `v_in_mps` whose cruise
+    speed its DO items change from `plan.planned_mps` to `cruise_mps`: to the planned speed,
+    held until `plan.change_after_s` after the switch, then on as `leg_phases` flies it."""
+    planned = plan.planned_mps
+    if abs(cruise_mps - planned) < 1e-6 or planned <= 0.0:
+        return leg_phases(length_m, v_in_mps, cruise_mps, stop_at_end, kin, end_mps)
+    first = [_change(kin, v_in_mps, planned)] if abs(v_in_mps - planned) > 1e-9 else []
+    held_s = plan.change_after_s - sum(p.duration_s for p in first)
+    if held_s > 0.0:
+        first.append(Phase(held_s, planned, planned))
+    covered = sum(p.length_m for p in first)
+    rest = leg_phases(length_m - covered, planned, cruise_mps, stop_at_end, kin, end_mps)
+    braking = rest_to_rest_peak_mps(length_m, kin) <= planned  # no room: fly it as before
+    if covered >= length_m or braking or not rest:
+        return leg_phases(length_m, v_in_mps, cruise_mps, stop_at_end, kin, end_mps)
+    return [p for p in first if p.duration_s > 0] + rest
+
+
 def leg_motion(
     length_m: float,
     v_in_mps: float,
@@ -321,10 +381,11 @@ def pass_through_cruise_mps(
     it has begun, within the constant-speed stretch of that plan (SCurve::set_speed_max): a
     slower speed only where the stretch lasts twelve jerk times, a faster one at most the
     stretch over twelve jerk times. The jerk time is the S-curve's jerk ramp, jerk * pi /
-    (2 * snap), as ArduCopter 4.7 flew it: SCurve's source also has a shorter snap-limited
-    time for small changes, but on SITL an 8.51 m descent planned at 1.38 m/s and set to
-    2.03 m/s was flown at 1.82 m/s (the ramp's 0.33 s gives 1.81, the snap-limited 0.18 s the
-    full 2.03), while a 15.8 m one from 1.05 m/s reached its 2.05 m/s. A 1.65 m leg set to
+    (2 * snap), as ArduCopter 4.7 flew it: SCurve's source takes the smaller of that and a
+    snap-limited time written as powf(x, 1/3), whose integer 1/3 makes it 1 s, so the ramp
+    wins below 1 s. On SITL an 8.51 m descent planned at 1.38 m/s and set to 2.03 m/s was
+    flown at 1.82 m/s (the ramp's 0.33 s gives 1.81; a true cube root, 0.18 s, the full
+    2.03), while a 15.8 m one from 1.05 m/s reached its 2.05 m/s. A 1.65 m leg set to
     1.0 m/s after a 2.9 m/s one was flown 0.47 s faster than set."""
     if not kin.legs_from_rest:
         return set_mps
@@ -359,6 +420,7 @@ def mission_motion(legs: MissionLegs) -> Motion:
         and legs.kinematics[k].legs_from_rest
         for k in range(len(legs.targets_m))
     ]
+    previous_cruise = 0.0  # the top speed of the leg before
     for k, target in enumerate(legs.targets_m):
         delta = target - position
         length = float(np.linalg.norm(delta))
@@ -375,10 +437,19 @@ def mission_motion(legs: MissionLegs) -> Motion:
             speed = 0.0
         at = position
         cruise = float(legs.cruise_mps[k])
+        kin = legs.kinematics[k]
+        phases = None
         if k > 0 and through[k - 1]:
             planned = legs.cruise_mps[k - 1] if legs.planned_mps is None else legs.planned_mps[k]
-            cruise = pass_through_cruise_mps(length, legs.kinematics[k], cruise, float(planned))
-        for phase in leg_phases(length, speed, cruise, stop, legs.kinematics[k], end):
+            cruise = pass_through_cruise_mps(length, kin, cruise, float(planned))
+            plan = pass_through_plan(
+                length, kin, float(planned), previous_cruise, legs.kinematics[k - 1]
+            )
+            phases = pass_through_phases(length, speed, cruise, stop, kin, end, plan)
+        if phases is None:
+            phases = leg_phases(length, speed, cruise, stop, kin, end)
+        previous_cruise = max((p.v_end_mps for p in phases), default=0.0)
+        for phase in phases:
             if phase.duration_s <= 0:
                 continue
             accel = (phase.v_end_mps - phase.v_start_mps) / phase.duration_s

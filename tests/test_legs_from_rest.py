@@ -6,6 +6,8 @@ shows/full_show_64.yaml); the leg model now gives that time."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -118,3 +120,52 @@ def test_a_faster_speed_after_a_pass_through_waypoint_is_capped_as_sitl_flew_it(
     assert capped == pytest.approx(1.82, abs=0.03)
     # drone_002's 15.8 m descent from 1.05 m/s reached its 2.05 m/s
     assert pass_through_cruise_mps(15.77, ARDUCOPTER, set_mps=2.05, planned_mps=1.047) == 2.05
+
+
+def test_a_speed_change_after_a_pass_through_waits_for_the_planned_acceleration() -> None:
+    from showc.legs import pass_through_phases, pass_through_plan
+
+    # full_show_64's drone_002 on ArduCopter 4.7 SITL: after a 1.21 m leg at 1.35 m/s, a
+    # 15.76 m descent planned at 1.05 m/s and set to 2.05 m/s kept about 1 m/s for 0.75 s
+    # before it sped up, and arrived 0.40 s later than a model speeding up at the waypoint
+    plan = pass_through_plan(15.76, ARDUCOPTER, 1.047, 1.35, ARDUCOPTER)
+    assert plan.planned_mps == pytest.approx(1.047)
+    # SCurve starts the leg halfway through the overlap with the braking of the one before
+    # and changes its speed only once the planned acceleration from rest is over
+    accelerating_s = ARDUCOPTER.ramp_s(1.047)
+    assert plan.change_after_s == pytest.approx(0.5 * accelerating_s, rel=1e-6)
+    phases = pass_through_phases(15.76, 1.32, 2.05, True, ARDUCOPTER, None, plan)
+    at_once = leg_phases(15.76, 1.32, 2.05, True, ARDUCOPTER)
+    assert sum(p.length_m for p in phases) == pytest.approx(15.76, abs=1e-6)
+    late_s = sum(p.duration_s for p in phases) - sum(p.duration_s for p in at_once)
+    assert 0.2 < late_s < 0.4
+    assert max(p.v_end_mps for p in phases) == pytest.approx(2.05)
+    # no speed above the planned one until the change starts
+    elapsed = 0.0
+    for phase in phases:
+        if elapsed + phase.duration_s <= plan.change_after_s:
+            assert max(phase.v_start_mps, phase.v_end_mps) <= 1.32 + 1e-9
+        elapsed += phase.duration_s
+    # a leg whose DO items leave its speed alone flies as before
+    same = pass_through_phases(15.76, 1.32, 1.047, True, ARDUCOPTER, None, plan)
+    assert same == leg_phases(15.76, 1.32, 1.047, True, ARDUCOPTER)
+    # the mission's motion: the long leg after the pass-through arrives that much later than
+    # a leg that had been planned at its set speed
+    legs = _chain([1.21, 15.76], [2.0, 2.05], ARDUCOPTER)
+    late = mission_motion(dataclasses.replace(legs, planned_mps=np.array([2.0, 1.047])))
+    prompt = mission_motion(dataclasses.replace(legs, planned_mps=np.array([2.0, 2.05])))
+    assert 0.2 < late.arrivals_s[1] - prompt.arrivals_s[1] < 0.6
+    assert late.arrivals_s[0] == pytest.approx(prompt.arrivals_s[0])
+
+
+def test_the_fake_ardupilot_flies_the_pass_through_speed_change_as_the_model() -> None:
+    from showc.legs import pass_through_phases, pass_through_plan
+    from showc.mavlink.fake.physics import LegMotion
+
+    plan = pass_through_plan(15.76, ARDUCOPTER, 1.047, 1.35, ARDUCOPTER)
+    leg = LegMotion(
+        np.zeros(3), np.array([0.0, 0.0, 15.76]), 2.05, True, 1.32, ARDUCOPTER, None, 0.0, plan
+    )
+    model = pass_through_phases(15.76, 1.32, 2.05, True, ARDUCOPTER, None, plan)
+    assert leg.duration_s == pytest.approx(sum(p.duration_s for p in model))
+    assert leg.top_speed_mps == pytest.approx(2.05)

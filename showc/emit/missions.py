@@ -978,7 +978,7 @@ def missions_section(
         "to reach its set speed (chains of pass_through_waypoints) is predicted as late as "
         "ArduCopter flies it: max_arrival_error_s is what AUTO will do, not a model error; "
         "measured on ArduCopter 4.7 SITL (bench/sitl_arrivals.py), waypoints completed within "
-        "-0.35...+0.55 s of reached_s and touchdowns came -0.6...+0.9 s from it (NAV_LAND's "
+        "-0.35...+0.51 s of reached_s and touchdowns came -0.6...+0.6 s from it (NAV_LAND's "
         "descent starts 0.25-1.2 s after the last hold); `showc fly` streams the verified plan "
         "instead"
     )

@@ -31,6 +31,7 @@ from showc.legs import (
     direction_accel_limit,
     direction_speed_limit,
     pass_through_cruise_mps,
+    pass_through_plan,
 )
 from showc.mavlink import mavlink
 from showc.mavlink.fake.physics import LegMotion
@@ -67,6 +68,7 @@ class AutoMission:
         # the last leg ended in a pass-through waypoint: a profile planning legs from rest
         # plans the next one at the speed limits in force before its DO items (showc.legs)
         self.through = False
+        self.previous_leg: LegMotion | None = None  # the last waypoint leg flown
         self.after_hold = False  # the next leg starts from rest after a waypoint's hold
         self.speeds = {  # m/s, set by DO_CHANGE_SPEED: horizontal, climb and descent limits
             "ground": params["WPNAV_SPEED"] / 100,
@@ -213,12 +215,18 @@ class AutoMission:
                 kinematics = self.leg_kinematics(unit)
                 speed = self.leg_speed(unit)
                 cruise = speed
-                if self.through:
+                plan = None
+                if self.through and self.previous_leg is not None:
                     length = float(np.linalg.norm(target - f.position_ned_m))
                     planned = self.leg_speed(unit, before)
                     cruise = pass_through_cruise_mps(length, kinematics, speed, planned)
+                    previous = self.previous_leg
+                    plan = pass_through_plan(
+                        length, kinematics, planned, previous.top_speed_mps, previous.kinematics
+                    )
                 delay = v.profile.start_lag_s if self.after_hold else 0.0
-                f.start_leg(target, cruise, stop, kinematics, end, delay)
+                f.start_leg(target, cruise, stop, kinematics, end, delay, plan)
+                self.previous_leg = f.leg
                 self.through = end is not None
                 self.after_hold = False
             elif item.command == MAV_CMD_NAV_LAND:

@@ -24,7 +24,13 @@ import numpy as np
 
 from showc import vehicle as vehicle_model
 from showc.geo import enu_to_ned, ned_to_enu
-from showc.legs import Kinematics, direction_speed_limit, leg_phases
+from showc.legs import (
+    Kinematics,
+    PassThroughPlan,
+    direction_speed_limit,
+    leg_phases,
+    pass_through_phases,
+)
 from showc.show.schema import Limits
 from showc.simulate import TrackController, TrackGains
 
@@ -95,13 +101,23 @@ class LegMotion:
         kinematics: Kinematics,
         end_mps: float | None = None,
         delay_s: float = 0.0,
+        pass_through: PassThroughPlan | None = None,
     ) -> None:
         self.start_m = start_m  # (3,) NED
         self.target_m = target_m  # (3,) NED
         delta = target_m - start_m
         self.length_m = float(np.linalg.norm(delta))
         self.unit = delta / self.length_m if self.length_m > 1e-9 else np.zeros(3)
-        self.phases = leg_phases(self.length_m, speed_mps, cruise_mps, stop, kinematics, end_mps)
+        self.kinematics = kinematics
+        if pass_through is None:
+            self.phases = leg_phases(
+                self.length_m, speed_mps, cruise_mps, stop, kinematics, end_mps
+            )
+        else:  # entered through a pass-through waypoint: its speed changes as ArduCopter's
+            self.phases = pass_through_phases(
+                self.length_m, speed_mps, cruise_mps, stop, kinematics, end_mps, pass_through
+            )
+        self.top_speed_mps = max((p.v_end_mps for p in self.phases), default=0.0)
         self.delay_s = delay_s  # at rest on the start before the leg flies
         self.duration_s = delay_s + sum(p.duration_s for p in self.phases)
         self.end_speed_mps = self.phases[-1].v_end_mps if self.phases else 0.0
@@ -219,11 +235,13 @@ class PointMass:
         kinematics: Kinematics | None = None,
         end_mps: float | None = None,
         delay_s: float = 0.0,
+        pass_through: PassThroughPlan | None = None,
     ) -> None:
         """Fly straight to target_m (NED) at up to cruise_mps, within the speed limits;
         speed changes limited by `kinematics` (default: the fleet's acceleration, no jerk);
         a leg that does not stop slows to `end_mps` at its end when that is slower; the leg
-        waits `delay_s` at rest before it flies."""
+        waits `delay_s` at rest before it flies; a leg entered through a pass-through
+        waypoint changes its speed as `pass_through` says."""
         speed_in = float(np.linalg.norm(self.velocity_ned_mps))
         delta = target_m - self.position_ned_m
         length = float(np.linalg.norm(delta))
@@ -245,6 +263,7 @@ class PointMass:
             kinematics or Kinematics(self.limits.max_accel_mps2),
             end_mps,
             delay_s,
+            pass_through,
         )
 
     def step_leg(self, dt: float) -> LegMotion | None:
