@@ -44,9 +44,27 @@ LAND_SETTLE_S = 0.7
 # S-curve: the vehicle lags the accelerating target and the S-curve's clock is slowed to
 # match (AC_WPNav's track scaler). On SITL the 12 legs after holds of shows/full_show_64.yaml
 # (drones 2, 19, 29, 30) completed 0.12-0.36 s after the model without it, mean 0.22 s
-# (bench/sitl_arrivals.py, WPNAV_RADIUS 50).
+# (bench/sitl_arrivals.py, WPNAV_RADIUS 50). This mean is used where the leg is not known yet.
 START_LAG_S = 0.22
+# The track scaler slows the S-curve only for the horizontal lag, so the start lag grows with
+# a leg's horizontal share: over the 37 legs after holds of the recorded SITL runs (the four
+# full_show_64 drones, the paper show's drones 2, 6, 7 and 10, sitl_tests/four_drones*.yaml)
+# a least-squares line gives 0.135 s straight up or down and 0.29 s level; the legs' spread
+# about it is 0.050 s (0.071 s about the single mean).
+START_LAG_VERTICAL_S = 0.135
+START_LAG_HORIZONTAL_S = 0.29
 _BISECTIONS = 60
+
+
+def start_lag_s(
+    unit: np.ndarray,
+    vertical_s: float = START_LAG_VERTICAL_S,
+    horizontal_s: float = START_LAG_HORIZONTAL_S,
+) -> float:
+    """How late a leg from rest after a hold starts, along unit direction `unit` (3,): from
+    `vertical_s` straight up or down to `horizontal_s` level, with the horizontal share."""
+    horizontal = min(float(np.hypot(unit[0], unit[1])), 1.0)
+    return vertical_s + (horizontal_s - vertical_s) * horizontal
 
 
 @dataclass(frozen=True)

@@ -169,3 +169,18 @@ def test_the_fake_ardupilot_flies_the_pass_through_speed_change_as_the_model() -
     model = pass_through_phases(15.76, 1.32, 2.05, True, ARDUCOPTER, None, plan)
     assert leg.duration_s == pytest.approx(sum(p.duration_s for p in model))
     assert leg.top_speed_mps == pytest.approx(2.05)
+
+
+def test_a_leg_after_a_hold_starts_later_the_more_level_it_is() -> None:
+    from showc.legs import START_LAG_HORIZONTAL_S, START_LAG_VERTICAL_S, start_lag_s
+
+    # SITL: 37 legs after holds; AC_WPNav's track scaler slows the S-curve for the horizontal
+    # lag only, so straight descents started about 0.15 s late and level legs about 0.3 s
+    down = start_lag_s(np.array([0.0, 0.0, -1.0]))
+    level = start_lag_s(np.array([0.6, 0.8, 0.0]))
+    slope = start_lag_s(np.array([0.6, 0.0, 0.8]))
+    assert down == pytest.approx(START_LAG_VERTICAL_S)
+    assert level == pytest.approx(START_LAG_HORIZONTAL_S)
+    assert 0.1 < down < 0.2 < 0.25 < level < 0.35
+    assert down < slope < level
+    assert slope == pytest.approx(down + 0.6 * (level - down))

@@ -13,7 +13,12 @@ from test_missions_fixtures import PAPER, compile_with_missions, endpoints_for
 from showc import geo
 from showc.compiled.mission import MissionItem, read_waypoints
 from showc.compiled.show import read_compiled
-from showc.legs import LAND_SETTLE_S, SETTLE_S, START_LAG_S
+from showc.legs import (
+    LAND_SETTLE_S,
+    SETTLE_S,
+    START_LAG_HORIZONTAL_S,
+    START_LAG_VERTICAL_S,
+)
 from showc.mavlink import mavlink, mavutil
 from showc.mavlink.fake import FakeFleet, homes_for_show
 from showc.mavlink.fake.mission import ardupilot_stored, home_item
@@ -314,7 +319,8 @@ def test_auto_arrivals_follow_the_planned_times(tmp_path: Path) -> None:
         settle_s=SETTLE_S,
         land_settle_s=LAND_SETTLE_S,
         legs_from_rest=True,
-        start_lag_s=START_LAG_S,
+        start_lag_s=START_LAG_HORIZONTAL_S,
+        start_lag_vertical_s=START_LAG_VERTICAL_S,
     )
     with FakeFleet(
         4, 0, homes=homes, limits=show.limits, speedup=speedup, autopilot=profile

@@ -14,7 +14,7 @@ from test_missions_fixtures import compile_with_missions
 from showc.compiled.mission import MAV_CMD_NAV_LAND
 from showc.compiled.show import read_compiled
 from showc.emit.missions import build_mission
-from showc.legs import LAND_SETTLE_S, SETTLE_S, START_LAG_S, mission_motion
+from showc.legs import LAND_SETTLE_S, SETTLE_S, mission_motion, start_lag_s
 from showc.script_file import load_show
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -42,7 +42,10 @@ def test_the_first_point_above_the_takeoff_and_the_landing_settle(above_homes) -
         assert settle[0] == 0.0
         assert settle[1] == SETTLE_S
         assert legs.hold_s[1] > 0
-        assert np.all(settle[2:-1] == START_LAG_S)
+        points = np.vstack([legs.start_m[None], legs.targets_m])
+        for k in range(2, len(settle) - 1):
+            delta = points[k + 1] - points[k]
+            assert settle[k] == pytest.approx(start_lag_s(delta / np.linalg.norm(delta)), abs=1e-3)
         assert built.mission.items[legs.seq[-1]].command == MAV_CMD_NAV_LAND
         assert settle[-1] == LAND_SETTLE_S
 

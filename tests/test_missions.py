@@ -11,7 +11,7 @@ from showc import geo
 from showc.compiled import mission as cm
 from showc.emit import missions as ms
 from showc.errors import InputError
-from showc.legs import START_LAG_S, direction_speed_limit, leg_motion
+from showc.legs import START_LAG_S, direction_speed_limit, leg_motion, start_lag_s
 from showc.trajectory import Segment, ShowTrajectory, integrate_zoh
 
 
@@ -138,7 +138,7 @@ def replay_arrivals(mission: cm.Mission, show) -> list[float]:
     """Arrival times at each NAV_WAYPOINT after the first, from the file's items only, as
     ArduCopter flies them: DO_CHANGE_SPEED is the horizontal speed limit (scaled along the
     leg), each leg an S-curve with the limits of OUT/ardupilot.parm, a leg after a hold
-    starting ArduCopter's START_LAG_S late."""
+    starting late as ArduCopter does (`start_lag_s`: longer the more level the leg)."""
     settings = ms.vehicle_settings(show)
     origin = (show.latitude_deg, show.longitude_deg, show.altitude_amsl_m)
     home_alt = mission.home.z
@@ -161,10 +161,10 @@ def replay_arrivals(mission: cm.Mission, show) -> list[float]:
                 position = None if it.command == ms.MAV_CMD_NAV_TAKEOFF else here
                 held = it.param1 > 0 and it.command == ms.MAV_CMD_NAV_WAYPOINT
                 continue
-            if held:
-                clock += START_LAG_S
             delta = here - position
             unit = delta / np.linalg.norm(delta)
+            if held:
+                clock += start_lag_s(unit)
             speed = direction_speed_limit(
                 unit, ground, settings.speed_up_mps, settings.speed_down_mps
             )

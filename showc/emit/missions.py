@@ -61,7 +61,9 @@ from showc.emit.compiled import accel_row_table, csv_bytes, fleet_part
 from showc.legs import (
     LAND_SETTLE_S,
     SETTLE_S,
+    START_LAG_HORIZONTAL_S,
     START_LAG_S,
+    START_LAG_VERTICAL_S,
     Kinematics,
     MissionLegs,
     direction_accel_limit,
@@ -69,6 +71,7 @@ from showc.legs import (
     leg_motion,
     mission_motion,
     solve_leg_speed,
+    start_lag_s,
 )
 from showc.names import drone_name
 from showc.show.model import Show, fence_clearance, zone_clearance
@@ -658,8 +661,8 @@ def _build_mission(
             )
             kin = settings.leg_kinematics(unit)
             planned = float(times[end])
-            # a leg that starts from rest after a hold starts ArduCopter's START_LAG_S late
-            lag = START_LAG_S if navs[-1][3] > 0 else 0.0
+            # a leg that starts from rest after a hold starts late, the more so the more level
+            lag = start_lag_s(unit) if navs[-1][3] > 0 else 0.0
             speed = solve_leg_speed(length, planned - clock - lag, speed_in, stop, kin, limit)
             speed = _ground_speed_item(items, unit, speed, settings)
             duration, speed_in = leg_motion(length, speed_in, speed, stop, kin)
@@ -978,7 +981,7 @@ def missions_section(
         "to reach its set speed (chains of pass_through_waypoints) is predicted as late as "
         "ArduCopter flies it: max_arrival_error_s is what AUTO will do, not a model error; "
         "measured on ArduCopter 4.7 SITL (bench/sitl_arrivals.py), waypoints completed within "
-        "-0.35...+0.51 s of reached_s and touchdowns came -0.6...+0.6 s from it (NAV_LAND's "
+        "-0.32...+0.45 s of reached_s and touchdowns came -0.6...+0.6 s from it (NAV_LAND's "
         "descent starts 0.25-1.2 s after the last hold); `showc fly` streams the verified plan "
         "instead"
     )
@@ -992,7 +995,8 @@ def missions_section(
                 "it unless it has room to change), acceleration "
                 f"{settings.accel_xy_mps2:g} m/s^2 (WPNAV_ACCEL), jerk "
                 f"{settings.jerk_mps3:g} m/s^3 (WPNAV_JERK), snap {settings.snap_mps4:.1f} m/s^4, "
-                f"{START_LAG_S:g} s late start after a hold"
+                f"a late start after a hold, {START_LAG_VERTICAL_S:g} s straight up or down to "
+                f"{START_LAG_HORIZONTAL_S:g} s level"
             ),
             "parameters": "ardupilot.parm",
             "start_s": -start.lead_s if not has_takeoff else 0.0,

@@ -32,6 +32,7 @@ from showc.legs import (
     direction_speed_limit,
     pass_through_cruise_mps,
     pass_through_plan,
+    start_lag_s,
 )
 from showc.mavlink import mavlink
 from showc.mavlink.fake.physics import LegMotion
@@ -224,7 +225,12 @@ class AutoMission:
                     plan = pass_through_plan(
                         length, kinematics, planned, previous.top_speed_mps, previous.kinematics
                     )
-                delay = v.profile.start_lag_s if self.after_hold else 0.0
+                profile = v.profile
+                delay = (
+                    start_lag_s(unit, profile.start_lag_vertical_s, profile.start_lag_s)
+                    if self.after_hold
+                    else 0.0
+                )
                 f.start_leg(target, cruise, stop, kinematics, end, delay, plan)
                 self.previous_leg = f.leg
                 self.through = end is not None

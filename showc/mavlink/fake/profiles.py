@@ -12,7 +12,12 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 from showc.errors import LinkError
-from showc.legs import LAND_SETTLE_S, SETTLE_S, START_LAG_S
+from showc.legs import (
+    LAND_SETTLE_S,
+    SETTLE_S,
+    START_LAG_HORIZONTAL_S,
+    START_LAG_VERTICAL_S,
+)
 from showc.mavlink import mavlink
 from showc.mavlink.protocol import COPTER_MODES, ITEM_TIMEOUT_S, MAX_RETRIES
 
@@ -66,8 +71,11 @@ class Profile:
     # every AUTO leg planned from rest to rest, so a short leg is flown below its cruise speed
     # even between pass-through waypoints (ArduCopter's SCurve: legs.rest_to_rest_peak_mps)
     legs_from_rest: bool = False
-    # a leg from rest after a waypoint's hold starts this late (ArduCopter: legs.START_LAG_S)
+    # a leg from rest after a waypoint's hold starts this late, level and straight up or down
+    # (ArduCopter: legs.START_LAG_HORIZONTAL_S, START_LAG_VERTICAL_S; in between with the
+    # leg's horizontal share, legs.start_lag_s)
     start_lag_s: float = 0.0
+    start_lag_vertical_s: float = 0.0
 
 
 ARDUPILOT = Profile(
@@ -93,7 +101,8 @@ ARDUPILOT = Profile(
     land_settle_s=LAND_SETTLE_S,
     late_vertical_speeds=True,
     legs_from_rest=True,
-    start_lag_s=START_LAG_S,
+    start_lag_s=START_LAG_HORIZONTAL_S,
+    start_lag_vertical_s=START_LAG_VERTICAL_S,
 )
 
 # PX4's custom mode of AUTO.LOITER ("Hold"): main mode 4 << 16 | sub mode 3 << 24
