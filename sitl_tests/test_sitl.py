@@ -13,6 +13,7 @@ so what they read back does not depend on what showc asked for.
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 import signal
@@ -102,13 +103,28 @@ class Watch:
         self.texts: list[tuple[float | None, str]] = []  # (simulator time s, STATUSTEXT)
         self.lock = threading.Lock()
         self._stop = threading.Event()
+        self._last_position_s = -math.inf  # monotonic time of the latest GLOBAL_POSITION_INT
+        self._requested_s = -math.inf  # when the streams were last asked for
+        self._request_streams()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _request_streams(self) -> None:
+        """Position and heartbeat at 20 Hz on this link (serial1 streams nothing unasked)."""
+        self._requested_s = time.monotonic()
         for message_id in (
             mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
             mavlink.MAVLINK_MSG_ID_HEARTBEAT,
         ):
             self.send_command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, message_id, 50_000)
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
+
+    def describe(self) -> str:
+        age = time.monotonic() - self._last_position_s
+        return (
+            f"{self.name} {COPTER_MODE_NAMES.get(self.mode, self.mode)} "
+            f"{'armed' if self.armed else 'disarmed'} {self.relative_alt_m:.1f} m "
+            f"(position {age:.1f} s old)"
+        )
 
     def send_command(self, command: int, *params: float) -> None:
         p = [*params, 0, 0, 0, 0, 0, 0, 0][:7]
@@ -116,6 +132,10 @@ class Watch:
 
     def _run(self) -> None:
         while not self._stop.is_set():
+            now = time.monotonic()
+            if now - self._last_position_s > 1.0 and now - self._requested_s > 1.0:
+                # a request sent as the link opened can be lost: ask again until it streams
+                self._request_streams()
             msg = self.conn.recv_match(blocking=True, timeout=0.1)
             if msg is None or msg.get_srcSystem() != self.system or msg.get_srcComponent() != 1:
                 continue
@@ -125,6 +145,7 @@ class Watch:
                     self.mode = int(msg.custom_mode)
                     self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
                 elif kind == "GLOBAL_POSITION_INT":
+                    self._last_position_s = time.monotonic()
                     self._boot = (time.monotonic(), msg.time_boot_ms / 1000)
                     self.position = np.array([msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000])
                     self.relative_alt_m = msg.relative_alt / 1000
@@ -179,12 +200,7 @@ def _wait_for(condition, timeout_s: float, what: str, ws: list[Watch]) -> None:
         if condition():
             return
         time.sleep(0.1)
-    states = ", ".join(
-        f"{w.name} {COPTER_MODE_NAMES.get(w.mode, w.mode)} "
-        f"{'armed' if w.armed else 'disarmed'} {w.relative_alt_m:.1f} m"
-        for w in ws
-    )
-    pytest.fail(f"not {what} within {timeout_s:.0f} s: {states}")
+    pytest.fail(f"not {what} within {timeout_s:.0f} s: {', '.join(w.describe() for w in ws)}")
 
 
 def _land_all(ws: list[Watch]) -> None:
@@ -334,19 +350,37 @@ def test_showc_fly_in_guided_follows_the_plan(
     assert result.landed
 
 
+class _FlyLog:
+    """fly's log, printed; `started` is set once fly says the show starts (every drone on
+    its first setpoint, in the air)."""
+
+    def __init__(self) -> None:
+        self.started = threading.Event()
+
+    def __call__(self, line: str) -> None:
+        print(line)
+        if "the show starts" in line:
+            self.started.set()
+
+
 @contextmanager
 def _in_flight(
-    ws: list[Watch], action, airborne_m: float = 3.0, after_s: float = 4.0
+    ws: list[Watch],
+    action,
+    fly_log: _FlyLog,
+    airborne_m: float = 3.0,
+    after_s: float = 4.0,
 ) -> Iterator[threading.Event]:
-    """Within the block: once every drone is `airborne_m` up and in GUIDED, wait `after_s`
-    and run `action` (never after the block); the event tells whether it ran."""
+    """Within the block: once every drone is `airborne_m` up and in GUIDED (as the test's own
+    links see it, or as fly says when the show starts), wait `after_s` and run `action`
+    (never after the block); the event tells whether it ran."""
     fired = threading.Event()
     over = threading.Event()
 
     def run() -> None:
         deadline = time.monotonic() + 240
         while not over.is_set() and time.monotonic() < deadline:
-            if all(
+            if fly_log.started.is_set() or all(
                 w.armed and w.mode == COPTER_MODES["GUIDED"] and w.relative_alt_m > airborne_m
                 for w in ws
             ):
@@ -382,13 +416,21 @@ def _assert_holding(ws: list[Watch], names: list[str] | None = None) -> None:
 def test_ctrl_c_leaves_every_drone_in_a_confirmed_hold(
     compiled: CompiledShow, fleet: SitlFleet, watches: list[Watch]
 ) -> None:
-    with (
-        _in_flight(watches, lambda: os.kill(os.getpid(), signal.SIGINT)) as fired,
-        pytest.raises((LinkError, KeyboardInterrupt)) as raised,
-    ):
-        fly_show(compiled, fleet.endpoints, log=print)
-    print(f"fly: {raised.value}")
-    assert fired.is_set(), f"fly ended before every drone was airborne: {raised.value}"
+    fly_log = _FlyLog()
+    with _in_flight(watches, lambda: os.kill(os.getpid(), signal.SIGINT), fly_log) as fired:
+        try:
+            fly_show(compiled, fleet.endpoints, log=fly_log)
+        except (LinkError, KeyboardInterrupt) as exc:
+            raised: BaseException = exc
+        else:
+            pytest.fail(
+                "fly ended without being interrupted ("
+                + ("the interrupt was sent" if fired.is_set() else "no interrupt was sent")
+                + "): "
+                + ", ".join(w.describe() for w in watches)
+            )
+    print(f"fly: {raised}")
+    assert fired.is_set(), f"fly ended before every drone was airborne: {raised}"
     _assert_holding(watches)
 
 
@@ -408,9 +450,10 @@ def test_a_lost_link_leaves_every_drone_in_a_confirmed_hold(
     def cut() -> None:
         proxies[0].faults.blackout = True
 
+    fly_log = _FlyLog()
     with proxies[0], proxies[1], proxies[2], proxies[3]:
-        with _in_flight(watches, cut) as fired, pytest.raises(LinkError) as raised:
-            fly_show(compiled, endpoints, log=print)
+        with _in_flight(watches, cut, fly_log) as fired, pytest.raises(LinkError) as raised:
+            fly_show(compiled, endpoints, log=fly_log)
     assert fired.is_set(), f"fly ended before every drone was airborne: {raised.value}"
     message = str(raised.value)
     print(f"fly: {message}")
