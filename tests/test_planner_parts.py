@@ -372,10 +372,13 @@ def test_a_case_that_cannot_converge_stops_at_the_time_limit(write_script, monke
     monkeypatch.setattr(show_plan, "LAYERED_FROM_SHARE", 1.0)
     data = yaml.safe_load((ROOT / "bench" / "shows" / "head_on_16.yaml").read_text())
     data["timeline"]["landing"]["transition_s"] = 3.3
-    data["planner"] = {"max_iterations": 10_000, "transition_time_limit_s": 0.5}
+    # far below the time the trust region takes to collapse (58 iterations, under 0.5 s on the
+    # team machine; 8 iterations fit in 0.1 s), so that the limit ends the planning, not the
+    # collapse: at 0.5 s the collapse came first in one CI run
+    data["planner"] = {"max_iterations": 10_000, "transition_time_limit_s": 0.1}
     show = load_show(write_script(data))
     with pytest.raises(
-        SolverError, match=r"transition swapped -> homes: the planning time limit \(0\.5 s\)"
+        SolverError, match=r"transition swapped -> homes: the planning time limit \(0\.1 s\)"
     ) as caught:
         plan_show(show)
     assert caught.value.status == "TimeLimit"
