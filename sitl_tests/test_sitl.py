@@ -428,11 +428,14 @@ def _assert_holding(ws: list[Watch], names: list[str] | None = None) -> None:
 
 
 def test_ctrl_c_leaves_every_drone_in_a_confirmed_hold(
-    compiled: CompiledShow, fleet: SitlFleet, watches: list[Watch]
+    compiled: CompiledShow, fleet: SitlFleet, watches: list[Watch], request
 ) -> None:
     fly_log = _FlyLog()
-    # CI twice saw fly fly on and land after one SIGINT (cause not found, see the note at
-    # sitl_tests/README.md, "a lost Ctrl-C"): a second and third Ctrl-C follow 3 s apart
+    # A process started in the background without job control inherits SIGINT ignored, and
+    # Python then installs no KeyboardInterrupt handler: fly flew on after three SIGINTs in
+    # CI runs launched that way. Ctrl-C at a terminal is what this test stands for.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    request.addfinalizer(lambda: signal.signal(signal.SIGINT, previous))
     sent: list[float] = []
     interrupt = lambda: os.kill(os.getpid(), signal.SIGINT)  # noqa: E731
     with _in_flight(watches, interrupt, fly_log, again_s=3.0, fired_times=sent) as fired:
