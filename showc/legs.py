@@ -262,11 +262,20 @@ def pass_through_phases(
     if held_s > 0.0:
         first.append(Phase(held_s, planned, planned))
     covered = sum(p.length_m for p in first)
-    rest = leg_phases(length_m - covered, planned, cruise_mps, stop_at_end, kin, end_mps)
-    braking = rest_to_rest_peak_mps(length_m, kin) <= planned  # no room: fly it as before
-    if covered >= length_m or braking or not rest:
+    no_room = covered >= length_m or rest_to_rest_peak_mps(length_m, kin) <= planned
+    rest = (
+        []
+        if no_room
+        else leg_phases(length_m - covered, planned, cruise_mps, stop_at_end, kin, end_mps)
+    )
+    if not rest:  # no room for the change: fly it as before
         return leg_phases(length_m, v_in_mps, cruise_mps, stop_at_end, kin, end_mps)
     return [p for p in first if p.duration_s > 0] + rest
+
+
+def top_speed_mps(phases: list[Phase]) -> float:
+    """The fastest a leg flown as `phases` goes (0 for no phases)."""
+    return max((p.v_end_mps for p in phases), default=0.0)
 
 
 def leg_motion(
@@ -466,7 +475,7 @@ def mission_motion(legs: MissionLegs) -> Motion:
             phases = pass_through_phases(length, speed, cruise, stop, kin, end, plan)
         if phases is None:
             phases = leg_phases(length, speed, cruise, stop, kin, end)
-        previous_cruise = max((p.v_end_mps for p in phases), default=0.0)
+        previous_cruise = top_speed_mps(phases)
         for phase in phases:
             if phase.duration_s <= 0:
                 continue

@@ -370,13 +370,10 @@ def _in_flight(
     fly_log: _FlyLog,
     airborne_m: float = 3.0,
     after_s: float = 4.0,
-    again_s: float | None = None,
-    fired_times: list[float] | None = None,
 ) -> Iterator[threading.Event]:
     """Within the block: once every drone is `airborne_m` up and in GUIDED (as the test's own
     links see it, or as fly says when the show starts), wait `after_s` and run `action`
-    (never after the block); with `again_s`, run it again that often while the block runs,
-    at most twice more (each time into `fired_times`); the event tells whether it ran."""
+    (never after the block); the event tells whether it ran."""
     fired = threading.Event()
     over = threading.Event()
     firing = threading.Lock()  # the block's end and a firing never overlap
@@ -388,18 +385,12 @@ def _in_flight(
                 w.armed and w.mode == COPTER_MODES["GUIDED"] and w.relative_alt_m > airborne_m
                 for w in ws
             ):
-                wait_s = after_s
-                for _time in range(3 if again_s is not None else 1):
-                    if over.wait(wait_s):
-                        return
-                    with firing:
-                        if over.is_set():
-                            return
+                if over.wait(after_s):
+                    return
+                with firing:
+                    if not over.is_set():
                         fired.set()
-                        if fired_times is not None:
-                            fired_times.append(time.monotonic())
                         action()
-                    wait_s = again_s or 0.0
                 return
             over.wait(0.1)
 
@@ -436,19 +427,19 @@ def test_ctrl_c_leaves_every_drone_in_a_confirmed_hold(
     # CI runs launched that way. Ctrl-C at a terminal is what this test stands for.
     previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     request.addfinalizer(lambda: signal.signal(signal.SIGINT, previous))
-    sent: list[float] = []
-    interrupt = lambda: os.kill(os.getpid(), signal.SIGINT)  # noqa: E731
-    with _in_flight(watches, interrupt, fly_log, again_s=3.0, fired_times=sent) as fired:
+    with _in_flight(watches, lambda: os.kill(os.getpid(), signal.SIGINT), fly_log) as fired:
         try:
             fly_show(compiled, fleet.endpoints, log=fly_log)
         except (LinkError, KeyboardInterrupt) as exc:
             raised: BaseException = exc
         else:
             pytest.fail(
-                f"fly ended without being interrupted ({len(sent)} SIGINT sent): "
+                "fly ended without being interrupted ("
+                + ("the interrupt was sent" if fired.is_set() else "no interrupt was sent")
+                + "): "
                 + ", ".join(w.describe() for w in watches)
             )
-    print(f"fly: {raised} (after {len(sent)} SIGINT)")
+    print(f"fly: {raised}")
     assert fired.is_set(), f"fly ended before every drone was airborne: {raised}"
     _assert_holding(watches)
 

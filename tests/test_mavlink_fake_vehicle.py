@@ -319,7 +319,7 @@ def test_auto_arrivals_follow_the_planned_times(tmp_path: Path) -> None:
         settle_s=SETTLE_S,
         land_settle_s=LAND_SETTLE_S,
         legs_from_rest=True,
-        start_lag_s=START_LAG_HORIZONTAL_S,
+        start_lag_horizontal_s=START_LAG_HORIZONTAL_S,
         start_lag_vertical_s=START_LAG_VERTICAL_S,
     )
     with FakeFleet(

@@ -227,7 +227,7 @@ class AutoMission:
                     )
                 profile = v.profile
                 delay = (
-                    start_lag_s(unit, profile.start_lag_vertical_s, profile.start_lag_s)
+                    start_lag_s(unit, profile.start_lag_vertical_s, profile.start_lag_horizontal_s)
                     if self.after_hold
                     else 0.0
                 )

@@ -30,6 +30,7 @@ from showc.legs import (
     direction_speed_limit,
     leg_phases,
     pass_through_phases,
+    top_speed_mps,
 )
 from showc.show.schema import Limits
 from showc.simulate import TrackController, TrackGains
@@ -117,7 +118,7 @@ class LegMotion:
             self.phases = pass_through_phases(
                 self.length_m, speed_mps, cruise_mps, stop, kinematics, end_mps, pass_through
             )
-        self.top_speed_mps = max((p.v_end_mps for p in self.phases), default=0.0)
+        self.top_speed_mps = top_speed_mps(self.phases)
         self.delay_s = delay_s  # at rest on the start before the leg flies
         self.duration_s = delay_s + sum(p.duration_s for p in self.phases)
         self.end_speed_mps = self.phases[-1].v_end_mps if self.phases else 0.0

@@ -74,7 +74,7 @@ class Profile:
     # a leg from rest after a waypoint's hold starts this late, level and straight up or down
     # (ArduCopter: legs.START_LAG_HORIZONTAL_S, START_LAG_VERTICAL_S; in between with the
     # leg's horizontal share, legs.start_lag_s)
-    start_lag_s: float = 0.0
+    start_lag_horizontal_s: float = 0.0
     start_lag_vertical_s: float = 0.0
 
 
@@ -101,7 +101,7 @@ ARDUPILOT = Profile(
     land_settle_s=LAND_SETTLE_S,
     late_vertical_speeds=True,
     legs_from_rest=True,
-    start_lag_s=START_LAG_HORIZONTAL_S,
+    start_lag_horizontal_s=START_LAG_HORIZONTAL_S,
     start_lag_vertical_s=START_LAG_VERTICAL_S,
 )
 
