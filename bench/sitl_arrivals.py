@@ -231,8 +231,10 @@ def main() -> None:
                 # reported before the next NAV item is the NAV item's MISSION_ITEM_REACHED
                 stop = after["seq"] if after is not None else len(items)
                 seen = [reached[k][s] for s in range(seq, stop) if s in reached[k]]
+                # NAV_LAND in place (latitude and longitude 0) lands below the item before
+                placed = items[seq] if items[seq].x or items[seq].y else items[rows[-1][0]["seq"]]
                 target = geo.geodetic_to_ned(
-                    np.array([items[seq].latitude_deg, items[seq].longitude_deg,
+                    np.array([placed.latitude_deg, placed.longitude_deg,
                               homes[k][2] + items[seq].z]), tuple(homes[k]))  # fmt: skip
                 # arrival: the closest approach to the item's position within ARRIVAL_WINDOW_S
                 # of its predicted time (the flown clock is anchored at the takeoff's reached)

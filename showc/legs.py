@@ -34,12 +34,19 @@ MIN_LEG_SPEED_MPS = 0.1
 # after NAV_TAKEOFF (ArduCopter SITL, bench/sitl_arrivals.py on sitl_tests/four_drones*.yaml;
 # the S-curve alone gives 0.08 s). A leg that really moves has no such delay.
 SETTLE_S = 0.5
-# NAV_LAND first flies to its spot at the current altitude; ArduCopter 4.7 began the descent
-# 0.25-1.2 s after the held stop above the spot ended: longest where the drone sat a few cm
-# above its waypoint after a fast descent, shortest after a calm approach (SITL,
-# bench/sitl_arrivals.py on full_show_64 and sitl_tests/four_drones*.yaml, touchdowns at the
-# landing speed without braking). The model takes the middle.
-LAND_SETTLE_S = 0.7
+# NAV_LAND in place (latitude and longitude 0, below the held last waypoint): ArduCopter 4.7
+# begins the descent as the hold ends: with the descent of `shaped_start_lag_s`, the 16
+# touchdowns on SITL (full_show_64's drones 2, 19, 29, 30, the paper show's 2, 6, 7, 10,
+# sitl_tests/four_drones*.yaml; WPNAV_ACCEL_Z 2-5 m/s^2; bench/sitl_arrivals.py) came
+# -0.04...+0.03 s from the hold's end plus the modelled descent. A NAV_LAND at a
+# position first flies a leg to there at the current altitude (ModeAuto::do_land,
+# shift_alt_to_current_alt), which copies current_loc's altitude in whole centimetres: the
+# leg's length is the hover error truncated, 0 or 1-3 cm, and a 1 cm S-curve leg takes half a
+# second. Over the same waypoint the descent so started at once or 0.8 s later, by the sign
+# of a sub-centimetre error: an unpredictable second in the field.
+LAND_SETTLE_S = 0.0
+# ArduCopter's main loop, at which its position controller shapes a vertical speed demand
+ARDUCOPTER_LOOP_S = 1.0 / 400.0
 # ArduCopter 4.7 starts a leg from rest after a waypoint's hold about this late against its
 # S-curve: the vehicle lags the accelerating target and the S-curve's clock is slowed to
 # match (AC_WPNav's track scaler). On SITL the 12 legs after holds of shows/full_show_64.yaml
@@ -113,6 +120,53 @@ class Phase:
     @property
     def length_m(self) -> float:
         return 0.5 * (self.v_start_mps + self.v_end_mps) * self.duration_s
+
+
+@functools.lru_cache(maxsize=1024)
+def shaped_start_lag_s(
+    speed_mps: float, accel_mps2: float, jerk_mps3: float, dt_s: float = ARDUCOPTER_LOOP_S
+) -> float:
+    """How far behind a start at once at `speed_mps` a vertical speed demand from rest runs
+    (s), as ArduCopter's position controller shapes it (NAV_LAND's descent: AC_PosControl's
+    input_vel_accel_z, AP_Math's shape_vel_accel). Each loop of `dt_s` the acceleration is
+    slewed at `jerk_mps3` toward a sqrt_controller of the speed error with gain
+    jerk / accel, limited to `accel_mps2`. The approach is nearly exponential with time
+    constant accel / jerk, so a larger acceleration limit lands later: from 10 m at 1 m/s
+    ArduCopter SITL touched down 0.50 s later with WPNAV_ACCEL_Z 5 m/s^2 than with 2
+    (bench/sitl_arrivals.py on the paper show), and this gives 0.50 s."""
+    if speed_mps <= 0.0:
+        return 0.0
+    gain = jerk_mps3 / accel_mps2
+    linear = jerk_mps3 / gain**2  # the speed error below which sqrt_controller is linear
+    speed = accel = lag = 0.0
+    for _ in range(int(60.0 / dt_s)):
+        error = speed_mps - speed
+        if error <= 1e-9 * speed_mps and abs(accel) <= 1e-9:
+            break
+        if error > linear:
+            target = math.sqrt(2.0 * jerk_mps3 * (error - linear / 2.0))
+        elif error < -linear:
+            target = -math.sqrt(2.0 * jerk_mps3 * (-error - linear / 2.0))
+        else:
+            target = error * gain
+        target = _clamp(target, -abs(error) / dt_s, abs(error) / dt_s)
+        target = _clamp(target, -accel_mps2, accel_mps2)
+        accel += _clamp(target - accel, -jerk_mps3 * dt_s, jerk_mps3 * dt_s)
+        speed += accel * dt_s
+        lag += (1.0 - speed / speed_mps) * dt_s
+    return lag
+
+
+def shaped_start_kinematics(speed_mps: float, accel_mps2: float, jerk_mps3: float) -> Kinematics:
+    """The kinematics of a start from rest to `speed_mps` whose constant-acceleration phase
+    loses the time ArduCopter's shaped vertical speed demand does (`shaped_start_lag_s`): a
+    phase of duration T from rest runs T / 2 behind, so arrivals beyond it are exact."""
+    lag = shaped_start_lag_s(speed_mps, accel_mps2, jerk_mps3)
+    return Kinematics(speed_mps / (2.0 * lag)) if lag > 0.0 else Kinematics(accel_mps2)
+
+
+def _clamp(value: float, low: float, high: float) -> float:
+    return min(max(value, low), high)
 
 
 @functools.lru_cache(maxsize=65536)

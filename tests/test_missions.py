@@ -11,7 +11,13 @@ from showc import geo
 from showc.compiled import mission as cm
 from showc.emit import missions as ms
 from showc.errors import InputError
-from showc.legs import START_LAG_S, direction_speed_limit, leg_motion, start_lag_s
+from showc.legs import (
+    START_LAG_S,
+    direction_speed_limit,
+    leg_motion,
+    shaped_start_lag_s,
+    start_lag_s,
+)
 from showc.trajectory import Segment, ShowTrajectory, integrate_zoh
 
 
@@ -115,8 +121,13 @@ def test_mission_layout_and_timing(show) -> None:
         assert takeoff.z == pytest.approx(5.0, abs=1e-3)  # the end of the planned climb
         land = items[-1]
         last = [it for it in items if it.command == ms.MAV_CMD_NAV_WAYPOINT][-1]
-        # no planned landing: NAV_LAND in place, below the last formation point
-        assert land.command == ms.MAV_CMD_NAV_LAND and (land.x, land.y) == (last.x, last.y)
+        # no planned landing: NAV_LAND in place (latitude and longitude 0, ArduPilot's "land
+        # here"), below the last formation point, which is held first
+        assert land.command == ms.MAV_CMD_NAV_LAND and (land.x, land.y) == (0, 0)
+        assert last.param1 == pytest.approx(ms.LAND_HOLD_S)
+        touchdown = built.legs.targets_m[-1]
+        assert np.allclose(touchdown[:2], built.legs.targets_m[-2][:2])
+        assert np.allclose(built.landing_spot_m, touchdown[:2])
         for k, it in enumerate(items):
             if (
                 it.command in (ms.MAV_CMD_NAV_WAYPOINT, ms.MAV_CMD_NAV_TAKEOFF, ms.MAV_CMD_NAV_LAND)
@@ -374,12 +385,18 @@ def test_landing_on_any_home_lands_each_mission_on_its_assigned_spot(write_scrip
     origin = (show.latitude_deg, show.longitude_deg, show.altitude_amsl_m)
     moved = 0
     for drone in range(show.n_drones):
-        items = ms.build_mission(show, trajectory, drone).mission.items
+        built = ms.build_mission(show, trajectory, drone)
+        items = built.mission.items
         spot = geo.show_to_geodetic(trajectory.positions_m[drone, -1], origin, show.heading_deg)
         land = items[-1]
-        assert land.command == ms.MAV_CMD_NAV_LAND
-        assert (land.x, land.y) == (round(spot[0] * 1e7), round(spot[1] * 1e7))
-        moved += (land.x, land.y) != (items[0].x, items[0].y)
+        # in place, below the last waypoint, which is held right above the assigned spot
+        assert land.command == ms.MAV_CMD_NAV_LAND and (land.x, land.y) == (0, 0)
+        last = [it for it in items if it.command == ms.MAV_CMD_NAV_WAYPOINT][-1]
+        assert abs(last.x - round(spot[0] * 1e7)) <= 1 and abs(last.y - round(spot[1] * 1e7)) <= 1
+        assert last.param1 == pytest.approx(ms.LAND_HOLD_S)
+        planned = trajectory.positions_m[drone, -1, :2]
+        assert np.hypot(*(np.array(built.landing_spot_m) - planned)) < 0.02
+        moved += (last.x, last.y) != (items[0].x, items[0].y)
     assert moved == show.n_drones
 
 
@@ -428,9 +445,10 @@ def test_no_landing_show_lands_in_place_verified(compiled_paper: Path) -> None:
         mission = cm.read_waypoints(compiled_paper / "drones" / f"drone_{drone + 1:03d}.waypoints")
         land = mission.items[-1]
         last = [it for it in mission.items if it.command == ms.MAV_CMD_NAV_WAYPOINT][-1]
-        assert land.command == ms.MAV_CMD_NAV_LAND and (land.x, land.y) == (last.x, last.y)
+        # in place: ArduCopter descends below the held last waypoint
+        assert land.command == ms.MAV_CMD_NAV_LAND and (land.x, land.y) == (0, 0)
         spot = geo.geodetic_to_show(
-            np.array([land.latitude_deg, land.longitude_deg, mission.home.z]),
+            np.array([last.latitude_deg, last.longitude_deg, mission.home.z]),
             compiled.origin,
             compiled.heading_deg,
         )
@@ -439,6 +457,12 @@ def test_no_landing_show_lands_in_place_verified(compiled_paper: Path) -> None:
         end = compiled.trajectory.positions_m[drone, -1, :2]
         assert np.hypot(*(spot[:2] - end)) < 0.02
         assert np.hypot(*(spot[:2] - compiled.homes_m[drone, :2])) > 3.0
+        # touchdown: from the end of the last waypoint's hold, the height at the landing
+        # speed and the lag of ArduCopter's shaped descent (WPNAV_ACCEL_Z 5 m/s^2 here)
+        *_, last_row, land_row = section["drones"][drone]["arrivals"]
+        descent_s = land_row["predicted_s"] - last_row["reached_s"]
+        lag = shaped_start_lag_s(1.0, 5.0, ms.PSC_JERK_D_MPS3)
+        assert descent_s == pytest.approx(last.z / 1.0 + lag, abs=2e-3)
     parm = (compiled_paper / "ardupilot.parm").read_text()
     assert "LAND_SPEED 100" in parm and "WPNAV_ACCEL 500" in parm
     # GUIDED and AUTO targets shaped at the largest jerk; the lean the vehicle model assumes

@@ -7,8 +7,9 @@ Mission of drone i (ArduPilot conventions; seq 0 is home, as ArduPilot and QGC W
   2  NAV_TAKEOFF          at home, to the altitude of the first planned airborne point
   .  DO_CHANGE_SPEED + NAV_WAYPOINT per leg (ground speed; holds as waypoint hold times)
   .  DO_CHANGE_SPEED      descent speed
-  n  NAV_LAND             at the drone's landing spot: its own home, or with landing
-                          homes "any" its assigned spot of the home grid
+  n  NAV_LAND             in place (latitude and longitude 0), below the last waypoint,
+                          which is held above the drone's landing spot: its own home, or
+                          with landing homes "any" its assigned spot of the home grid
 
 Positions use MAV_FRAME_GLOBAL_RELATIVE_ALT (altitude relative to home); latitude and
 longitude come from the show origin and heading through pymap3d (`showc.geo`) and are kept
@@ -70,6 +71,7 @@ from showc.legs import (
     direction_speed_limit,
     leg_motion,
     mission_motion,
+    shaped_start_kinematics,
     solve_leg_speed,
     start_lag_s,
 )
@@ -313,6 +315,12 @@ class VehicleSettings:
     def vertical_kinematics(self) -> Kinematics:
         return Kinematics(self.accel_z_mps2, PSC_JERK_D_MPS3)
 
+    @property
+    def landing_kinematics(self) -> Kinematics:
+        """NAV_LAND's descent from the hover to the landing speed, as ArduCopter's position
+        controller shapes it (`showc.legs.shaped_start_lag_s`)."""
+        return shaped_start_kinematics(self.land_speed_mps, self.accel_z_mps2, PSC_JERK_D_MPS3)
+
     def parameters(self) -> list[tuple[str, float, str]]:
         """(name, value, comment) of each parameter, in ArduCopter's units."""
         return [
@@ -442,10 +450,11 @@ def start_plan(show: Show, trajectory: ShowTrajectory, settings: VehicleSettings
     return StartPlan(climb_s, math.ceil(lead_s * 10.0) / 10.0)
 
 
-# The last waypoint before NAV_LAND is held this long. After an unheld stop ArduCopter 4.7
-# began NAV_LAND's descent 0.9-1.9 s after the stop completed (full_show_64 on SITL, the drone
-# still bouncing from the stop); after a 1 s hold, 0.25-1.2 s after it (LAND_SETTLE_S), and a
-# 2 s hold shortened that no further.
+# The last waypoint before NAV_LAND is held this long, so that the descent in place starts
+# from a settled hover above the landing spot. With NAV_LAND at the spot, after an unheld stop
+# ArduCopter 4.7 began the descent 0.9-1.9 s after the stop completed (full_show_64 on SITL,
+# the drone still bouncing from the stop); after a 1 s hold, 0.25-1.1 s after it, and a 2 s
+# hold shortened that no further (in place it starts as the hold ends: LAND_SETTLE_S).
 LAND_HOLD_S = 1.0
 
 # A waypoint without a hold that another waypoint follows is flown through by ArduCopter, but
@@ -546,7 +555,6 @@ def _build_mission(
 ) -> DroneMission:
     """The mission of drone `drone` of `trajectory` (which may hold a part of the fleet: its
     home and geodetic samples come in `where`; its separation margins in `margin_m` (K,))."""
-    origin = (show.latitude_deg, show.longitude_deg, show.altitude_amsl_m)
     times = trajectory.times_s
     path, arc_m = _path(trajectory, drone)
     local = _local_tolerance(show, path.samples_m, path.mids_m, tolerance_m, margin_m)
@@ -688,19 +696,22 @@ def _build_mission(
             navs.append((len(items) - 1, speed, stop, hold, kin, planned, lag))
             deviation = max(deviation, path.deviation(start_leg, end) + arc_m)
             position = target
-    # NAV_LAND: straight down at the landing speed, onto the planned spot of a planned
-    # descent (its own home, or with landing homes "any" its assigned spot), else in place
-    # below the last formation point
-    spot = trajectory.positions_m[drone, descent.stop] if descent is not None else position
-    land_geo = geo.show_to_geodetic(spot, origin, show.heading_deg)
+    # NAV_LAND: straight down at the landing speed from the held last point, which is above
+    # the planned spot of a planned descent (its own home, or with landing homes "any" its
+    # assigned spot), else the last formation point. Latitude and longitude 0: ArduPilot's
+    # "land where you are", whose descent starts as the hold ends (LAND_SETTLE_S); at a
+    # position it first flies a leg to there at its current altitude truncated to whole
+    # centimetres, 0-3 cm long, starting the descent at once or 0.8 s late by the sign of a
+    # sub-centimetre hover error (see LAND_SETTLE_S)
     land = settings.land_speed_mps
     items.append(change_speed(SPEED_TYPE_DESCENT, land))
-    items.append(positioned(MAV_CMD_NAV_LAND, MAV_FRAME_GLOBAL_RELATIVE_ALT, land_geo, 0.0))
+    items.append(MissionItem(MAV_CMD_NAV_LAND, MAV_FRAME_GLOBAL_RELATIVE_ALT))
     touchdown = float(times[descent.stop]) if descent is not None else None
-    # NAV_LAND first flies to the spot it is above (LAND_SETTLE_S); it does not brake at the
-    # ground but touches down at the landing speed (SITL: "SIM Hit ground at 0.999 m/s"), so
-    # the leg does not stop
-    navs.append((len(items) - 1, land, False, 0.0, vertical, touchdown, LAND_SETTLE_S))
+    # the speed demand from the hover shaped by the position controller (landing_kinematics);
+    # it does not brake at the ground but touches down at the landing speed (SITL: "SIM Hit
+    # ground at 0.999 m/s"), so the leg does not stop
+    landing = settings.landing_kinematics
+    navs.append((len(items) - 1, land, False, 0.0, landing, touchdown, LAND_SETTLE_S))
     mission = Mission(tuple(items))
     flown = mission_legs(mission, navs, t0, show, settings)
     motion = mission_motion(flown)
@@ -820,8 +831,12 @@ def mission_legs(
     points = geo.geodetic_to_show(np.array(rows), origin, show.heading_deg)
     home_m = points[-1]
     targets = points[:-1].copy()
-    # NAV_TAKEOFF climbs above home; NAV_LAND descends to the ground (home's altitude)
+    # NAV_TAKEOFF climbs above home; NAV_LAND descends to the ground (home's altitude), in
+    # place (latitude and longitude 0) below the waypoint before it
     targets[0, :2] = home_m[:2]
+    land = mission.items[navs[-1][0]]
+    if land.command == MAV_CMD_NAV_LAND and land.x == 0 and land.y == 0 and len(targets) > 1:
+        targets[-1, :2] = targets[-2, :2]
     targets[-1, 2] = home_m[2]
     return MissionLegs(
         start_s=start_s,
@@ -973,6 +988,11 @@ def missions_section(
             "those descents are checked with the missions"
         )
     notes.append(
+        "NAV_LAND has latitude and longitude 0, ArduPilot's 'land here': each drone descends "
+        f"below its last waypoint, held {LAND_HOLD_S:g} s above its landing_spot_m (QGroundControl "
+        "draws that item at 0, 0; PX4 does not take these missions)"
+    )
+    notes.append(
         "arrival times are predicted for ArduCopter with OUT/ardupilot.parm set; "
         "ArduCopter reports a waypoint reached when its hold is over (reached_s)"
     )
@@ -981,9 +1001,8 @@ def missions_section(
         "to reach its set speed (chains of pass_through_waypoints) is predicted as late as "
         "ArduCopter flies it: max_arrival_error_s is what AUTO will do, not a model error; "
         "measured on ArduCopter 4.7 SITL (bench/sitl_arrivals.py), waypoints completed within "
-        "-0.32...+0.45 s of reached_s and touchdowns came -0.6...+0.6 s from it (NAV_LAND's "
-        "descent starts 0.25-1.2 s after the last hold); `showc fly` streams the verified plan "
-        "instead"
+        "-0.29...+0.46 s of reached_s and touchdowns came -0.16...+0.43 s from it; "
+        "`showc fly` streams the verified plan instead"
     )
     return {
         "missions": {

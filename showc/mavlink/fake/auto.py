@@ -2,8 +2,9 @@
 
 DO_CHANGE_SPEED sets the ground, climb or descent speed; NAV_TAKEOFF climbs straight up;
 NAV_WAYPOINT flies a straight leg (stopping where it holds or where a non-waypoint follows)
-and holds for its param1; NAV_LAND flies to above its position and descends. Other commands
-are skipped. MISSION_ITEM_REACHED follows the profile: ArduCopter reports an item when it
+and holds for its param1; NAV_LAND flies to above its position (none with latitude and
+longitude 0, ArduPilot's "land here") and descends, the speed demand from the hover shaped
+as ArduCopter's position controller shapes it. Other commands are skipped. MISSION_ITEM_REACHED follows the profile: ArduCopter reports an item when it
 completes, only the last of items completed together; the generic profile each waypoint and
 takeoff on arrival (as PX4).
 """
@@ -32,6 +33,7 @@ from showc.legs import (
     direction_speed_limit,
     pass_through_cruise_mps,
     pass_through_plan,
+    shaped_start_kinematics,
     start_lag_s,
 )
 from showc.mavlink import mavlink
@@ -95,6 +97,12 @@ class AutoMission:
     def vertical_kinematics(self) -> Kinematics:
         """The position controller's vertical limits (takeoff, landing)."""
         return Kinematics(self.vehicle.params["WPNAV_ACCEL_Z"] / 100, VERTICAL_JERK_MPS3)
+
+    def landing_kinematics(self, speed_mps: float) -> Kinematics:
+        """A descent from the hover to `speed_mps`, as ArduCopter's position controller
+        shapes the demand (`showc.legs.shaped_start_lag_s`)."""
+        accel = self.vehicle.params["WPNAV_ACCEL_Z"] / 100
+        return shaped_start_kinematics(speed_mps, accel, VERTICAL_JERK_MPS3)
 
     def leg_speed(self, unit_ned: np.ndarray, speeds: dict[str, float] | None = None) -> float:
         """Along-leg speed from the horizontal, climb and descent limits (ArduCopter's rule)."""

@@ -62,7 +62,9 @@ class Profile:
     # time to complete a stop within WPNAV_RADIUS of where the leg starts (the first waypoint
     # above the takeoff, NAV_LAND over its spot): ArduCopter's, as measured (legs.SETTLE_S)
     settle_s: float = 0.0
-    # NAV_LAND's flight to the spot it is above, before the descent (legs.LAND_SETTLE_S)
+    # NAV_LAND's wait before the descent, in place or over its spot (legs.LAND_SETTLE_S);
+    # ArduCopter waits 0.8 s more at a position when its altitude truncated to centimetres
+    # makes the leg there 1-3 cm long, which the fake's exact altitude never does
     land_settle_s: float = 0.0
     # of several DO items before a NAV item, only the first runs before its leg starts; a
     # climb or descent speed among the later ones takes effect from the next leg (ArduCopter,

@@ -367,7 +367,13 @@ class FakeVehicle:
             down = np.array([f.position_ned_m[0], f.position_ned_m[1], -low if above else 0.0])
             # the last stretch does not brake: ArduCopter touches down at LAND_SPEED
             # (SITL: "SIM Hit ground at 0.999 m/s")
-            f.start_leg(down, high if above else final, False, self.auto.vertical_kinematics())
+            speed = high if above else final
+            # from the hover the demand is shaped; from LAND_SPEED_HIGH on, a plain change
+            moving = abs(float(f.velocity_ned_mps[2])) > 0.1
+            kinematics = (
+                self.auto.vertical_kinematics() if moving else self.auto.landing_kinematics(speed)
+            )
+            f.start_leg(down, speed, False, kinematics)
         if f.step_leg(dt) is not None and f.on_ground:
             f.position_ned_m[2] = 0.0
             f.velocity_ned_mps = np.zeros(3)
