@@ -1001,7 +1001,7 @@ def missions_section(
         "to reach its set speed (chains of pass_through_waypoints) is predicted as late as "
         "ArduCopter flies it: max_arrival_error_s is what AUTO will do, not a model error; "
         "measured on ArduCopter 4.7 SITL (bench/sitl_arrivals.py), waypoints completed within "
-        "-0.29...+0.46 s of reached_s and touchdowns came -0.16...+0.43 s from it; "
+        "-0.30...+0.47 s of reached_s and touchdowns came -0.16...+0.43 s from it; "
         "`showc fly` streams the verified plan instead"
     )
     return {
