@@ -149,9 +149,9 @@ def shaped_start_lag_s(
             target = -math.sqrt(2.0 * jerk_mps3 * (-error - linear / 2.0))
         else:
             target = error * gain
-        target = _clamp(target, -abs(error) / dt_s, abs(error) / dt_s)
-        target = _clamp(target, -accel_mps2, accel_mps2)
-        accel += _clamp(target - accel, -jerk_mps3 * dt_s, jerk_mps3 * dt_s)
+        target = clamp(target, -abs(error) / dt_s, abs(error) / dt_s)
+        target = clamp(target, -accel_mps2, accel_mps2)
+        accel += clamp(target - accel, -jerk_mps3 * dt_s, jerk_mps3 * dt_s)
         speed += accel * dt_s
         lag += (1.0 - speed / speed_mps) * dt_s
     return lag
@@ -165,7 +165,8 @@ def shaped_start_kinematics(speed_mps: float, accel_mps2: float, jerk_mps3: floa
     return Kinematics(speed_mps / (2.0 * lag)) if lag > 0.0 else Kinematics(accel_mps2)
 
 
-def _clamp(value: float, low: float, high: float) -> float:
+def clamp(value: float, low: float, high: float) -> float:
+    """`value` limited to [low, high]."""
     return min(max(value, low), high)
 
 

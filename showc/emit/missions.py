@@ -67,6 +67,7 @@ from showc.legs import (
     START_LAG_VERTICAL_S,
     Kinematics,
     MissionLegs,
+    clamp,
     direction_accel_limit,
     direction_speed_limit,
     leg_motion,
@@ -360,25 +361,21 @@ MAX_LAND_SPEED_MPS = 1.0
 MIN_RADIUS_M = 0.5
 
 
-def _clamp(value: float, low: float, high: float) -> float:
-    return min(max(value, low), high)
-
-
 def vehicle_settings(show: Show, tolerance_m: float = DEFAULT_TOLERANCE_M) -> VehicleSettings:
     """The parameters for a show's fleet, clamped to the ranges ArduCopter accepts."""
     limits = show.limits
     return VehicleSettings(
-        speed_xy_mps=_clamp(limits.max_speed_xy_mps, 0.1, 20.0),
-        speed_up_mps=_clamp(limits.max_speed_up_mps, 0.1, 10.0),
-        speed_down_mps=_clamp(limits.max_speed_down_mps, 0.1, 5.0),
-        accel_xy_mps2=_clamp(limits.max_accel_mps2, 0.5, 5.0),
-        accel_z_mps2=_clamp(limits.max_accel_mps2, 0.5, 5.0),
+        speed_xy_mps=clamp(limits.max_speed_xy_mps, 0.1, 20.0),
+        speed_up_mps=clamp(limits.max_speed_up_mps, 0.1, 10.0),
+        speed_down_mps=clamp(limits.max_speed_down_mps, 0.1, 5.0),
+        accel_xy_mps2=clamp(limits.max_accel_mps2, 0.5, 5.0),
+        accel_z_mps2=clamp(limits.max_accel_mps2, 0.5, 5.0),
         jerk_mps3=WPNAV_JERK_MPS3,
-        radius_m=_clamp(max(tolerance_m, MIN_RADIUS_M), 0.05, 10.0),
-        land_speed_mps=_clamp(min(limits.max_speed_down_mps, MAX_LAND_SPEED_MPS), 0.3, 2.0),
+        radius_m=clamp(max(tolerance_m, MIN_RADIUS_M), 0.05, 10.0),
+        land_speed_mps=clamp(min(limits.max_speed_down_mps, MAX_LAND_SPEED_MPS), 0.3, 2.0),
         # the lean the plan's vehicle model and the MPC assume; ArduCopter's default of 30°
         # saturated a drone flying the paper show upwind in SITL's 14 m/s wind for 1.9 s
-        max_tilt_deg=_clamp(show.script.fleet.vehicle.max_tilt_deg, 10.0, 80.0),
+        max_tilt_deg=clamp(show.script.fleet.vehicle.max_tilt_deg, 10.0, 80.0),
     )
 
 

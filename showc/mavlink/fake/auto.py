@@ -4,9 +4,10 @@ DO_CHANGE_SPEED sets the ground, climb or descent speed; NAV_TAKEOFF climbs stra
 NAV_WAYPOINT flies a straight leg (stopping where it holds or where a non-waypoint follows)
 and holds for its param1; NAV_LAND flies to above its position (none with latitude and
 longitude 0, ArduPilot's "land here") and descends, the speed demand from the hover shaped
-as ArduCopter's position controller shapes it. Other commands are skipped. MISSION_ITEM_REACHED follows the profile: ArduCopter reports an item when it
-completes, only the last of items completed together; the generic profile each waypoint and
-takeoff on arrival (as PX4).
+as ArduCopter's position controller shapes it. Other commands are skipped.
+MISSION_ITEM_REACHED follows the profile: ArduCopter reports an item when it completes, only
+the last of items completed together; the generic profile each waypoint and takeoff on
+arrival (as PX4).
 """
 
 from __future__ import annotations
